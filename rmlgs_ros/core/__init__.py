@@ -1,0 +1,1 @@
+"""The pure core of RMLGS: classifier system, world, reinforcement program (no rclpy)."""

@@ -1,0 +1,604 @@
+"""A Holland / Goldberg style learning classifier system (the paper's section 3).
+
+Rules have a ternary condition over ``{0, 1, #}``, a binary action and a strength. Every cycle the
+rules that match the message bid in an auction, ``B = c_bid * (bid1 + bid2 * specificity) * S``
+(Goldberg's SCS form; the paper's equation 1 is ``bid2 = 0``), with effective bid
+``EB = B + N(0, sigma_bid)``. The highest effective bid wins and only the winner pays its bid.
+A reward (``R > 0``) or punishment (``R < 0``) for the winner arrives before the next cycle:
+``S(t + 1) = S(t) - B(t) + R(t) - T(t)`` where ``T`` is the life tax (every rule, every cycle) plus
+the bid tax (every bidder). A genetic algorithm replaces part of the store every ``ga_period``
+cycles; covering creates a rule when nothing matches.
+
+The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
+their values), so matching and taxation are vectorised over the whole store.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+import os
+import re
+import tempfile
+from typing import Iterable, NamedTuple, Optional
+
+import numpy as np
+
+FORMAT = 'rmlgs_ros.classifier_system/1'
+MAX_BITS = 64
+REPLACEMENTS = ('crowding', 'weakest')
+COUNTERS = ('cycles', 'no_match', 'covered', 'ga_runs', 'offspring', 'removed', 'rewards',
+            'punishments', 'unrewarded')
+_BINARY = re.compile('[01]+')
+_TERNARY = re.compile('[01#]+')
+
+
+class NoPendingActionError(RuntimeError):
+    """A reward arrived when no action was waiting for one."""
+
+
+class Cycle(NamedTuple):
+    """One cycle served from the message list."""
+
+    message: str
+    action: Optional[str]
+    tag: object
+
+
+class Rule(NamedTuple):
+    """One classifier, as read from the store."""
+
+    condition: str
+    action: str
+    strength: float
+    specificity: int
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Every parameter of the classifier system, with SCS-like defaults.
+
+    Bidding: ``c_bid``, ``bid1``, ``bid2`` (per non-``#`` position), ``sigma_bid`` (noise).
+    Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions of
+    strength. Store: ``initial_size`` random rules of ``initial_strength``, at most ``max_size``;
+    a rule is removed as soon as a punishment takes it below ``strength_floor`` (and any
+    rule below it when the GA runs). ``p_hash`` is the chance of a
+    ``#`` in a random initial condition; ``covering`` makes a rule of ``initial_strength`` with a
+    random action when nothing matches, each position ``#`` with probability ``cover_p_hash``.
+    GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by roulette-wheel
+    selection, single-point crossover (``p_crossover``) and mutation (``p_mutation`` per position);
+    offspring get ``offspring_strength`` times their parents' mean strength and are added while the store has room, then replace
+    weak rules by ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
+    weakest-of-``crowding_subpop`` candidates) or ``'weakest'``. ``message_list_size`` bounds the
+    message list. With ``learning`` off the winner is the highest bid without noise and no strength
+    changes (a trained controller).
+    """
+
+    c_bid: float = 0.1
+    bid1: float = 1.0
+    bid2: float = 0.0
+    sigma_bid: float = 0.075
+    tax_life: float = 0.005
+    tax_bid: float = 0.01
+    initial_strength: float = 10.0
+    initial_size: int = 50
+    max_size: int = 200
+    strength_floor: float = 0.0
+    p_hash: float = 0.33
+    covering: bool = True
+    cover_p_hash: float = 0.0
+    ga_period: int = 100
+    ga_fraction: float = 0.2
+    p_crossover: float = 1.0
+    p_mutation: float = 0.02
+    offspring_strength: float = 0.5
+    replacement: str = 'crowding'
+    crowding_factor: int = 3
+    crowding_subpop: int = 3
+    message_list_size: int = 16
+    learning: bool = True
+
+    def __post_init__(self):
+        """Check every value; raise ``ValueError`` naming the first bad one."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type == 'bool':
+                ok = isinstance(value, bool)
+            elif f.type == 'int':
+                ok = isinstance(value, int) and not isinstance(value, bool)
+            elif f.type == 'float':
+                ok = _is_number(value)
+            else:
+                ok = isinstance(value, str)
+            if not ok:
+                raise ValueError(f'parameter {f.name}: expected {f.type}, got {value!r}')
+        checks = {
+            'c_bid': 0 < self.c_bid <= 1,
+            'bid1': self.bid1 >= 0,
+            'bid2': self.bid2 >= 0 and self.bid1 + self.bid2 > 0,
+            'sigma_bid': self.sigma_bid >= 0,
+            'tax_life': 0 <= self.tax_life < 1,
+            'tax_bid': 0 <= self.tax_bid < 1,
+            'initial_strength': self.initial_strength > 0,
+            'max_size': self.max_size >= 1,
+            'initial_size': 0 <= self.initial_size <= self.max_size,
+            'p_hash': 0 <= self.p_hash <= 1,
+            'cover_p_hash': 0 <= self.cover_p_hash <= 1,
+            'ga_period': self.ga_period >= 0,
+            'ga_fraction': 0 <= self.ga_fraction <= 1,
+            'p_crossover': 0 <= self.p_crossover <= 1,
+            'p_mutation': 0 <= self.p_mutation <= 1,
+            'offspring_strength': 0 < self.offspring_strength <= 1,
+            'replacement': self.replacement in REPLACEMENTS,
+            'crowding_factor': self.crowding_factor >= 1,
+            'crowding_subpop': self.crowding_subpop >= 1,
+            'message_list_size': self.message_list_size >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is out of range')
+
+    @classmethod
+    def from_dict(cls, values: dict) -> 'Params':
+        """Build from a mapping; unknown names are an error."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f'unknown classifier-system parameter(s): {", ".join(unknown)}')
+        values = {k: float(v) if isinstance(v, int) and not isinstance(v, bool)
+                  and cls.__dataclass_fields__[k].type == 'float' else v
+                  for k, v in values.items()}
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        """Return the parameters as a plain dict."""
+        return dataclasses.asdict(self)
+
+
+def check_bits(message, length: int, alphabet=_BINARY, what='message') -> str:
+    """Return ``message`` if it is a string of ``length`` symbols of ``alphabet``, else raise."""
+    if not isinstance(message, str) or len(message) != length or not alphabet.fullmatch(message):
+        symbols = '0/1/#' if alphabet is _TERNARY else '0/1'
+        raise ValueError(f'{what} {message!r}: expected {length} characters of {symbols}')
+    return message
+
+
+class MessageList:
+    """A bounded queue of messages: several may be posted at once, one is served per cycle."""
+
+    def __init__(self, capacity: int, length: int):
+        self.capacity = capacity
+        self.length = length
+        self._queue = collections.deque()
+
+    def post(self, messages: Iterable[str], tag=None) -> None:
+        """Queue all of ``messages`` (each with ``tag``), or none if any is invalid or won't fit."""
+        messages = [check_bits(m, self.length) for m in messages]
+        if len(self._queue) + len(messages) > self.capacity:
+            raise ValueError(f'message list full: {len(self._queue)} queued, {len(messages)} more '
+                             f'would exceed its capacity of {self.capacity}')
+        self._queue.extend((m, tag) for m in messages)
+
+    def pop(self):
+        """Return the oldest ``(message, tag)``, or None when the list is empty."""
+        return self._queue.popleft() if self._queue else None
+
+    def __len__(self):
+        return len(self._queue)
+
+    def __iter__(self):
+        return iter(self._queue)
+
+
+def _popcount(x: np.ndarray) -> np.ndarray:
+    if hasattr(np, 'bitwise_count'):
+        return np.bitwise_count(x).astype(np.int64)
+    return np.unpackbits(x.astype('>u8').view(np.uint8).reshape(-1, 8), axis=1).sum(1)
+
+
+class ClassifierSystem:
+    """A classifier system over ``condition_bits``-bit messages and ``action_bits``-bit actions.
+
+    ``act(message)`` runs one cycle (auction, payment, taxes, and the GA when due) and returns
+    the winner's action; ``reinforce(reward)`` pays the reward to that winner before the next cycle.
+    ``post(messages)`` and ``step()`` use the message list instead of calling ``act`` directly.
+    """
+
+    def __init__(self, condition_bits: int, action_bits: int, params: Optional[Params] = None,
+                 seed=None):
+        for name, bits in (('condition_bits', condition_bits), ('action_bits', action_bits)):
+            if not isinstance(bits, int) or not 1 <= bits <= MAX_BITS:
+                raise ValueError(f'{name}: expected an integer from 1 to {MAX_BITS}, got {bits!r}')
+        self.condition_bits = condition_bits
+        self.action_bits = action_bits
+        self.params = params if params is not None else Params()
+        self._rng = np.random.default_rng(seed)
+        self._cshift = np.arange(condition_bits - 1, -1, -1, dtype=np.uint64)
+        self._ashift = np.arange(action_bits - 1, -1, -1, dtype=np.uint64)
+        self._allocate(self.params.max_size)
+        self._pending: Optional[int] = None
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.messages = MessageList(self.params.message_list_size, condition_bits)
+        self._add_random(self.params.initial_size)
+
+    # --- reading the store -------------------------------------------------------------------
+
+    @property
+    def size(self) -> int:
+        """Return the number of rules in the store."""
+        return self._n
+
+    @property
+    def pending(self) -> bool:
+        """Whether an action is waiting for its reward."""
+        return self._pending is not None
+
+    def rules(self) -> list:
+        """Return every rule, in store order."""
+        return [self._rule(i) for i in range(self._n)]
+
+    def strongest(self, k: int = 10) -> list:
+        """Return the ``k`` strongest rules, strongest first."""
+        order = np.argsort(-self._strength[:self._n], kind='stable')[:k]
+        return [self._rule(int(i)) for i in order]
+
+    def match(self, message: str) -> np.ndarray:
+        """Return the store indices of the rules whose condition matches ``message``."""
+        bits = np.uint64(int(check_bits(message, self.condition_bits), 2))
+        n = self._n
+        return np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
+
+    def bids(self, indices) -> np.ndarray:
+        """Return the deterministic bids ``B`` of the rules at ``indices``."""
+        p = self.params
+        return p.c_bid * (p.bid1 + p.bid2 * self._spec[indices]) * self._strength[indices]
+
+    # --- changing the store ------------------------------------------------------------------
+
+    def add_rule(self, condition: str, action: str, strength: Optional[float] = None) -> int:
+        """Add one rule (replacing the weakest when the store is full); return its index."""
+        check_bits(condition, self.condition_bits, _TERNARY, 'condition')
+        check_bits(action, self.action_bits, what='action')
+        if strength is None:
+            strength = self.params.initial_strength
+        if not _is_number(strength):
+            raise ValueError(f'strength {strength!r}: expected a finite number')
+        care, value = self._encode_condition(condition)
+        return self._insert(care, value, int(action, 2), float(strength))
+
+    def act(self, message: str) -> Optional[str]:
+        """Run one cycle on ``message`` and return the winner's action (None: no rule matched)."""
+        bits = np.uint64(int(check_bits(message, self.condition_bits), 2))
+        p = self.params
+        if self._pending is not None:
+            self.counters['unrewarded'] += 1
+            self._pending = None
+        if p.learning and p.ga_period and self.counters['cycles'] \
+                and self.counters['cycles'] % p.ga_period == 0:
+            self._ga()
+        n = self._n
+        matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
+        if matched.size == 0 and p.covering:
+            matched = np.array([self._cover(message)])
+            n = self._n
+        self.counters['cycles'] += 1
+        if matched.size == 0:
+            self.counters['no_match'] += 1
+            if p.learning:
+                self._strength[:n] -= p.tax_life * self._strength[:n]
+            return None
+        strength = self._strength[matched]
+        bid = p.c_bid * (p.bid1 + p.bid2 * self._spec[matched]) * strength
+        effective = bid
+        if p.learning and p.sigma_bid > 0:
+            effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
+        k = int(np.argmax(effective))
+        winner = int(matched[k])
+        if p.learning:
+            self._strength[:n] -= p.tax_life * self._strength[:n]
+            self._strength[matched] -= p.tax_bid * strength
+            self._strength[winner] -= bid[k]
+        self._pending = winner
+        return self._action_string(self._action[winner])
+
+    def reinforce(self, reward: float) -> None:
+        """Pay ``reward`` (> 0 reward, < 0 punishment) to the winner of the last cycle."""
+        if not _is_number(reward):
+            raise ValueError(f'reward {reward!r}: expected a finite number')
+        if self._pending is None:
+            raise NoPendingActionError('reward refused: no action is waiting for a reward')
+        i, self._pending = self._pending, None
+        self.counters['rewards' if reward > 0 else 'punishments'] += 1
+        if self.params.learning:
+            self._strength[i] += reward
+            if self._strength[i] < self.params.strength_floor:
+                self._remove(i)
+
+    def post(self, messages: Iterable[str], tag=None) -> None:
+        """Queue messages on the message list (all or none), each with ``tag``."""
+        self.messages.post(messages, tag)
+
+    def step(self) -> Optional[Cycle]:
+        """Serve the oldest message of the list (None when it is empty)."""
+        item = self.messages.pop()
+        return None if item is None else Cycle(item[0], self.act(item[0]), item[1])
+
+    # --- save and load -----------------------------------------------------------------------
+
+    def state(self) -> dict:
+        """Return the whole state (rules, counters, pending winner, messages, RNG) as plain data."""
+        return {
+            'format': FORMAT,
+            'condition_bits': self.condition_bits,
+            'action_bits': self.action_bits,
+            'params': self.params.to_dict(),
+            'counters': dict(self.counters),
+            'pending': self._pending,
+            'messages': [list(item) for item in self.messages],
+            'rng': self._rng.bit_generator.state,
+            'rules': [[r.condition, r.action, r.strength] for r in self.rules()],
+        }
+
+    def save(self, path) -> None:
+        """Write the state to ``path`` as JSON, atomically (a temporary file, then a rename)."""
+        path = os.fspath(path)
+        fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=os.path.dirname(path) or '.')
+        try:
+            with os.fdopen(fd, 'w') as f:
+                json.dump(self.state(), f, indent=1)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+
+    def load(self, path) -> None:
+        """Replace the store, counters and RNG with those saved in ``path`` (params stay).
+
+        A file that is unreadable, corrupt, truncated or for other bit lengths raises
+        ``ValueError`` and leaves this system exactly as it was.
+        """
+        try:
+            with open(path) as f:
+                data = json.load(f)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f'{path}: cannot read a rule store: {e}') from None
+        try:
+            self.set_state(data)
+        except ValueError as e:
+            raise ValueError(f'{path}: {e}') from None
+
+    def set_state(self, data: dict) -> None:
+        """Restore a ``state()``; validate all of it first, so a bad one changes nothing."""
+        def need(ok, what):
+            if not ok:
+                raise ValueError(f'invalid rule store: {what}')
+
+        need(isinstance(data, dict) and data.get('format') == FORMAT, f'format is not {FORMAT}')
+        for key in ('condition_bits', 'action_bits'):
+            need(data.get(key) == getattr(self, key),
+                 f'{key} is {data.get(key)!r}, this system has {getattr(self, key)}')
+        rules = data.get('rules')
+        need(isinstance(rules, list), 'rules missing')
+        need(len(rules) <= self.params.max_size,
+             f'{len(rules)} rules exceed max_size {self.params.max_size}')
+        care, value, action, strength = [], [], [], []
+        for i, rule in enumerate(rules):
+            need(isinstance(rule, list) and len(rule) == 3, f'rule {i} is not [cond, action, S]')
+            try:
+                check_bits(rule[0], self.condition_bits, _TERNARY, 'condition')
+                check_bits(rule[1], self.action_bits, what='action')
+            except ValueError as e:
+                raise ValueError(f'invalid rule store: rule {i}: {e}') from None
+            need(_is_number(rule[2]), f'rule {i}: strength {rule[2]!r}')
+            c, v = self._encode_condition(rule[0])
+            care.append(c)
+            value.append(v)
+            action.append(int(rule[1], 2))
+            strength.append(float(rule[2]))
+        counters = data.get('counters')
+        need(isinstance(counters, dict) and set(counters) == set(COUNTERS)
+             and all(isinstance(v, int) and v >= 0 for v in counters.values()), 'counters')
+        pending = data.get('pending')
+        need(pending is None or (isinstance(pending, int) and 0 <= pending < len(rules)),
+             'pending')
+        messages = MessageList(self.params.message_list_size, self.condition_bits)
+        try:
+            for message, tag in data.get('messages', []):
+                messages.post([message], tag)
+            rng = np.random.default_rng()
+            rng.bit_generator.state = data['rng']
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f'invalid rule store: messages or rng: {e}') from None
+        # Everything is valid: swap it in.
+        self._allocate(self.params.max_size)
+        n = len(rules)
+        self._care[:n] = np.array(care, dtype=np.uint64)
+        self._value[:n] = np.array(value, dtype=np.uint64)
+        self._action[:n] = np.array(action, dtype=np.uint64)
+        self._strength[:n] = strength
+        self._spec[:n] = _popcount(self._care[:n])
+        self._n = n
+        self.counters = dict(counters)
+        self._pending = pending
+        self.messages = messages
+        self._rng = rng
+
+    @classmethod
+    def from_file(cls, path, params: Optional[Params] = None) -> 'ClassifierSystem':
+        """Build a system from a saved file, with the file's params unless ``params`` is given."""
+        try:
+            with open(path) as f:
+                data = json.load(f)
+            bits = int(data['condition_bits']), int(data['action_bits'])
+            if params is None:
+                params = Params.from_dict(data['params'])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f'{path}: cannot read a rule store: {e}') from None
+        system = cls(*bits, params.__class__(**{**params.to_dict(), 'initial_size': 0}))
+        system.params = params
+        system.load(path)
+        return system
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _allocate(self, capacity: int) -> None:
+        self._care = np.zeros(capacity, np.uint64)
+        self._value = np.zeros(capacity, np.uint64)
+        self._action = np.zeros(capacity, np.uint64)
+        self._strength = np.zeros(capacity, np.float64)
+        self._spec = np.zeros(capacity, np.int64)
+        self._n = 0
+
+    def _rule(self, i: int) -> Rule:
+        care, value = int(self._care[i]), int(self._value[i])
+        condition = ''.join(
+            ('1' if value >> s & 1 else '0') if care >> s & 1 else '#'
+            for s in range(self.condition_bits - 1, -1, -1))
+        return Rule(condition, self._action_string(self._action[i]),
+                    float(self._strength[i]), int(self._spec[i]))
+
+    def _action_string(self, action) -> str:
+        return format(int(action), f'0{self.action_bits}b')
+
+    def _encode_condition(self, condition: str):
+        care = int(''.join('0' if c == '#' else '1' for c in condition), 2)
+        return care, int(condition.replace('#', '0'), 2)
+
+    def _encode(self, symbols: np.ndarray):
+        """Symbol rows (condition 0/1/2=#, then action 0/1) -> care, value, action arrays."""
+        cond = symbols[:, :self.condition_bits].astype(np.uint64)
+        act = symbols[:, self.condition_bits:].astype(np.uint64)
+        care = np.bitwise_or.reduce((cond != 2).astype(np.uint64) << self._cshift, axis=1)
+        value = np.bitwise_or.reduce((cond == 1).astype(np.uint64) << self._cshift, axis=1)
+        action = np.bitwise_or.reduce(act << self._ashift, axis=1)
+        return care, value, action
+
+    def _decode(self, indices) -> np.ndarray:
+        """Rules at ``indices`` -> symbol rows (condition 0/1/2=#, then action 0/1)."""
+        one = np.uint64(1)
+        care = (self._care[indices, None] >> self._cshift) & one
+        value = (self._value[indices, None] >> self._cshift) & one
+        action = (self._action[indices, None] >> self._ashift) & one
+        return np.hstack([np.where(care == 1, value, 2), action]).astype(np.uint8)
+
+    def _random_symbols(self, count: int) -> np.ndarray:
+        cond = self._rng.integers(0, 2, (count, self.condition_bits), dtype=np.uint8)
+        cond[self._rng.random((count, self.condition_bits)) < self.params.p_hash] = 2
+        act = self._rng.integers(0, 2, (count, self.action_bits), dtype=np.uint8)
+        return np.hstack([cond, act])
+
+    def _add_random(self, count: int) -> None:
+        if count:
+            care, value, action = self._encode(self._random_symbols(count))
+            self._append(care, value, action, np.full(count, self.params.initial_strength))
+
+    def _append(self, care, value, action, strength) -> None:
+        n, k = self._n, len(care)
+        self._care[n:n + k] = care
+        self._value[n:n + k] = value
+        self._action[n:n + k] = action
+        self._strength[n:n + k] = strength
+        self._spec[n:n + k] = _popcount(np.asarray(care, dtype=np.uint64))
+        self._n = n + k
+
+    def _put(self, i, care, value, action, strength) -> None:
+        self._care[i] = care
+        self._value[i] = value
+        self._action[i] = action
+        self._strength[i] = strength
+        self._spec[i] = _popcount(np.asarray(care, dtype=np.uint64))
+
+    def _insert(self, care, value, action, strength) -> int:
+        if self._n < len(self._care):
+            self._append([care], [value], [action], [strength])
+            return self._n - 1
+        i = int(np.argmin(self._strength[:self._n]))
+        self._put([i], [care], [value], [action], [strength])
+        self.counters['removed'] += 1
+        return i
+
+    def _remove(self, i: int) -> None:
+        """Remove rule ``i``: the last rule takes its place."""
+        last = self._n - 1
+        for array in (self._care, self._value, self._action, self._strength, self._spec):
+            array[i] = array[last]
+        self._n = last
+        self.counters['removed'] += 1
+
+    def _cover(self, message: str) -> int:
+        cond = ''.join('#' if self._rng.random() < self.params.cover_p_hash else c
+                       for c in message)
+        action = self._action_string(self._rng.integers(0, 2 ** self.action_bits))
+        self.counters['covered'] += 1
+        return self.add_rule(cond, action)
+
+    def _ga(self) -> None:
+        """One generation: select, cross, mutate; add offspring, replace, remove the weak."""
+        p, n = self.params, self._n
+        count = int(round(p.ga_fraction * n / 2)) * 2
+        if n < 2 or count < 2:
+            return
+        self.counters['ga_runs'] += 1
+        fitness = np.maximum(self._strength[:n], 0.0)
+        total = fitness.sum()
+        parents = self._rng.choice(n, size=count, p=fitness / total if total > 0 else None)
+        children = self._decode(parents)
+        length = children.shape[1]
+        for i in range(0, count, 2):
+            if length > 1 and self._rng.random() < p.p_crossover:
+                cut = int(self._rng.integers(1, length))
+                tail = children[i, cut:].copy()
+                children[i, cut:] = children[i + 1, cut:]
+                children[i + 1, cut:] = tail
+        mutate = self._rng.random(children.shape) < p.p_mutation
+        cond = children[:, :self.condition_bits]
+        shift = self._rng.integers(1, 3, cond.shape, dtype=np.uint8)
+        cmask = mutate[:, :self.condition_bits]
+        cond[cmask] = (cond[cmask] + shift[cmask]) % 3
+        amask = mutate[:, self.condition_bits:]
+        children[:, self.condition_bits:][amask] ^= 1
+        parent_strength = self._strength[parents].reshape(-1, 2).mean(axis=1).repeat(2) \
+            * p.offspring_strength
+        care, value, action = self._encode(children)
+
+        room = min(len(self._care) - n, count)
+        self._append(care[:room], value[:room], action[:room], parent_strength[:room])
+        if room < count:
+            rest = slice(room, count)
+            victims = self._victims(care[rest], value[rest])
+            victims, first = np.unique(victims, return_index=True)
+            chosen = np.arange(room, count)[first]
+            self._put(victims, care[chosen], value[chosen], action[chosen],
+                      parent_strength[chosen])
+            self.counters['removed'] += len(victims)
+            count = room + len(victims)
+        self.counters['offspring'] += count
+        keep = self._strength[:self._n] >= p.strength_floor
+        if not keep.all():
+            n = int(keep.sum())
+            for array in (self._care, self._value, self._action, self._strength, self._spec):
+                array[:n] = array[:self._n][keep]
+            self.counters['removed'] += self._n - n
+            self._n = n
+
+    def _victims(self, care, value) -> np.ndarray:
+        """Choose a rule to replace for each child (crowding or weakest-first)."""
+        p, n, k = self.params, self._n, len(care)
+        strength = self._strength[:n]
+        if p.replacement == 'weakest':
+            return np.argpartition(strength, k - 1)[:k] if k < n else np.arange(n)
+        pools = self._rng.integers(0, n, (k, p.crowding_factor, p.crowding_subpop))
+        candidates = np.take_along_axis(pools, strength[pools].argmin(axis=2)[..., None], 2)[..., 0]
+        c_care, c_value = self._care[candidates], self._value[candidates]
+        care, value = care[:, None], value[:, None]
+        differ = (c_care ^ care) | ((c_value ^ value) & c_care & care)
+        best = _popcount(differ.ravel()).reshape(differ.shape).argmin(axis=1)
+        return candidates[np.arange(k), best]

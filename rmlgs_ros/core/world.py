@@ -1,0 +1,193 @@
+"""The RMLGS world: a grid, a fixed goal, a light that wanders toward it, one or three robots.
+
+Coordinates are ``(x, y)`` cells, ``x`` growing east and ``y`` growing north. Distances are
+Chebyshev distances (a move is one of the 8 neighbouring cells). The four environment types of the
+paper: 1 one robot, fixed start; 2 one robot, random start; 3 three robots, fixed starts;
+4 three robots, random starts. With three robots the one nearest the light (lowest index on a tie)
+is the active one and only it moves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple, Optional, Tuple
+
+import numpy as np
+
+ENV_TYPES = {1: (1, False), 2: (1, True), 3: (3, False), 4: (3, True)}
+DIRECTIONS = 'NESW'
+_NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+
+Cell = Tuple[int, int]
+
+
+def distance(a: Cell, b: Cell) -> int:
+    """Return the Chebyshev distance between two cells."""
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
+
+
+def active_robot(robots, light: Cell) -> int:
+    """Return the index of the robot nearest the light (the lowest index on a tie)."""
+    d = [distance(r, light) for r in robots]
+    return d.index(min(d))
+
+
+def sense(robot: Cell, light: Cell) -> str:
+    """Detector: the light's direction from the robot as 4 flags, north, east, south, west."""
+    dx, dy = light[0] - robot[0], light[1] - robot[1]
+    return ''.join('1' if flag else '0' for flag in (dy > 0, dx > 0, dy < 0, dx < 0))
+
+
+def move_of(action: str) -> Tuple[int, int]:
+    """Effector: a 4-flag action (north, east, south, west) as a unit move; opposites cancel."""
+    n, e, s, w = (c == '1' for c in action)
+    return int(e) - int(w), int(n) - int(s)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """The world's parameters (the ``world.*`` parameters of the world node)."""
+
+    env_type: int = 1
+    width: int = 20
+    height: int = 20
+    goal: Tuple[int, int] = (10, 10)
+    light_move_probability: float = 0.5
+    emergency_distance: int = 4
+    robot_starts: Tuple[Cell, ...] = ((0, 0), (19, 0), (0, 19))
+
+    def __post_init__(self):
+        """Check every value; raise ``ValueError`` naming the first bad one."""
+        def need(ok, name):
+            if not ok:
+                raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is invalid')
+
+        object.__setattr__(self, 'goal', tuple(self.goal))
+        object.__setattr__(self, 'robot_starts', tuple(tuple(c) for c in self.robot_starts))
+        need(self.env_type in ENV_TYPES, 'env_type')
+        for name in ('width', 'height', 'emergency_distance'):
+            value = getattr(self, name)
+            need(isinstance(value, int) and not isinstance(value, bool) and value >= 0, name)
+        need(self.width >= 2 and self.height >= 2, 'width' if self.width < 2 else 'height')
+        need(isinstance(self.light_move_probability, (int, float))
+             and 0 <= self.light_move_probability <= 1, 'light_move_probability')
+        need(len(self.goal) == 2 and self.inside(self.goal), 'goal')
+        robots = ENV_TYPES[self.env_type][0]
+        need(len(self.robot_starts) >= robots
+             and all(len(c) == 2 and self.inside(c) and c != self.goal
+                     for c in self.robot_starts[:robots]), 'robot_starts')
+
+    def inside(self, cell) -> bool:
+        """Whether ``cell`` is on the grid."""
+        return all(isinstance(v, int) for v in cell) and 0 <= cell[0] < self.width \
+            and 0 <= cell[1] < self.height
+
+
+class StepResult(NamedTuple):
+    """What one world step did."""
+
+    robot: Cell          # where the active robot ended
+    light: Cell          # where the light ended
+    outcome: Optional[str]   # None, 'caught' or 'goal' (the episode ended)
+    episode_steps: int   # steps of the episode that ended (0 if none ended)
+
+
+class World:
+    """The simulated world; ``apply(action, cells)`` runs one step."""
+
+    def __init__(self, config: WorldConfig = WorldConfig(), seed=None):
+        self.config = config
+        self._rng = np.random.default_rng(seed)
+        self.step = 0
+        self.episode = 0
+        self.episode_step = 0
+        self.light: Cell = (0, 0)
+        self.robots: list = []
+        self._reset()
+
+    @property
+    def goal(self) -> Cell:
+        """Return the goal cell."""
+        return self.config.goal
+
+    def active(self) -> int:
+        """Return the index of the active robot: the one nearest the light (lowest on a tie)."""
+        return active_robot(self.robots, self.light)
+
+    def emergency(self) -> bool:
+        """Whether the emergency sound is heard: the light is near the goal."""
+        return distance(self.light, self.goal) <= self.config.emergency_distance
+
+    def observation(self) -> str:
+        """LCS-C's 5-bit environmental message: emergency bit, then the light's direction."""
+        return ('1' if self.emergency() else '0') + sense(self.robots[self.active()], self.light)
+
+    def apply(self, move: Tuple[int, int], cells: int) -> StepResult:
+        """Move the active robot ``cells`` cells along ``move`` (unit dx, dy); then the light.
+
+        The robot stops at the grid's edge and on the light's cell (it caught the light).
+        """
+        dx, dy = move
+        i = self.active()
+        x, y = self.robots[i]
+        for _ in range(cells):
+            nx = min(max(x + dx, 0), self.config.width - 1)
+            ny = min(max(y + dy, 0), self.config.height - 1)
+            if (nx, ny) == (x, y):
+                break
+            x, y = nx, ny
+            if (x, y) == self.light:
+                break
+        self.robots[i] = (x, y)
+        outcome = None
+        if self.light in self.robots:
+            outcome = 'caught'
+        else:
+            self._move_light()
+            if self.light in self.robots:
+                outcome = 'caught'
+            elif self.light == self.goal:
+                outcome = 'goal'
+        result = StepResult((x, y), self.light, outcome,
+                            self.episode_step + 1 if outcome else 0)
+        self.step += 1
+        self.episode_step += 1
+        if outcome:
+            self.episode += 1
+            self._reset()
+        return result
+
+    def state(self) -> dict:
+        """Return the positions as plain data."""
+        return {'step': self.step, 'episode': self.episode, 'goal': self.goal,
+                'light': self.light, 'robots': list(self.robots), 'active': self.active()}
+
+    def _move_light(self) -> None:
+        if self._rng.random() >= self.config.light_move_probability:
+            return
+        here = distance(self.light, self.goal)
+        options = [(self.light[0] + dx, self.light[1] + dy) for dx, dy in _NEIGHBOURS]
+        options = [c for c in options
+                   if self.config.inside(c) and distance(c, self.goal) < here]
+        self.light = options[int(self._rng.integers(len(options)))]
+
+    def _random_cell(self, taken) -> Cell:
+        while True:
+            cell = (int(self._rng.integers(self.config.width)),
+                    int(self._rng.integers(self.config.height)))
+            if cell not in taken:
+                return cell
+
+    def _reset(self) -> None:
+        count, random_starts = ENV_TYPES[self.config.env_type]
+        taken = {self.goal}
+        if random_starts:
+            self.robots = []
+            for _ in range(count):
+                self.robots.append(self._random_cell(taken))
+                taken.add(self.robots[-1])
+        else:
+            self.robots = list(self.config.robot_starts[:count])
+            taken.update(self.robots)
+        self.light = self._random_cell(taken)
+        self.episode_step = 0

@@ -1,0 +1,226 @@
+"""One classifier system as a ROS 2 node: LCS-C, LCS-1 and LCS-2 are this class, with other params.
+
+It queues each input message (``step=k bits=...``) on its message list and serves one per cycle,
+but only once the reward for its previous action has arrived, so the reward for step k is always
+applied before it acts on step k+1. Its action goes to ``~/action``; LCS-C (``cells`` 0) forwards
+the message without its first bit to the route that its action picks, LCS-1 and LCS-2 publish a
+motion command on ``~/cmd_move``. A repeated input for the step it already answered re-publishes
+the answer (so resends change nothing); anything malformed or stale is dropped with a warning.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Optional
+
+from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from rmlgs_ros.core.classifier import ClassifierSystem, Params
+from rmlgs_ros.core.hierarchy import Responder, SPECS, stream_seed
+from rmlgs_ros.core.protocol import bits_text, parse_bits, parse_reward
+from rmlgs_ros.core.world import move_of
+from rmlgs_ros.nodes.common import (ConfigError, declare_params, lcs_topic, move_to_msg,
+                                    OBSERVATION, reject_or_apply, run, STEP_QOS, WARN_PERIOD)
+
+PARAM_DOCS = {
+    'c_bid': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S',
+    'bid1': 'constant part of the bid', 'bid2': 'bid per specific (non-#) condition position',
+    'sigma_bid': 'standard deviation of the Gaussian noise on the bid',
+    'tax_life': 'life tax: fraction of strength taken from every rule every cycle',
+    'tax_bid': 'bid tax: fraction of strength taken from every bidder',
+    'initial_strength': 'strength of initial and covering rules',
+    'initial_size': 'number of random rules at start', 'max_size': 'largest rule store',
+    'strength_floor': 'a rule weaker than this is removed',
+    'p_hash': 'probability of # in an initial random condition',
+    'covering': 'create a rule when no rule matches',
+    'cover_p_hash': 'probability of # in a covering condition',
+    'ga_period': 'cycles between GA runs (0: no GA)',
+    'ga_fraction': 'fraction of the store bred per GA run',
+    'p_crossover': 'probability of single-point crossover per pair',
+    'p_mutation': 'probability of mutation per position',
+    'offspring_strength': "offspring strength as a fraction of the parents' mean",
+    'replacement': "which rules offspring replace: 'crowding' or 'weakest'",
+    'crowding_factor': 'crowding: candidate subpopulations per offspring',
+    'crowding_subpop': 'crowding: rules per subpopulation',
+    'message_list_size': 'capacity of the message list',
+    'learning': 'learn (false: a trained controller, highest bid wins, nothing changes)',
+}
+NODE_DOCS = {
+    'condition_bits': 'message length', 'action_bits': 'action length',
+    'cells': 'cells moved per step (0: route the message instead, as LCS-C)',
+    'input_topic': 'topic of the input messages',
+    'routes': 'topics the message goes to, indexed by the action (when cells is 0)',
+    'seed': "the run's seed (each node derives its own stream from it and its name)",
+    'rules_file': 'rule store to start from (the engine save format; empty: random rules)',
+    'checkpoint.path': 'file the rule store is saved to (empty: not saved)',
+    'checkpoint.period': 'steps between checkpoints (0: only at shutdown)',
+    'max_abs_reward': 'rewards larger in magnitude than this are refused',
+}
+READ_ONLY = ('max_size', 'message_list_size')
+
+
+class LcsNode(Node):
+    """A classifier system node; ``role`` (lcs_c, lcs_1, lcs_2) only sets the defaults."""
+
+    def __init__(self, role: str = 'lcs_1', **kwargs):
+        super().__init__(kwargs.pop('node_name', role), **kwargs)
+        spec = SPECS[role]
+        try:
+            self._declare(role, spec)
+            self._lcs_values = declare_params(self, 'lcs', Params, PARAM_DOCS, READ_ONLY)
+            params = Params.from_dict(self._lcs_values)
+        except (ValueError, ParameterException) as e:
+            raise ConfigError(f'{self.get_name()}: {e}') from None
+        p = self.get_parameter
+        self.bits = p('condition_bits').value, p('action_bits').value
+        self.cells = p('cells').value
+        self.routes = list(p('routes').value)
+        self.max_abs_reward = p('max_abs_reward').value
+        self.checkpoint_path = p('checkpoint.path').value
+        self.checkpoint_period = p('checkpoint.period').value
+        system = ClassifierSystem(*self.bits, params, stream_seed(p('seed').value, self.get_name()))
+        rules_file = p('rules_file').value
+        if rules_file:
+            try:
+                system.load(rules_file)
+                self.get_logger().info(f'rule store loaded from {rules_file}: {system.size} rules')
+            except ValueError as e:
+                raise ConfigError(f'{self.get_name()}: {e}') from None
+        self.lcs = Responder(system)
+        self.last_step = -1       # the last step acted on
+        self.pending_step: Optional[int] = None  # acted on, reward not yet applied
+        self.rewarded_step = -1
+        self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
+        self._queued = set()
+        self.dropped = 0
+
+        self.action_pub = self.create_publisher(String, '~/action', STEP_QOS)
+        if self.cells:
+            self.move_pub = self.create_publisher(TwistStamped, '~/cmd_move', STEP_QOS)
+        else:
+            self.route_pubs = [self.create_publisher(String, t, STEP_QOS) for t in self.routes]
+        self.create_subscription(String, p('input_topic').value, self.on_input, STEP_QOS)
+        self.create_subscription(String, '~/reward', self.on_reward, STEP_QOS)
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _declare(self, role: str, spec) -> None:
+        defaults = {
+            'condition_bits': spec.condition_bits, 'action_bits': spec.action_bits,
+            'cells': spec.cells,
+            'input_topic': OBSERVATION if role == 'lcs_c' else '~/input',
+            'routes': [lcs_topic('lcs_1', 'input'), lcs_topic('lcs_2', 'input')],
+            'seed': 0, 'rules_file': '', 'checkpoint.path': '', 'checkpoint.period': 0,
+            'max_abs_reward': 1000.0,
+        }
+        for name, default in defaults.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=NODE_DOCS[name], read_only=not name.startswith('checkpoint')))
+
+    # --- the step loop -----------------------------------------------------------------------
+
+    def on_input(self, msg: String) -> None:
+        """Queue a new input; answer a repeated one again; drop stale or malformed ones."""
+        try:
+            step, bits = parse_bits(msg.data, self.bits[0])
+        except ValueError as e:
+            return self._drop(f'input dropped: {e}')
+        if step < self.last_step:
+            return self._drop(f'input for step {step} dropped: already at step {self.last_step}')
+        if step == self.last_step:  # a resend: answer again, changing nothing
+            for pub, out in self._outputs:
+                pub.publish(out)
+        elif step not in self._queued:
+            try:
+                self.lcs.system.post([bits], tag=step)
+            except ValueError as e:
+                return self._drop(f'input for step {step} dropped: {e}')
+            self._queued.add(step)
+            return self._serve()
+        elif self.pending_step is not None:  # resent while blocked: ask for the reward again
+            self._outputs[0][0].publish(self._outputs[0][1])
+
+    def on_reward(self, msg: String) -> None:
+        """Apply the reward for the pending step, then serve the next queued message."""
+        try:
+            step, reward = parse_reward(msg.data, self.max_abs_reward)
+        except ValueError as e:
+            return self._drop(f'reward dropped: {e}')
+        if step != self.pending_step:
+            if step != self.rewarded_step:
+                self._drop(f'reward for step {step} dropped: no action pending for it')
+            return
+        self.lcs.reward(reward)
+        self.pending_step, self.rewarded_step = None, step
+        if self.checkpoint_period and (step + 1) % self.checkpoint_period == 0:
+            self.save()
+        self._serve()
+
+    def _serve(self) -> None:
+        system = self.lcs.system
+        while self.pending_step is None and len(system.messages):
+            message, tag = system.messages.pop()
+            self._queued.discard(tag)
+            if tag <= self.last_step:
+                continue
+            self._act(tag, message)
+
+    def _act(self, step: int, message: str) -> None:
+        action = self.lcs.respond(message)
+        self.last_step = self.pending_step = step
+        outputs = [(self.action_pub, String(data=bits_text(step, action)))]
+        if self.cells:
+            outputs.append((self.move_pub, move_to_msg(step, move_of(action), self.cells)))
+        else:
+            forward = String(data=bits_text(step, message[1:]))
+            outputs.append((self.route_pubs[int(action, 2) % len(self.route_pubs)], forward))
+        self._outputs = outputs
+        for pub, out in outputs:
+            pub.publish(out)
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
+
+    # --- parameters and the rule store -------------------------------------------------------
+
+    def _on_set(self, params):
+        def apply(new):
+            self.lcs.system.params = new
+        for param in params:
+            if param.name == 'checkpoint.period' and param.value < 0:
+                return SetParametersResult(successful=False, reason='checkpoint.period < 0')
+        return reject_or_apply(Params.from_dict, 'lcs', self._lcs_values, params, apply)
+
+    def save(self, path: Optional[str] = None) -> Optional[str]:
+        """Save the rule store (atomically) to ``path`` or the checkpoint path."""
+        path = path or self.checkpoint_path
+        if path:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            self.lcs.system.save(path)
+        return path or None
+
+    def close(self) -> None:
+        """Save the final checkpoint (at shutdown)."""
+        try:
+            self.save()
+        except OSError as e:
+            self.get_logger().error(f'checkpoint not saved: {e}')
+
+
+def main_lcs_c(args=None):
+    """Run LCS-C, the switch between the behaviours."""
+    return run(lambda: LcsNode('lcs_c'), args)
+
+
+def main_lcs_1(args=None):
+    """Run LCS-1, the chasing behaviour (one cell toward the light)."""
+    return run(lambda: LcsNode('lcs_1'), args)
+
+
+def main_lcs_2(args=None):
+    """Run LCS-2, the approaching behaviour (two cells, under emergency)."""
+    return run(lambda: LcsNode('lcs_2'), args)

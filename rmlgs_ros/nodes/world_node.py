@@ -1,0 +1,146 @@
+"""The world simulator node: publishes each step's observation and state, applies the moves.
+
+Step 0 goes out once every node of the step loop is discovered (the endpoint counts below). After
+that each motion command for the pending step is applied and the next step published; a motion
+command for any other step is dropped. The pending step is re-sent after ``resend_timeout``
+seconds without an answer, so a lost message never stalls the run.
+"""
+
+from __future__ import annotations
+
+import time
+
+from geometry_msgs.msg import PoseArray, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from rmlgs_ros.core.hierarchy import SPECS, stream_seed
+from rmlgs_ros.core.protocol import bits_text, episode_text
+from rmlgs_ros.core.world import World, WorldConfig
+from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, LCS_NAMES, lcs_topic,
+                                    msg_to_move, OBSERVATION, run, state_to_msg, STEP_QOS,
+                                    STEP_RECORD, WARN_PERIOD, WORLD_STATE)
+
+PARAM_DOCS = {
+    'env_type': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
+                '3 three robots, fixed starts; 4 three robots, random starts',
+    'width': 'grid width (cells)', 'height': 'grid height (cells)',
+    'goal': 'goal cell [x, y]',
+    'light_move_probability': 'probability that the light moves in a step',
+    'emergency_distance': 'the emergency is heard when the light is this close to the goal',
+    'robot_starts': 'fixed robot starts, flat [x0, y0, x1, y1, x2, y2]',
+}
+NODE_DOCS = {
+    'seed': "the run's seed (the world's random stream is derived from it)",
+    'steps': 'steps to run (0: no limit)',
+    'resend_timeout': 'seconds without an answer before the pending step is re-sent',
+    'recorders': 'subscribers of step_record to wait for before step 0 (the supervisor: 1)',
+}
+TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for v in cell]}
+
+
+def _endpoints(recorders: int):
+    """Return the (count function, topic, at least) that make the step loop ready."""
+    subs = [(OBSERVATION, 2), (WORLD_STATE, 1), (EPISODE, 1), (STEP_RECORD, recorders)]
+    for lcs in LCS_NAMES:
+        subs += [(lcs_topic(lcs, 'action'), 1), (lcs_topic(lcs, 'reward'), 1)]
+        if SPECS[lcs].cells:
+            subs.append((lcs_topic(lcs, 'input'), 1))
+    pubs = [(lcs_topic(lcs, 'cmd_move'), 1) for lcs in LCS_NAMES if SPECS[lcs].cells]
+    return [('count_subscribers', t, n) for t, n in subs] + \
+        [('count_publishers', t, n) for t, n in pubs]
+
+
+class WorldNode(Node):
+    """The RMLGS world as a node."""
+
+    def __init__(self, **kwargs):
+        super().__init__(kwargs.pop('node_name', 'world'), **kwargs)
+        try:
+            values = declare_params(self, 'world', WorldConfig, PARAM_DOCS,
+                                    read_only=tuple(PARAM_DOCS), to_ros=TO_ROS)
+            for name, default in (('seed', 0), ('steps', 0), ('resend_timeout', 0.5),
+                                  ('recorders', 0)):
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    description=NODE_DOCS[name], read_only=True))
+            starts = list(values['robot_starts'])
+            values['robot_starts'] = tuple(zip(starts[::2], starts[1::2]))
+            config = WorldConfig(**values)
+            self.steps = self.get_parameter('steps').value
+            self.resend_timeout = self.get_parameter('resend_timeout').value
+            if self.steps < 0 or self.resend_timeout <= 0:
+                raise ValueError('parameter steps must be >= 0 and resend_timeout > 0')
+        except (ValueError, TypeError, ParameterException) as e:
+            raise ConfigError(f'{self.get_name()}: {e}') from None
+        self.world = World(config, stream_seed(self.get_parameter('seed').value, 'world'))
+        self.max_cells = max(spec.cells for spec in SPECS.values())
+        self.started = False
+        self.done = False
+        self.resends = 0
+        self.dropped = 0
+        self._sent_at = 0.0
+        self._endpoints = _endpoints(self.get_parameter('recorders').value)
+        self.obs_pub = self.create_publisher(String, OBSERVATION, STEP_QOS)
+        self.state_pub = self.create_publisher(PoseArray, WORLD_STATE, STEP_QOS)
+        self.episode_pub = self.create_publisher(String, EPISODE, STEP_QOS)
+        for lcs in LCS_NAMES:
+            if SPECS[lcs].cells:
+                self.create_subscription(TwistStamped, lcs_topic(lcs, 'cmd_move'), self.on_move,
+                                         STEP_QOS)
+        self.create_timer(0.05, self._tick)
+
+    def ready(self) -> bool:
+        """Whether every endpoint of the step loop is discovered."""
+        return all(getattr(self, count)(topic) >= n for count, topic, n in self._endpoints)
+
+    def _tick(self) -> None:
+        if self.done:
+            return
+        if not self.started:
+            if self.ready():
+                self.started = True
+                self.get_logger().info(f'all nodes discovered: step 0 of env type '
+                                       f'{self.world.config.env_type}')
+                self._publish()
+        elif time.monotonic() - self._sent_at > self.resend_timeout:
+            self.resends += 1
+            self.get_logger().warning(f'no answer for step {self.world.step}: re-sent',
+                                      throttle_duration_sec=WARN_PERIOD)
+            self._publish()
+
+    def _publish(self) -> None:
+        world = self.world
+        self.state_pub.publish(state_to_msg(world.step, world.state()))
+        self.obs_pub.publish(String(data=bits_text(world.step, world.observation())))
+        self._sent_at = time.monotonic()
+
+    def on_move(self, msg: TwistStamped) -> None:
+        """Apply the motion command of the pending step; drop any other."""
+        try:
+            step, move, cells = msg_to_move(msg, self.max_cells)
+        except ValueError as e:
+            return self._drop(f'motion command dropped: {e}')
+        if not self.started or self.done or step != self.world.step:
+            return self._drop(f'motion command for step {step} dropped: '
+                              f'the pending step is {self.world.step}')
+        episode = self.world.episode
+        result = self.world.apply(move, cells)
+        if result.outcome:
+            self.episode_pub.publish(String(data=episode_text(
+                episode, result.outcome, result.episode_steps, step)))
+        if self.steps and self.world.step >= self.steps:
+            self.done = True
+            self.get_logger().info(f'finished {self.steps} steps')
+        else:
+            self._publish()
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
+
+
+def main(args=None):
+    """Run the world simulator."""
+    return run(WorldNode, args)
