@@ -1,4 +1,5 @@
-"""RMLGS (Robot-Moving Light-Goal System) as a ROS 2 package.
+"""
+RMLGS (Robot-Moving Light-Goal System) as a ROS 2 package.
 
 ``rmlgs_ros.core`` is pure Python + numpy (no rclpy); ``rmlgs_ros.nodes`` holds the thin ROS 2
 adapters over it.

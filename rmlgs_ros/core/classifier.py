@@ -1,4 +1,5 @@
-"""A Holland / Goldberg style learning classifier system (the paper's section 3).
+"""
+A Holland / Goldberg style learning classifier system (the paper's section 3).
 
 Rules have a ternary condition over ``{0, 1, #}``, a binary action and a strength. Every cycle the
 rules that match the message bid in an auction, ``B = c_bid * (bid1 + bid2 * specificity) * S``
@@ -62,22 +63,24 @@ def _is_number(value) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Every parameter of the classifier system, with SCS-like defaults.
+    """
+    Every parameter of the classifier system, with SCS-like defaults.
 
     Bidding: ``c_bid``, ``bid1``, ``bid2`` (per non-``#`` position), ``sigma_bid`` (noise).
-    Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions of
-    strength. Store: ``initial_size`` random rules of ``initial_strength``, at most ``max_size``;
-    a rule is removed as soon as a punishment takes it below ``strength_floor`` (and any
-    rule below it when the GA runs). ``p_hash`` is the chance of a
-    ``#`` in a random initial condition; ``covering`` makes a rule of ``initial_strength`` with a
-    random action when nothing matches, each position ``#`` with probability ``cover_p_hash``.
-    GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by roulette-wheel
-    selection, single-point crossover (``p_crossover``) and mutation (``p_mutation`` per position);
-    offspring get ``offspring_strength`` times their parents' mean strength and are added while the store has room, then replace
-    weak rules by ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
-    weakest-of-``crowding_subpop`` candidates) or ``'weakest'``. ``message_list_size`` bounds the
-    message list. With ``learning`` off the winner is the highest bid without noise and no strength
-    changes (a trained controller).
+    Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions
+    of strength. Store: ``initial_size`` random rules of ``initial_strength``, at most
+    ``max_size``; a rule is removed as soon as a punishment takes it below ``strength_floor``
+    (and any rule below it when the GA runs). ``p_hash`` is the chance of a ``#`` in a random
+    initial condition; ``covering`` makes a rule of ``initial_strength`` with a random action
+    when nothing matches, each position ``#`` with probability ``cover_p_hash``.
+    GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by
+    roulette-wheel selection, single-point crossover (``p_crossover``) and mutation
+    (``p_mutation`` per position); offspring get ``offspring_strength`` times their parents'
+    mean strength and are added while the store has room, then replace weak rules by
+    ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
+    weakest-of-``crowding_subpop`` candidates) or ``'weakest'``. ``message_list_size`` bounds
+    the message list. With ``learning`` off the winner is the highest bid without noise and no
+    strength changes (a trained controller).
     """
 
     c_bid: float = 0.1
@@ -142,7 +145,8 @@ class Params:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is out of range')
+                raise ValueError(
+                    f'parameter {name}: value {getattr(self, name)!r} is out of range')
 
     @classmethod
     def from_dict(cls, values: dict) -> 'Params':
@@ -178,7 +182,7 @@ class MessageList:
         self._queue = collections.deque()
 
     def post(self, messages: Iterable[str], tag=None) -> None:
-        """Queue all of ``messages`` (each with ``tag``), or none if any is invalid or won't fit."""
+        """Queue all of ``messages`` (each with ``tag``), or none if any is bad or won't fit."""
         messages = [check_bits(m, self.length) for m in messages]
         if len(self._queue) + len(messages) > self.capacity:
             raise ValueError(f'message list full: {len(self._queue)} queued, {len(messages)} more '
@@ -203,10 +207,12 @@ def _popcount(x: np.ndarray) -> np.ndarray:
 
 
 class ClassifierSystem:
-    """A classifier system over ``condition_bits``-bit messages and ``action_bits``-bit actions.
+    """
+    A classifier system over ``condition_bits``-bit messages and ``action_bits``-bit actions.
 
     ``act(message)`` runs one cycle (auction, payment, taxes, and the GA when due) and returns
-    the winner's action; ``reinforce(reward)`` pays the reward to that winner before the next cycle.
+    the winner's action; ``reinforce(reward)`` pays the reward to that winner before the next
+    cycle.
     ``post(messages)`` and ``step()`` use the message list instead of calling ``act`` directly.
     """
 
@@ -332,7 +338,7 @@ class ClassifierSystem:
     # --- save and load -----------------------------------------------------------------------
 
     def state(self) -> dict:
-        """Return the whole state (rules, counters, pending winner, messages, RNG) as plain data."""
+        """Return the whole state as plain data: rules, counters, pending winner, messages, RNG."""
         return {
             'format': FORMAT,
             'condition_bits': self.condition_bits,
@@ -360,7 +366,8 @@ class ClassifierSystem:
             raise
 
     def load(self, path) -> None:
-        """Replace the store, counters and RNG with those saved in ``path`` (params stay).
+        """
+        Replace the store, counters and RNG with those saved in ``path`` (params stay).
 
         A file that is unreadable, corrupt, truncated or for other bit lengths raises
         ``ValueError`` and leaves this system exactly as it was.
@@ -596,7 +603,8 @@ class ClassifierSystem:
         if p.replacement == 'weakest':
             return np.argpartition(strength, k - 1)[:k] if k < n else np.arange(n)
         pools = self._rng.integers(0, n, (k, p.crowding_factor, p.crowding_subpop))
-        candidates = np.take_along_axis(pools, strength[pools].argmin(axis=2)[..., None], 2)[..., 0]
+        weakest = strength[pools].argmin(axis=2)[..., None]
+        candidates = np.take_along_axis(pools, weakest, 2)[..., 0]
         c_care, c_value = self._care[candidates], self._value[candidates]
         care, value = care[:, None], value[:, None]
         differ = (c_care ^ care) | ((c_value ^ value) & c_care & care)

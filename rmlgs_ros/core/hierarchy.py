@@ -1,4 +1,5 @@
-"""The two-level hierarchy of RMLGS (section 4), and the whole experiment as one pure loop.
+"""
+The two-level hierarchy of RMLGS (section 4), and the whole experiment as one pure loop.
 
 LCS-C reads the 5-bit environmental message and answers 1 bit: ``0`` sends the 4 direction bits
 to LCS-1 (chase: one cell toward the light), ``1`` to LCS-2 (approach: two cells, under
@@ -10,13 +11,13 @@ run is checked against, and the pure-core benchmark).
 from __future__ import annotations
 
 import dataclasses
-import zlib
 from typing import Callable, Dict, Optional
+import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.reinforcement import (ReinforcementProgram, TrainerConfig, move_correct,
-                                          switch_correct)
-from rmlgs_ros.core.world import World, WorldConfig, move_of
+from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
+                                          TrainerConfig)
+from rmlgs_ros.core.world import move_of, World, WorldConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +62,7 @@ class Responder:
 
 def make_record(step: int, state: dict, observation: str, decision: str, lcs: str, action: str,
                 rewards, correct) -> dict:
-    """Return the record of one step: positions, messages, decisions, actions, rewards, verdicts."""
+    """Return the record of a step: positions, messages, decisions, actions, rewards, verdicts."""
     return {'step': step,
             'goal': list(state['goal']), 'light': list(state['light']),
             'robots': [list(r) for r in state['robots']], 'active': state['active'],
@@ -73,7 +74,8 @@ def make_record(step: int, state: dict, observation: str, decision: str, lcs: st
 class Experiment:
     """World, LCS-C, LCS-1, LCS-2 and the trainer in one loop (what the nodes do, minus ROS)."""
 
-    def __init__(self, world: WorldConfig = WorldConfig(), trainer: TrainerConfig = TrainerConfig(),
+    def __init__(self, world: WorldConfig = WorldConfig(),
+                 trainer: TrainerConfig = TrainerConfig(),
                  params: Optional[Dict[str, Params]] = None, seed: int = 0):
         params = params or {}
         self.world = World(world, stream_seed(seed, 'world'))

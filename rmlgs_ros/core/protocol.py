@@ -1,4 +1,5 @@
-"""The text of the step-loop messages (``std_msgs/String`` payloads), pure and strict.
+"""
+The text of the step-loop messages (``std_msgs/String`` payloads), pure and strict.
 
 Every message of the step loop carries its step number, so a late, repeated or stale message is
 recognised: ``step=12 bits=10100`` (a message or an action), ``step=12 reward=3.0``. The
@@ -46,7 +47,7 @@ def reward_text(step: int, reward: float) -> str:
 
 
 def parse_reward(text: str, limit: float = math.inf):
-    """Return ``(step, reward)``; raise ``ValueError`` if malformed, not finite or over ``limit``."""
+    """Return ``(step, reward)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
     match = _REWARD.fullmatch(text) if isinstance(text, str) else None
     if not match:
         raise ValueError(f'malformed reward {text!r:.80}: expected "step=<n> reward=<number>"')
@@ -98,7 +99,7 @@ def episode_text(episode: int, outcome: str, steps: int, end_step: int) -> str:
 
 
 def parse_episode(text: str) -> dict:
-    """Return ``{'episode', 'outcome', 'steps', 'end_step'}``; raise ``ValueError`` if malformed."""
+    """Return ``{'episode', 'outcome', 'steps', 'end_step'}``; raise ``ValueError`` if bad."""
     match = _EPISODE.fullmatch(text) if isinstance(text, str) else None
     if not match:
         raise ValueError(f'malformed episode {text!r:.80}')

@@ -1,4 +1,5 @@
-"""The reinforcement program (the trainer) and the performance measure of RMLGS (section 5).
+"""
+The reinforcement program (the trainer) and the performance measure of RMLGS (section 5).
 
 LCS-C's response is correct exactly when it chose LCS-2 (action ``1``) under emergency and LCS-1
 (action ``0``) otherwise. LCS-1's and LCS-2's response is correct exactly when its move is the

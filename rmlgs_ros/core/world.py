@@ -1,4 +1,5 @@
-"""The RMLGS world: a grid, a fixed goal, a light that wanders toward it, one or three robots.
+"""
+The RMLGS world: a grid, a fixed goal, a light that wanders toward it, one or three robots.
 
 Coordinates are ``(x, y)`` cells, ``x`` growing east and ``y`` growing north. Distances are
 Chebyshev distances (a move is one of the 8 neighbouring cells). The four environment types of the
@@ -123,7 +124,8 @@ class World:
         return ('1' if self.emergency() else '0') + sense(self.robots[self.active()], self.light)
 
     def apply(self, move: Tuple[int, int], cells: int) -> StepResult:
-        """Move the active robot ``cells`` cells along ``move`` (unit dx, dy); then the light.
+        """
+        Move the active robot ``cells`` cells along ``move`` (unit dx, dy); then the light.
 
         The robot stops at the grid's edge and on the light's cell (it caught the light).
         """

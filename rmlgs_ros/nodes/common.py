@@ -65,7 +65,7 @@ def step_of(header) -> int:
 
 
 def state_to_msg(step: int, state: dict) -> PoseArray:
-    """World state -> PoseArray: poses are the goal, the light, then each robot."""
+    """Convert a world state to a PoseArray: the goal, the light, then each robot."""
     msg = PoseArray()
     msg.header.stamp = stamp(step)
     msg.header.frame_id = FRAME
@@ -78,7 +78,7 @@ def state_to_msg(step: int, state: dict) -> PoseArray:
 
 
 def msg_to_state(msg: PoseArray) -> Tuple[int, dict]:
-    """PoseArray -> ``(step, {'goal', 'light', 'robots'})``; raise ``ValueError`` if malformed."""
+    """Convert a PoseArray to ``(step, {'goal', 'light', 'robots'})`` or raise ValueError."""
     cells = []
     for pose in msg.poses:
         x, y = pose.position.x, pose.position.y
@@ -91,7 +91,7 @@ def msg_to_state(msg: PoseArray) -> Tuple[int, dict]:
 
 
 def move_to_msg(step: int, move: Tuple[int, int], cells: int) -> TwistStamped:
-    """A move (unit dx, dy) of ``cells`` cells -> TwistStamped, in cells per step."""
+    """Convert a move (unit dx, dy) of ``cells`` cells to a TwistStamped, in cells per step."""
     msg = TwistStamped()
     msg.header.stamp = stamp(step)
     msg.header.frame_id = FRAME
@@ -101,7 +101,7 @@ def move_to_msg(step: int, move: Tuple[int, int], cells: int) -> TwistStamped:
 
 
 def msg_to_move(msg: TwistStamped, max_cells: int) -> Tuple[int, Tuple[int, int], int]:
-    """TwistStamped -> ``(step, (dx, dy), cells)``; raise ``ValueError`` if it is no grid move."""
+    """Convert a TwistStamped to ``(step, (dx, dy), cells)``; raise ``ValueError`` if no move."""
     x, y = msg.twist.linear.x, msg.twist.linear.y
     rest = (msg.twist.linear.z, msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z)
     ok = all(float(v).is_integer() and abs(v) <= max_cells for v in (x, y)) and not any(rest)
@@ -149,6 +149,21 @@ def reject_or_apply(build: Callable[[dict], object], prefix: str, current: dict,
     return SetParametersResult(successful=True)
 
 
+class RmlgsNode(Node):
+    """A node of the step loop: counts and warns (rate-limited) about what it drops."""
+
+    def __init__(self, default_name: str, **kwargs):
+        super().__init__(kwargs.pop('node_name', default_name), **kwargs)
+        self.dropped = 0
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
+
+    def close(self) -> None:
+        """Finish before the node is destroyed (nothing to do by default)."""
+
+
 class ConfigError(Exception):
     """A parameter is invalid at start: reported in one line, and the node exits non-zero."""
 
@@ -171,8 +186,7 @@ def run(make_node: Callable[[], Node], args=None) -> int:
         code = 2
     finally:
         if node is not None:
-            if hasattr(node, 'close'):
-                node.close()
+            node.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

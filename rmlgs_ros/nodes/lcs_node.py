@@ -1,4 +1,5 @@
-"""One classifier system as a ROS 2 node: LCS-C, LCS-1 and LCS-2 are this class, with other params.
+"""
+One classifier system as a ROS 2 node: LCS-C, LCS-1 and LCS-2 are this class, with other params.
 
 It queues each input message (``step=k bits=...``) on its message list and serves one per cycle,
 but only once the reward for its previous action has arrived, so the reward for step k is always
@@ -16,15 +17,13 @@ from typing import Optional
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.node import Node
-from std_msgs.msg import String
-
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.hierarchy import Responder, SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, parse_bits, parse_reward
 from rmlgs_ros.core.world import move_of
 from rmlgs_ros.nodes.common import (ConfigError, declare_params, lcs_topic, move_to_msg,
-                                    OBSERVATION, reject_or_apply, run, STEP_QOS, WARN_PERIOD)
+                                    OBSERVATION, reject_or_apply, RmlgsNode, run, STEP_QOS)
+from std_msgs.msg import String
 
 PARAM_DOCS = {
     'c_bid': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S',
@@ -63,11 +62,11 @@ NODE_DOCS = {
 READ_ONLY = ('max_size', 'message_list_size')
 
 
-class LcsNode(Node):
+class LcsNode(RmlgsNode):
     """A classifier system node; ``role`` (lcs_c, lcs_1, lcs_2) only sets the defaults."""
 
     def __init__(self, role: str = 'lcs_1', **kwargs):
-        super().__init__(kwargs.pop('node_name', role), **kwargs)
+        super().__init__(role, **kwargs)
         spec = SPECS[role]
         try:
             self._declare(role, spec)
@@ -82,7 +81,8 @@ class LcsNode(Node):
         self.max_abs_reward = p('max_abs_reward').value
         self.checkpoint_path = p('checkpoint.path').value
         self.checkpoint_period = p('checkpoint.period').value
-        system = ClassifierSystem(*self.bits, params, stream_seed(p('seed').value, self.get_name()))
+        seed = stream_seed(p('seed').value, self.get_name())
+        system = ClassifierSystem(*self.bits, params, seed)
         rules_file = p('rules_file').value
         if rules_file:
             try:
@@ -96,7 +96,6 @@ class LcsNode(Node):
         self.rewarded_step = -1
         self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
         self._queued = set()
-        self.dropped = 0
 
         self.action_pub = self.create_publisher(String, '~/action', STEP_QOS)
         if self.cells:
@@ -180,10 +179,6 @@ class LcsNode(Node):
         self._outputs = outputs
         for pub, out in outputs:
             pub.publish(out)
-
-    def _drop(self, why: str) -> None:
-        self.dropped += 1
-        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
 
     # --- parameters and the rule store -------------------------------------------------------
 

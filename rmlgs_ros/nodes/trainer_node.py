@@ -1,4 +1,5 @@
-"""The trainer node: the reinforcement program, rewards and the performance measure.
+"""
+The trainer node: the reinforcement program, rewards and the performance measure.
 
 For each step it gathers the observation and world state from the world and the actions of LCS-C
 and of the LCS that LCS-C chose, judges each response, publishes each reward to the LCS that earned
@@ -13,17 +14,16 @@ import json
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.node import Node
-from std_msgs.msg import String
-
 from rmlgs_ros.core.hierarchy import make_record, route, SPECS
 from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text, reward_text
 from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
                                           TrainerConfig)
 from rmlgs_ros.core.world import active_robot
 from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, LCS_NAMES, lcs_topic,
-                                    msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS, run,
-                                    STATUS_QOS, STEP_QOS, STEP_RECORD, WARN_PERIOD, WORLD_STATE)
+                                    msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS,
+                                    RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD,
+                                    WORLD_STATE)
+from std_msgs.msg import String
 
 PARAM_DOCS = {'reward': 'reinforcement of a correct response (> 0)',
               'punishment': 'reinforcement of a wrong response (< 0)',
@@ -31,11 +31,11 @@ PARAM_DOCS = {'reward': 'reinforcement of a correct response (> 0)',
 WINDOW = 16  # steps kept for resends and late messages
 
 
-class TrainerNode(Node):
+class TrainerNode(RmlgsNode):
     """The reinforcement program as a node."""
 
     def __init__(self, **kwargs):
-        super().__init__(kwargs.pop('node_name', 'trainer'), **kwargs)
+        super().__init__('trainer', **kwargs)
         try:
             values = declare_params(self, 'trainer', TrainerConfig, PARAM_DOCS,
                                     read_only=('block',))
@@ -49,7 +49,6 @@ class TrainerNode(Node):
             raise ConfigError(f'{self.get_name()}: {e}') from None
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
-        self.dropped = 0
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
                             for n in LCS_NAMES}
         self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
@@ -146,10 +145,6 @@ class TrainerNode(Node):
 
     def _reward(self, name: str, step: int, reward: float) -> None:
         self.reward_pubs[name].publish(String(data=reward_text(step, reward)))
-
-    def _drop(self, why: str) -> None:
-        self.dropped += 1
-        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
 
 
 def main(args=None):

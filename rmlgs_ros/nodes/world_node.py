@@ -1,4 +1,5 @@
-"""The world simulator node: publishes each step's observation and state, applies the moves.
+"""
+The world simulator node: publishes each step's observation and state, applies the moves.
 
 Step 0 goes out once every node of the step loop is discovered (the endpoint counts below). After
 that each motion command for the pending step is applied and the next step published; a motion
@@ -13,15 +14,13 @@ import time
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.node import Node
-from std_msgs.msg import String
-
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
 from rmlgs_ros.core.world import World, WorldConfig
 from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, LCS_NAMES, lcs_topic,
-                                    msg_to_move, OBSERVATION, run, state_to_msg, STEP_QOS,
-                                    STEP_RECORD, WARN_PERIOD, WORLD_STATE)
+                                    msg_to_move, OBSERVATION, RmlgsNode, run, state_to_msg,
+                                    STEP_QOS, STEP_RECORD, WARN_PERIOD, WORLD_STATE)
+from std_msgs.msg import String
 
 PARAM_DOCS = {
     'env_type': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
@@ -53,11 +52,11 @@ def _endpoints(recorders: int):
         [('count_publishers', t, n) for t, n in pubs]
 
 
-class WorldNode(Node):
+class WorldNode(RmlgsNode):
     """The RMLGS world as a node."""
 
     def __init__(self, **kwargs):
-        super().__init__(kwargs.pop('node_name', 'world'), **kwargs)
+        super().__init__('world', **kwargs)
         try:
             values = declare_params(self, 'world', WorldConfig, PARAM_DOCS,
                                     read_only=tuple(PARAM_DOCS), to_ros=TO_ROS)
@@ -79,7 +78,6 @@ class WorldNode(Node):
         self.started = False
         self.done = False
         self.resends = 0
-        self.dropped = 0
         self._sent_at = 0.0
         self._endpoints = _endpoints(self.get_parameter('recorders').value)
         self.obs_pub = self.create_publisher(String, OBSERVATION, STEP_QOS)
@@ -135,10 +133,6 @@ class WorldNode(Node):
             self.get_logger().info(f'finished {self.steps} steps')
         else:
             self._publish()
-
-    def _drop(self, why: str) -> None:
-        self.dropped += 1
-        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
 
 
 def main(args=None):

@@ -1,0 +1,77 @@
+# RMLGS parameters: the supervisor passes this file to every node; by hand:
+#   ros2 run rmlgs_ros world --ros-args --params-file <share>/rmlgs_ros/config/rmlgs.yaml
+# Every key here is a declared parameter (test_config checks it); the README's table says what
+# each means. Values here equal the nodes' own defaults.
+/**:
+  ros__parameters:
+    seed: 0                       # the run's seed; each node derives its own stream from it
+    # The classifier-system engine: LCS-C, LCS-1 and LCS-2 share these (other nodes ignore them).
+    lcs.c_bid: 0.1
+    lcs.bid1: 1.0
+    lcs.bid2: 0.0
+    lcs.sigma_bid: 0.075
+    lcs.tax_life: 0.005
+    lcs.tax_bid: 0.01
+    lcs.initial_strength: 10.0
+    lcs.initial_size: 50
+    lcs.max_size: 200
+    lcs.strength_floor: 0.0
+    lcs.p_hash: 0.33
+    lcs.covering: true
+    lcs.cover_p_hash: 0.0
+    lcs.ga_period: 100
+    lcs.ga_fraction: 0.2
+    lcs.p_crossover: 1.0
+    lcs.p_mutation: 0.02
+    lcs.offspring_strength: 0.5
+    lcs.replacement: crowding
+    lcs.crowding_factor: 3
+    lcs.crowding_subpop: 3
+    lcs.message_list_size: 16
+    lcs.learning: true
+    rules_file: ''                # start from a saved rule store
+    checkpoint.path: ''           # save the rule store here (the supervisor: the report)
+    checkpoint.period: 0          # steps between checkpoints (0: at shutdown only)
+    max_abs_reward: 1000.0
+
+world:
+  ros__parameters:
+    steps: 0                      # 0: no limit (the supervisor sets --steps)
+    resend_timeout: 0.5           # s without an answer before the pending step is re-sent
+    recorders: 0                  # step_record subscribers to wait for (the supervisor: 1)
+    world.env_type: 1             # 1..4, see the README
+    world.width: 20
+    world.height: 20
+    world.goal: [10, 10]
+    world.light_move_probability: 0.5
+    world.emergency_distance: 4
+    world.robot_starts: [0, 0, 19, 0, 0, 19]   # x0, y0, x1, y1, x2, y2
+
+trainer:
+  ros__parameters:
+    trainer.reward: 3.0
+    trainer.punishment: -20.0
+    trainer.block: 50
+    performance_period: 1         # steps between performance messages
+
+lcs_c:
+  ros__parameters:
+    condition_bits: 5
+    action_bits: 1
+    cells: 0                      # routes instead of moving
+    input_topic: observation
+    routes: [lcs_1/input, lcs_2/input]
+
+lcs_1:
+  ros__parameters:
+    condition_bits: 4
+    action_bits: 4
+    cells: 1
+    input_topic: ~/input
+
+lcs_2:
+  ros__parameters:
+    condition_bits: 4
+    action_bits: 4
+    cells: 2
+    input_topic: ~/input

@@ -1,0 +1,64 @@
+"""
+Keep each run's DDS traffic to itself: a ROS domain of its own, found with a lock file.
+
+Two runs (or test runs) on one machine each take the lowest free domain ID, held by an ``flock``
+on a file in the temporary directory for as long as the run lasts, and discovery is kept to this
+machine unless asked otherwise.
+"""
+
+import fcntl
+import os
+import tempfile
+
+FIRST_DOMAIN, LAST_DOMAIN = 1, 101  # 0 is everyone's default; > 101 clashes with ports on Linux
+
+
+class DomainLock:
+    """A ROS domain ID held for this process (``with DomainLock() as domain_id: ...``)."""
+
+    def __init__(self, domain_id=None):
+        self.domain_id = domain_id
+        self._file = None
+
+    def acquire(self) -> int:
+        """Take the requested domain, or the lowest free one; return its ID."""
+        ids = [self.domain_id] if self.domain_id is not None else \
+            range(FIRST_DOMAIN, LAST_DOMAIN + 1)
+        for domain_id in ids:
+            path = os.path.join(tempfile.gettempdir(), f'rmlgs_ros-domain-{domain_id}.lock')
+            f = open(path, 'a')
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            self._file, self.domain_id = f, domain_id
+            return domain_id
+        raise RuntimeError(f'no free ROS domain ID in {list(ids)}: other runs hold them all')
+
+    def release(self) -> None:
+        """Give the domain back."""
+        if self._file:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> int:
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def isolated_env(domain_id: int, localhost: bool = True, base=None) -> dict:
+    """Return an environment whose ROS 2 processes use ``domain_id`` (and only this machine)."""
+    env = dict(os.environ if base is None else base)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    if localhost:
+        if env.get('ROS_DISTRO') == 'humble':
+            env['ROS_LOCALHOST_ONLY'] = '1'
+        else:
+            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    else:
+        env.pop('ROS_LOCALHOST_ONLY', None)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+    return env

@@ -1,0 +1,310 @@
+"""
+The supervisor: runs one whole RMLGS experiment without launch files (the main job).
+
+It takes a ROS domain of its own, starts the five nodes (each its own process, from the
+installed executables, with the package's parameter file; or all in this process on one
+executor with ``--in-process``), waits until all are discovered, shows progress, writes the run's
+report, prints a summary and stops every node cleanly: SIGINT, then SIGTERM, then SIGKILL, on
+Ctrl-C too.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from rmlgs_ros.core.protocol import parse_episode, performance_text
+from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
+from rmlgs_ros.core.world import ENV_TYPES
+from rmlgs_ros.isolation import DomainLock, isolated_env
+from rmlgs_ros.nodes.common import (EPISODE, LCS_NAMES, make_executor, RECORD_QOS, SPIN_TIMEOUT,
+                                    STEP_QOS, STEP_RECORD)
+from rmlgs_ros.report.writer import run_name, RunReport
+from std_msgs.msg import String
+
+PACKAGE = 'rmlgs_ros'
+NODES = ('world', 'trainer', *LCS_NAMES)
+STOP_WAIT = (5.0, 3.0)  # seconds after SIGINT, then after SIGTERM, before the next signal
+
+
+def share_file(*parts) -> str:
+    """Return a file of the package's share folder (installed, or in the source checkout)."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
+    except (ImportError, LookupError, ValueError, OSError):
+        pass
+    candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
+    candidates.append(os.path.join(os.path.dirname(__file__), '..', *parts))
+    for path in candidates:
+        if os.path.exists(path):
+            return os.path.abspath(path)
+    raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
+
+
+def find_executable(name: str) -> str:
+    """Return the installed executable ``name``: lib/rmlgs_ros/ (ROS), or beside this one."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        candidates.append(os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE, name))
+    except (ImportError, LookupError, ValueError, OSError):
+        pass
+    candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
+                   os.path.join(os.path.dirname(sys.executable), name)]
+    for path in candidates:
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    found = shutil.which(name)
+    if found:
+        return found
+    raise FileNotFoundError(f'executable {name} not found in {candidates}')
+
+
+def parse_args(argv):
+    """Parse the command line (ROS arguments removed)."""
+    parser = argparse.ArgumentParser(
+        prog='supervisor', description='Run an RMLGS experiment: world, LCS-C, LCS-1, LCS-2 and '
+        'trainer, each its own process (or all in this one), in a ROS domain of its own.')
+    parser.add_argument('--env-type', type=int, default=1, choices=sorted(ENV_TYPES),
+                        help='1: one robot, fixed start; 2: one robot, random start; '
+                        '3: three robots, fixed starts; 4: three robots, random (default 1)')
+    parser.add_argument('--steps', type=int, default=2000, help='steps to run (default 2000)')
+    parser.add_argument('--seed', type=int, default=0, help="the run's seed (default 0)")
+    parser.add_argument('--in-process', action='store_true',
+                        help='run every node in this process, on one executor')
+    parser.add_argument('--params-file', help='parameter file (default: the installed '
+                        'config/rmlgs.yaml)')
+    parser.add_argument('--report-dir', default='runs',
+                        help='where the report folder goes (default ./runs)')
+    parser.add_argument('--domain-id', type=int, help='ROS domain ID (default: the lowest free)')
+    parser.add_argument('--discovery', choices=('localhost', 'subnet'), default='localhost',
+                        help='DDS discovery range (default localhost)')
+    parser.add_argument('--discovery-timeout', type=float, default=30.0,
+                        help='seconds to wait for every node to appear (default 30)')
+    parser.add_argument('--stall-timeout', type=float, default=30.0,
+                        help='seconds without a new step before the run fails (default 30)')
+    parser.add_argument('--progress', type=float, default=1.0,
+                        help='seconds between progress lines (0: none; default 1)')
+    args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error('--steps must be at least 1')
+    return args
+
+
+def node_arguments(name: str, args, params_file: str, report: RunReport) -> list:
+    """Return the ROS arguments of one node of the run."""
+    ros = ['--ros-args', '-r', f'__node:={name}', '--params-file', params_file,
+           '-p', f'seed:={args.seed}']
+    if name == 'world':
+        ros += ['-p', f'world.env_type:={args.env_type}', '-p', f'steps:={args.steps}',
+                '-p', 'recorders:=1']
+    elif name in LCS_NAMES:
+        ros += ['-p', f'checkpoint.path:={report.path("rules", name + ".json")}']
+    return ros
+
+
+class Monitor(Node):
+    """The supervisor's own node: it records every step and episode, and measures performance."""
+
+    def __init__(self, report: RunReport, **kwargs):
+        super().__init__('supervisor', **kwargs)
+        self.report = report
+        self.program = ReinforcementProgram()
+        self.steps = 0
+        self.last_record_at = time.monotonic()
+        self.first_perfect = dict.fromkeys(MEASURES)
+        self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
+        self.create_subscription(String, EPISODE, self.on_episode, STEP_QOS)
+
+    def on_record(self, msg: String) -> None:
+        """Log the next step (a repeat or a gap is ignored)."""
+        record = json.loads(msg.data)
+        if record['step'] != self.steps:
+            return
+        self.report.step(record)
+        self.program.score(record['lcs_c_correct'], record['lcs'], record['lcs_correct'])
+        for name, p in self.program.performance.items():
+            if self.first_perfect[name] is None and p.last_block == 1.0:
+                self.first_perfect[name] = self.steps
+        self.steps += 1
+        self.last_record_at = time.monotonic()
+
+    def on_episode(self, msg: String) -> None:
+        """Log an ended episode."""
+        episode = parse_episode(msg.data)
+        self.report.episode(episode)
+        self.program.episode_end(episode['outcome'])
+
+
+class Children:
+    """The node processes of a run, each in its own process group."""
+
+    def __init__(self, env: dict, logs: str):
+        self.env, self.logs = env, logs
+        self.procs = {}
+
+    def start(self, name: str, argv: list) -> None:
+        """Start one node."""
+        log = open(os.path.join(self.logs, f'{name}.log'), 'ab')
+        self.procs[name] = subprocess.Popen([find_executable(name), *argv], env=self.env,
+                                            stdin=subprocess.DEVNULL, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
+        log.close()
+
+    def exited(self) -> dict:
+        """Return {name: exit code} of the nodes that are no longer running."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self) -> dict:
+        """Stop every node: SIGINT, then SIGTERM, then SIGKILL; return how each ended."""
+        how = {}
+        for sig, wait in ((signal.SIGINT, STOP_WAIT[0]), (signal.SIGTERM, STOP_WAIT[1]),
+                          (signal.SIGKILL, 5.0)):
+            running = [n for n, p in self.procs.items() if p.poll() is None]
+            for name in running:
+                try:
+                    os.killpg(self.procs[name].pid, sig)
+                except ProcessLookupError:
+                    pass
+                how[name] = sig.name
+            deadline = time.monotonic() + wait
+            for name in running:
+                try:
+                    self.procs[name].wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        return how
+
+
+def print_summary(summary: dict, out=sys.stdout) -> None:
+    """Print the final measures as a table."""
+    print(f'RMLGS run: env type {summary["env_type"]}, {summary["steps_done"]}/'
+          f'{summary["steps"]} steps, seed {summary["seed"]}, {summary["mode"]}, '
+          f'{summary["steps_per_second"]:.0f} steps/s', file=out)
+    print(f'  {"":7} {"all":>7} {"last50":>7} {"responses":>10} {"first perfect block":>20}',
+          file=out)
+    for name in MEASURES:
+        p = summary['performance'][name]
+        first = summary['first_perfect_block'][name]
+        fmt = ('{:7.3f}'.format, '{:7.3f}'.format)
+        print(f'  {name:7} {fmt[0](p["cumulative"] or 0)} {fmt[1](p["last_block"] or 0)} '
+              f'{p["responses"]:>10} {"-" if first is None else first:>20}', file=out)
+    rate = summary['catch_rate']
+    print(f'  episodes {summary["episodes"]}, caught {summary["caught"]}'
+          f' ({0 if rate is None else 100 * rate:.1f}%); report: {summary["report"]}', file=out)
+
+
+def run_experiment(args, log=print) -> int:
+    """Run one experiment; return the exit status (0: every step done)."""
+    params_file = args.params_file or share_file('config', 'rmlgs.yaml')
+    lock = DomainLock(args.domain_id)
+    domain = lock.acquire()
+    env = isolated_env(domain, args.discovery == 'localhost')
+    os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
+    mode = 'in-process' if args.in_process else 'processes'
+    folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
+    report = RunReport(folder, {'env_type': args.env_type, 'steps': args.steps,
+                                'seed': args.seed, 'mode': mode, 'domain_id': domain,
+                                'params_file': params_file,
+                                'parameters': open(params_file).read()})
+    context = rclpy.Context()
+    context.init(domain_id=domain)
+    monitor = Monitor(report, context=context)
+    executor = make_executor(context)
+    executor.add_node(monitor)
+    children, nodes = Children(env, report.path('logs')), []
+    status, failure, started = 1, None, time.monotonic()
+    try:
+        log(f'domain {domain}, {mode}, report {folder}')
+        if args.in_process:
+            from rmlgs_ros.nodes.lcs_node import LcsNode
+            from rmlgs_ros.nodes.trainer_node import TrainerNode
+            from rmlgs_ros.nodes.world_node import WorldNode
+            make = {'world': WorldNode, 'trainer': TrainerNode,
+                    **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
+            for name in NODES:
+                nodes.append(make[name](context=context, use_global_arguments=False,
+                                        cli_args=node_arguments(name, args, params_file, report)))
+                executor.add_node(nodes[-1])
+        else:
+            for name in NODES:
+                children.start(name, node_arguments(name, args, params_file, report))
+        failure = wait_for_nodes(monitor, executor, children, args.discovery_timeout)
+        if failure is None:
+            log(f'all {len(NODES)} nodes discovered')
+            started = time.monotonic()
+            failure = follow(monitor, executor, children, args, log)
+        status = 0 if failure is None else 1
+    except KeyboardInterrupt:
+        failure, status = 'interrupted', 130
+    finally:
+        elapsed = time.monotonic() - started
+        for node in nodes:
+            node.close()
+        stopped = children.stop()
+        summary = {'env_type': args.env_type, 'steps': args.steps, 'steps_done': monitor.steps,
+                   'seed': args.seed, 'mode': mode, 'domain_id': domain, 'report': folder,
+                   'elapsed_s': elapsed, 'steps_per_second': monitor.steps / max(elapsed, 1e-9),
+                   'first_perfect_block': monitor.first_perfect, 'failure': failure,
+                   'stopped_with': stopped, **monitor.program.summary()}
+        report.finish(summary)
+        for node in nodes + [monitor]:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        context.try_shutdown()
+        lock.release()
+    if failure:
+        print(f'error: {failure}', file=sys.stderr)
+    print_summary(summary)
+    return status
+
+
+def wait_for_nodes(monitor, executor, children, timeout):
+    """Spin until every node is in the graph; return None, or why not."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        missing = [n for n in NODES if n not in monitor.get_node_names()]
+        if not missing:
+            return None
+        dead = children.exited()
+        if dead:
+            return 'node(s) exited before the run began: ' + \
+                ', '.join(f'{n} (exit {c})' for n, c in dead.items())
+    return f'node(s) never appeared within {timeout:.0f} s: {", ".join(missing)}'
+
+
+def follow(monitor, executor, children, args, log):
+    """Spin until every step is recorded; return None, or why the run failed."""
+    next_progress = time.monotonic() + args.progress
+    monitor.last_record_at = time.monotonic()
+    while monitor.steps < args.steps:
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        now = time.monotonic()
+        dead = children.exited()
+        if dead:
+            return 'node(s) died: ' + ', '.join(f'{n} (exit {c})' for n, c in dead.items())
+        if now - monitor.last_record_at > args.stall_timeout:
+            missing = [n for n in NODES if n not in monitor.get_node_names()]
+            return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'
+                    + (f'; gone: {", ".join(missing)}' if missing else ''))
+        if args.progress and now >= next_progress:
+            next_progress = now + args.progress
+            log(performance_text(monitor.steps, monitor.program.summary()))
+    return None
+
+
+def main(argv=None):
+    """Run the supervisor (``ros2 run rmlgs_ros supervisor --help``)."""
+    args = parse_args(remove_ros_args(sys.argv if argv is None else argv)[1:])
+    return run_experiment(args, log=lambda line: print(line, flush=True))
