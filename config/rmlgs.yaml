@@ -10,11 +10,11 @@
     lcs.bid1: 1.0
     lcs.bid2: 0.0
     lcs.sigma_bid: 0.075
-    lcs.tax_life: 0.005
+    lcs.tax_life: 0.0005
     lcs.tax_bid: 0.01
     lcs.initial_strength: 10.0
     lcs.initial_size: 50
-    lcs.max_size: 200
+    lcs.max_size: 400
     lcs.strength_floor: 0.0
     lcs.p_hash: 0.33
     lcs.covering: true

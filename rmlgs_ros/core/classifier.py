@@ -87,11 +87,11 @@ class Params:
     bid1: float = 1.0
     bid2: float = 0.0
     sigma_bid: float = 0.075
-    tax_life: float = 0.005
+    tax_life: float = 0.0005
     tax_bid: float = 0.01
     initial_strength: float = 10.0
     initial_size: int = 50
-    max_size: int = 200
+    max_size: int = 400
     strength_floor: float = 0.0
     p_hash: float = 0.33
     covering: bool = True

@@ -1,0 +1,523 @@
+"""
+The figures of a run's report folder (the paper's Figures 6 to 9, and the strongest rules).
+
+``make_figures(folder)`` reads only the folder's CSV and JSON files (``config.json``,
+``steps.csv``, ``episodes.csv``, ``summary.json``, ``rules/<lcs>.json``) and writes PNGs with
+matplotlib's Agg canvas (no display, no pyplot, no ROS):
+
+- ``fig6_cumulative.png``: each LCS's proportion of correct responses from the start;
+- ``fig7_last50.png``: each LCS's proportion correct in each block of 50 of its responses;
+- ``world_initial.png`` / ``world_final.png``: the grid, the goal, the light's path and the
+  robots' paths in the first episode and in the last complete one (the paper's Figure 9 for
+  one robot, Figure 8 for three);
+- ``rules.png``: the strongest rules of each LCS.
+
+``figures REPORT_FOLDER [--out DIR]`` does the same from the command line.
+"""
+
+import argparse
+import csv
+import json
+import os
+import sys
+from typing import Dict, List, NamedTuple, Optional, Tuple
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+import numpy as np
+from rmlgs_ros.core.hierarchy import SPECS
+from rmlgs_ros.core.world import ENV_TYPES, move_of
+from rmlgs_ros.report.live import grid_size
+from rmlgs_ros.report.writer import EPISODE_COLUMNS, STEP_COLUMNS
+
+NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
+         'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
+COLOURS = {'lcs_c': '#2ca02c', 'lcs_1': '#1f77b4', 'lcs_2': '#d62728', 'system': '#7f7f7f'}
+ROBOT_COLOURS = ('#1f77b4', '#9467bd', '#8c564b')
+LIGHT_COLOUR = '#ff7f0e'
+MOVE_STYLE = {'lcs_1': ('-', 1.6), 'lcs_2': ('--', 2.6)}
+ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
+             3: 'three robots, fixed starts', 4: 'three robots, random starts'}
+TOP_RULES = 12
+DPI = 100
+
+Cell = Tuple[int, int]
+
+
+class ReportError(ValueError):
+    """The folder is not a report folder (or one too damaged to draw)."""
+
+
+class Report(NamedTuple):
+    """What the figures need from a report folder."""
+
+    folder: str
+    config: dict
+    steps: Dict[str, np.ndarray]   # one array per STEP_COLUMNS name; robots as (n, k, 2) ints
+    episodes: List[dict]           # complete episodes whose steps are all in steps.csv
+    summary: Optional[dict]
+    rules: Dict[str, dict]         # lcs name -> the engine's saved state
+    width: int
+    height: int
+    goal: Cell
+    emergency_distance: int
+    block: int
+
+
+def _read_json(path: str, required: bool):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        if required:
+            raise ReportError(f'no {os.path.basename(path)}') from None
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
+
+
+def _param(text: str, name: str, default: int) -> int:
+    for line in (text or '').splitlines():
+        key, _, value = line.partition(':')
+        if key.strip() == name:
+            try:
+                return int(value.split('#', 1)[0].strip())
+            except ValueError:
+                return default
+    return default
+
+
+def read_steps(path: str) -> Dict[str, np.ndarray]:
+    """Read ``steps.csv`` into one numpy array per column (``robots``: shape (steps, k, 2))."""
+    try:
+        with open(path, newline='') as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise ReportError('no steps.csv') from None
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise ReportError(f'steps.csv is unreadable: {e}') from None
+    if not rows or tuple(rows[0]) != STEP_COLUMNS:
+        raise ReportError('steps.csv does not start with the step columns '
+                          f'({",".join(STEP_COLUMNS[:3])},...)')
+    rows = [r for r in rows[1:] if len(r) == len(STEP_COLUMNS)]  # a cut last line is dropped
+    if not rows:
+        raise ReportError('steps.csv has no steps')
+    cols = dict(zip(STEP_COLUMNS, zip(*rows)))
+    try:
+        steps = {name: np.array(cols[name], dtype=np.int64)
+                 for name in ('step', 'light_x', 'light_y', 'active', 'lcs_c_correct',
+                              'lcs_correct')}
+        steps.update({name: np.array(cols[name], dtype=np.float64)
+                      for name in ('lcs_c_reward', 'lcs_reward')})
+        steps.update({name: np.array(cols[name], dtype=str)
+                      for name in ('observation', 'lcs_c_action', 'lcs', 'action')})
+        steps['robots'] = np.array([[cell.split(':') for cell in text.split(';')]
+                                    for text in cols['robots']], dtype=np.int64)
+    except ValueError as e:
+        raise ReportError(f'steps.csv has a malformed value: {e}') from None
+    return steps
+
+
+def read_episodes(path: str, steps_done: int) -> List[dict]:
+    """Read ``episodes.csv``: the episodes that ended within the recorded steps, in order."""
+    episodes = []
+    try:
+        with open(path, newline='') as f:
+            reader = csv.DictReader(f)
+            if tuple(reader.fieldnames or ()) != EPISODE_COLUMNS:
+                raise ReportError('episodes.csv does not have the episode columns')
+            for row in reader:
+                episode = {'episode': int(row['episode']), 'outcome': row['outcome'],
+                           'steps': int(row['steps']), 'end_step': int(row['end_step'])}
+                if episode['end_step'] < steps_done:
+                    episodes.append(episode)
+    except FileNotFoundError:
+        return []
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError, TypeError) as e:
+        raise ReportError(f'episodes.csv is unreadable: {e}') from None
+    episodes.sort(key=lambda e: e['end_step'])
+    return episodes
+
+
+def load_report(folder: str) -> Report:
+    """Read a report folder; raise ``ReportError`` if it is not one."""
+    if not os.path.isdir(folder):
+        raise ReportError('not a folder')
+    config = _read_json(os.path.join(folder, 'config.json'), required=True)
+    if not isinstance(config, dict):
+        raise ReportError('config.json is not an object')
+    steps = read_steps(os.path.join(folder, 'steps.csv'))
+    episodes = read_episodes(os.path.join(folder, 'episodes.csv'), len(steps['step']))
+    summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
+    rules = {}
+    for name in SPECS:
+        data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
+        if isinstance(data, dict) and isinstance(data.get('rules'), list):
+            rules[name] = data
+    text = config.get('parameters') if isinstance(config.get('parameters'), str) else ''
+    world = config.get('world') if isinstance(config.get('world'), dict) else {}
+    width, height, goal = grid_size(text)
+    width, height = int(world.get('width', width)), int(world.get('height', height))
+    goal = tuple(int(v) for v in world.get('goal', goal))
+    emergency = int(world.get('emergency_distance',
+                              _param(text, 'world.emergency_distance', 4)))
+    block = _param(text, 'trainer.block', 50)
+    return Report(folder, config, steps, episodes, summary, rules, width, height, goal,
+                  emergency, block)
+
+
+# --- the data of the figures -------------------------------------------------------------------
+
+class Curve(NamedTuple):
+    """One measure of one LCS: its responses, and its proportion correct from the start."""
+
+    step: np.ndarray        # the run's step of each response
+    correct: np.ndarray     # 1 if that response was correct
+    cumulative: np.ndarray  # correct / responses up to and including each response
+    block_step: np.ndarray  # the step at which each block of ``block`` responses completed
+    block: np.ndarray       # proportion correct in each completed block
+
+
+def performance_curves(steps: Dict[str, np.ndarray], block: int = 50) -> Dict[str, Curve]:
+    """
+    Return the curves of LCS-C, LCS-1, LCS-2 and the system from the step columns.
+
+    LCS-C responds every step; LCS-1 and LCS-2 only at the steps LCS-C sent them the message;
+    the system's response of a step is correct when both responses of the step were.
+    """
+    step = steps['step']
+    ok_c, ok_x = steps['lcs_c_correct'] != 0, steps['lcs_correct'] != 0
+    chosen = {'lcs_c': (np.ones(len(step), bool), ok_c),
+              'lcs_1': (steps['lcs'] == 'lcs_1', ok_x),
+              'lcs_2': (steps['lcs'] == 'lcs_2', ok_x),
+              'system': (np.ones(len(step), bool), ok_c & ok_x)}
+    curves = {}
+    for name, (mask, ok) in chosen.items():
+        correct = ok[mask].astype(np.int64)
+        count = np.arange(1, len(correct) + 1)
+        blocks = len(correct) // block
+        curves[name] = Curve(step[mask], correct, np.cumsum(correct) / count,
+                             step[mask][block - 1::block][:blocks],
+                             correct[:blocks * block].reshape(blocks, block).mean(axis=1))
+    return curves
+
+
+class Path(NamedTuple):
+    """One episode as drawn: every position before each step, and where the last step ended."""
+
+    first_step: int
+    last_step: int
+    outcome: Optional[str]           # 'caught', 'goal', or None (the run stopped in it)
+    light: List[Cell]                # the light's cells, the cell it ended on last
+    robots: List[List[Cell]]         # each robot's cells, the cell it ended on last
+    moves: List[Tuple[int, str, Cell, Cell]]  # (robot, lcs, from, to) of every robot move
+
+
+def walk(start: Cell, action: str, cells: int, light: Cell, width: int, height: int) -> Cell:
+    """Return where a robot at ``start`` ends after ``action`` (the world's rule, pure)."""
+    dx, dy = move_of(action)
+    x, y = start
+    for _ in range(cells):
+        nx, ny = min(max(x + dx, 0), width - 1), min(max(y + dy, 0), height - 1)
+        if (nx, ny) == (x, y):
+            break
+        x, y = nx, ny
+        if (x, y) == light:
+            break
+    return x, y
+
+
+def episode_spans(report: Report) -> List[Tuple[int, int, Optional[str]]]:
+    """Return ``(first step, last step, outcome)`` of every episode, the unfinished one last."""
+    spans, first = [], 0
+    for episode in report.episodes:
+        if episode['end_step'] >= first:
+            spans.append((first, episode['end_step'], episode['outcome']))
+            first = episode['end_step'] + 1
+    last = len(report.steps['step']) - 1
+    if first <= last:
+        spans.append((first, last, None))
+    return spans
+
+
+def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) -> Path:
+    """Return the light's and the robots' paths over steps ``first`` to ``last``."""
+    s = report.steps
+    light = [(int(s['light_x'][i]), int(s['light_y'][i])) for i in range(first, last + 1)]
+    robots = [[tuple(int(v) for v in s['robots'][i, k]) for i in range(first, last + 1)]
+              for k in range(s['robots'].shape[1])]
+    # Where the last step ended (the next row is already the next episode's start).
+    active = int(s['active'][last])
+    lcs = str(s['lcs'][last])
+    end = walk(robots[active][-1], str(s['action'][last]), SPECS[lcs].cells, light[-1],
+               report.width, report.height)
+    for k, path in enumerate(robots):
+        path.append(end if k == active else path[-1])
+    if outcome == 'goal':
+        light.append(tuple(report.goal))
+    elif outcome == 'caught':
+        light.append(light[-1] if end == light[-1] else end)
+    moves = []
+    for j, i in enumerate(range(first, last + 1)):
+        k = int(s['active'][i])
+        if j + 1 < len(robots[k]) and robots[k][j] != robots[k][j + 1]:
+            moves.append((k, str(s['lcs'][i]), robots[k][j], robots[k][j + 1]))
+    return Path(first, last, outcome, light, robots, moves)
+
+
+# --- drawing -----------------------------------------------------------------------------------
+
+def _figure(width_in: float, height_in: float) -> Figure:
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, out: str, name: str) -> str:
+    path = os.path.join(out, name)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _run_title(report: Report) -> str:
+    c, robots = report.config, report.steps['robots'].shape[1]
+    env = c.get('env_type')
+    text = f'env type {env} ({ENV_NAMES.get(env, "?")})' if env in ENV_NAMES else 'env type ?'
+    if env in ENV_TYPES and ENV_TYPES[env][0] != robots:
+        text += f' - but steps.csv has {robots} robot{"s" * (robots > 1)}'
+    return (f'{text}, seed {c.get("seed", "?")}, {len(report.steps["step"])} steps'
+            f'{", " + c["mode"] if c.get("mode") else ""}')
+
+
+def draw_cumulative(report: Report, curves: Dict[str, Curve], out: str) -> str:
+    """Figure 6: proportion correct from the start, for each LCS, against the run's step."""
+    fig = _figure(10, 5.6)
+    ax = fig.add_subplot()
+    for name in ('lcs_c', 'lcs_1', 'lcs_2', 'system'):
+        c = curves[name]
+        if not len(c.step):
+            continue
+        label = f'{NAMES[name]}: {c.cumulative[-1]:.3f} over {len(c.step)} responses'
+        ax.plot(c.step, c.cumulative, color=COLOURS[name], label=label,
+                linewidth=1.0 if name == 'system' else 1.8,
+                linestyle=':' if name == 'system' else '-')
+    ax.set_ylim(0, 1.02)
+    ax.set_xlim(0, max(1, len(report.steps['step']) - 1))
+    ax.set_xlabel("the run's step (each curve is plotted at the steps its LCS responded)")
+    ax.set_ylabel('proportion correct from the start\n(correct / responses of that LCS)')
+    ax.set_title('Figure 6: proportion of correct responses from the start\n'
+                 + _run_title(report), fontsize=11)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='lower right', fontsize=9)
+    fig.tight_layout()
+    return _save(fig, out, 'fig6_cumulative.png')
+
+
+def draw_blocks(report: Report, curves: Dict[str, Curve], out: str) -> str:
+    """Figure 7: proportion correct in each block of 50 responses, for each LCS."""
+    fig = _figure(10, 7.2)
+    names = ('lcs_c', 'lcs_1', 'lcs_2')
+    axes = fig.subplots(len(names), 1, sharex=True)
+    for ax, name in zip(axes, names):
+        c = curves[name]
+        if len(c.block):
+            ax.step(c.block_step, c.block, where='post', color=COLOURS[name], linewidth=1.4)
+            ax.plot(c.block_step, c.block, '.', color=COLOURS[name], markersize=3)
+            perfect = np.flatnonzero(c.block == 1.0)
+            first = f'first perfect block ends at step {c.block_step[perfect[0]]}' \
+                if len(perfect) else 'no perfect block'
+            text = f'{len(c.block)} blocks; last {c.block[-1]:.2f}; {first}'
+        else:
+            text = f'fewer than {report.block} responses: no complete block'
+        ax.text(0.99, 0.06, text, transform=ax.transAxes, ha='right', fontsize=9,
+                bbox={'facecolor': 'white', 'alpha': 0.8, 'edgecolor': 'none'})
+        ax.set_ylim(-0.02, 1.05)
+        ax.set_ylabel(NAMES[name].split(' (')[0] + '\nlast fifty')
+        ax.axhline(1.0, color='black', linewidth=0.6, alpha=0.4)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlim(0, max(1, len(report.steps['step']) - 1))
+    axes[-1].set_xlabel(f"the run's step at which each block of {report.block} responses of "
+                        'that LCS completed')
+    fig.suptitle(f'Figure 7: proportion correct in each block of the last {report.block} '
+                 f'responses\n{_run_title(report)}', fontsize=11)
+    fig.tight_layout()
+    return _save(fig, out, 'fig7_last50.png')
+
+
+def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
+               name: str) -> str:
+    """Figure 8 or 9: the grid, the goal, and the light's and robots' paths of one episode."""
+    fig = _figure(9.6, 8.0)
+    ax = fig.add_axes((0.07, 0.07, 0.6, 0.82))
+    w, h, goal = report.width, report.height, report.goal
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(-0.5, h - 0.5)
+    ax.set_aspect('equal')
+    ax.set_xticks(range(0, w, 2 if w > 12 else 1))
+    ax.set_yticks(range(0, h, 2 if h > 12 else 1))
+    ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
+    ax.grid(True, which='minor', color='#dddddd', linewidth=0.6)
+    ax.tick_params(which='minor', length=0)
+    ax.set_xlabel('x (east)')
+    ax.set_ylabel('y (north)')
+    d = report.emergency_distance
+    ax.add_patch(Rectangle((goal[0] - d - 0.5, goal[1] - d - 0.5), 2 * d + 1, 2 * d + 1,
+                           fill=True, facecolor='#fff3c4', edgecolor='#d4a017', linestyle='--',
+                           linewidth=1.0, zorder=0, label=f'emergency: light within {d} of G'))
+    ax.plot(*goal, marker='s', markersize=16, color='#d4a017', zorder=2, linestyle='none',
+            label='goal G')
+    ax.text(*goal, 'G', ha='center', va='center', fontsize=10, fontweight='bold', zorder=3)
+    lx, ly = zip(*path.light)
+    ax.plot(lx, ly, color=LIGHT_COLOUR, marker='+', markersize=9, markeredgewidth=1.6,
+            linewidth=1.0, zorder=4, label="light's path (paper: +)")
+    ax.plot(lx[0], ly[0], marker='o', markersize=11, markerfacecolor='none',
+            markeredgecolor=LIGHT_COLOUR, markeredgewidth=2, linestyle='none', zorder=4,
+            label='light at the start')
+    for lcs, (style, width) in MOVE_STYLE.items():
+        ax.plot([], [], color='black', linestyle=style, linewidth=width,
+                label=('LCS-1 move, 1 cell (paper: _)' if lcs == 'lcs_1'
+                       else 'LCS-2 move, 2 cells (paper: ^)'))
+    for k, lcs, start, end in path.moves:
+        style, width = MOVE_STYLE.get(lcs, ('-', 1.6))
+        ax.annotate('', xy=end, xytext=start, zorder=5,
+                    arrowprops={'arrowstyle': '-|>', 'color': ROBOT_COLOURS[k % 3],
+                                'linestyle': style, 'linewidth': width,
+                                'shrinkA': 0, 'shrinkB': 0, 'mutation_scale': 12})
+    many = len(path.robots) > 1
+    for k, cells in enumerate(path.robots):
+        colour = ROBOT_COLOURS[k % 3]
+        label = f'robot {k + 1} start' if many else 'robot R start'
+        ax.plot(*cells[0], marker='s', markersize=13, color=colour, linestyle='none', zorder=6,
+                label=label)
+        ax.text(*cells[0], str(k + 1) if many else 'R', ha='center', va='center',
+                color='white', fontsize=8, fontweight='bold', zorder=7)
+        if cells[-1] != cells[0]:
+            ax.plot(*cells[-1], marker='o', markersize=9, color=colour, linestyle='none',
+                    zorder=6, markeredgecolor='black')
+    ax.plot([], [], marker='o', markersize=9, color='#bbbbbb', markeredgecolor='black',
+            linestyle='none', label='robot at the end')
+    if path.outcome == 'caught':
+        ax.plot(*path.light[-1], marker='x', markersize=16, markeredgewidth=3, color='black',
+                linestyle='none', zorder=8, label='light caught here')
+    elif path.outcome == 'goal':
+        ax.plot(*path.light[-1], marker='*', markersize=18, color=LIGHT_COLOUR,
+                markeredgecolor='black', linestyle='none', zorder=8,
+                label='light reached the goal')
+    ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize=9, frameon=False,
+              borderaxespad=0.0)
+    steps = path.last_step - path.first_step + 1
+    ending = {'caught': 'the light was caught', 'goal': 'the light reached the goal',
+              None: 'the run stopped before the episode ended'}[path.outcome]
+    counts = {lcs: sum(1 for m in path.moves if m[1] == lcs) for lcs in MOVE_STYLE}
+    fig.text(0.69, 0.1, f'steps {path.first_step} to {path.last_step} ({steps} steps)\n'
+             f'{ending}\nrobot moves: {counts["lcs_1"]} by LCS-1, {counts["lcs_2"]} by LCS-2',
+             fontsize=9, va='bottom')
+    fig.suptitle(f'{figure}: the {which} state of the world\n{_run_title(report)}',
+                 fontsize=11)
+    return _save(fig, out, name)
+
+
+DIRECTION_NAMES = {(0, 1): 'N', (1, 1): 'NE', (1, 0): 'E', (1, -1): 'SE', (0, -1): 'S',
+                   (-1, -1): 'SW', (-1, 0): 'W', (-1, 1): 'NW', (0, 0): 'stay'}
+
+
+def rule_meaning(lcs: str, action: str) -> str:
+    """Return what an action does: LCS-C's route, or LCS-1's / LCS-2's compass move."""
+    if lcs == 'lcs_c':
+        return 'to LCS-2' if action == '1' else 'to LCS-1'
+    return DIRECTION_NAMES[move_of(action)]
+
+
+def strongest_rules(data: dict, k: int = TOP_RULES) -> List[Tuple[str, str, float]]:
+    """Return the ``k`` strongest ``(condition, action, strength)`` of a saved rule store."""
+    rules = [(str(c), str(a), float(s)) for c, a, s in data['rules']]
+    return sorted(rules, key=lambda r: -r[2])[:k]
+
+
+def draw_rules(report: Report, out: str) -> str:
+    """Draw the strongest rules of each LCS as tables."""
+    fig = _figure(14, 4.9)
+    names = list(SPECS)
+    axes = fig.subplots(1, len(names))
+    headers = {'lcs_c': 'E N E S W', 'lcs_1': 'N E S W', 'lcs_2': 'N E S W'}
+    for ax, name in zip(axes, names):
+        ax.axis('off')
+        data = report.rules.get(name)
+        title = NAMES[name]
+        if data is None:
+            ax.set_title(f'{title}\n(no rules/{name}.json)', fontsize=10)
+            continue
+        top = strongest_rules(data)
+        cells = [[str(i + 1), ' '.join(c), ' '.join(a), rule_meaning(name, a), f'{s:.1f}']
+                 for i, (c, a, s) in enumerate(top)]
+        table = ax.table(cellText=cells or [['', '', '', '', '']],
+                         colLabels=['#', f'condition\n{headers[name]}',
+                                    f'action\n{"to" if name == "lcs_c" else "N E S W"}',
+                                    'meaning', 'strength'],
+                         loc='upper center', cellLoc='center',
+                         colWidths=[0.08, 0.32, 0.22, 0.2, 0.18])
+        table.auto_set_font_size(False)
+        table.set_fontsize(9)
+        table.scale(1.0, 1.35)
+        for (row, _), cell in table.get_celld().items():
+            if row == 0:
+                cell.set_facecolor('#e8e8e8')
+                cell.set_height(cell.get_height() * 1.5)
+        counters = data.get('counters', {})
+        ax.set_title(f'{title}\n{len(data["rules"])} rules; {counters.get("cycles", "?")} '
+                     f'cycles, {counters.get("ga_runs", "?")} GA runs', fontsize=10)
+    fig.suptitle(f'The {TOP_RULES} strongest rules of each LCS at the end of the run '
+                 '(# = any bit; E = emergency)\n' + _run_title(report), fontsize=11)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.8, bottom=0.02, wspace=0.12)
+    return _save(fig, out, 'rules.png')
+
+
+def make_figures(folder: str, out: Optional[str] = None) -> List[str]:
+    """
+    Draw every figure of a report folder; return the PNG paths.
+
+    The PNGs go to ``out`` (default ``<folder>/figures``). Raises ``ReportError`` (a
+    ``ValueError``) if ``folder`` is not a report folder or has no steps.
+    """
+    report = load_report(folder)
+    out = out or os.path.join(folder, 'figures')
+    os.makedirs(out, exist_ok=True)
+    curves = performance_curves(report.steps, report.block)
+    paths = [draw_cumulative(report, curves, out), draw_blocks(report, curves, out)]
+    spans = episode_spans(report)
+    figure = 'Figure 9' if report.steps['robots'].shape[1] == 1 else 'Figure 8'
+    first = episode_path(report, *spans[0])
+    complete = [s for s in spans if s[2] is not None]
+    last = episode_path(report, *(complete[-1] if complete else spans[-1]))
+    paths.append(draw_world(report, first, f'{figure}-a', 'initial (first episode)', out,
+                            'world_initial.png'))
+    paths.append(draw_world(report, last, f'{figure}-b',
+                            'final (last complete episode)' if complete
+                            else 'final (no episode completed)', out, 'world_final.png'))
+    paths.append(draw_rules(report, out))
+    return paths
+
+
+def main(argv=None) -> int:
+    """Draw the figures of a report folder (``figures REPORT_FOLDER [--out DIR]``)."""
+    parser = argparse.ArgumentParser(
+        prog='figures', description="Draw a run's figures (the paper's Figures 6 to 9 and the "
+        'strongest rules) from its report folder, as PNG files.')
+    parser.add_argument('folder', metavar='REPORT_FOLDER',
+                        help='a report folder written by the supervisor')
+    parser.add_argument('--out', metavar='DIR',
+                        help='where the PNGs go (default REPORT_FOLDER/figures)')
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        paths = make_figures(args.folder, args.out)
+    except ReportError as e:
+        print(f'figures: error: {args.folder} is not a report folder: {e}', file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f'figures: error: cannot write the figures: {e}', file=sys.stderr)
+        return 1
+    for path in paths:
+        print(path)
+    return 0

@@ -1,0 +1,30 @@
+"""Shared fixtures: a private rclpy context in a ROS domain of its own; a spin helper."""
+
+import os
+import time
+
+import pytest
+
+
+@pytest.fixture
+def ros_context():
+    """Yield an initialised private rclpy Context on a domain no other run is using."""
+    rclpy = pytest.importorskip('rclpy')
+    from rmlgs_ros.isolation import DomainLock, isolated_env
+    with DomainLock() as domain_id:
+        os.environ.update({k: v for k, v in isolated_env(domain_id).items()
+                           if k.startswith('ROS_')})
+        context = rclpy.Context()
+        context.init(domain_id=domain_id)
+        try:
+            yield context
+        finally:
+            context.try_shutdown()
+
+
+def spin_until(executor, done, timeout):
+    """Spin ``executor`` until ``done()`` is true or ``timeout`` seconds pass; return ``done()``."""
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    return done()

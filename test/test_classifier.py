@@ -1,0 +1,867 @@
+"""
+Tests of the classifier system (rmlgs_ros.core.classifier, the paper's section 3).
+
+Stores are built by hand (``initial_size=0``, no bid noise) and the expected strengths are worked
+out by hand in each test, so the tests check the arithmetic, not a copy of it.
+"""
+
+import collections
+import json
+import math
+import os
+import re
+
+import numpy as np
+import pytest
+from rmlgs_ros.core.classifier import (ClassifierSystem, Cycle, MessageList, NoPendingActionError,
+                                       Params)
+
+REL = 1e-12
+# The 9 directions of the light that the detectors can report (none, N, NE, E, SE, S, SW, W, NW).
+DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
+
+
+def quiet(**values):
+    """
+    Return Params for a hand-built store: no random rules, no bid noise, no GA, no covering.
+
+    The values the hand computations use are all given here, so a change of a default
+    does not change these tests.
+    """
+    base = {'initial_size': 0, 'sigma_bid': 0.0, 'ga_period': 0, 'covering': False,
+            'c_bid': 0.1, 'bid1': 1.0, 'bid2': 0.0, 'tax_life': 0.005, 'tax_bid': 0.01,
+            'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0}
+    base.update(values)
+    return Params(**base)
+
+
+def system(condition_bits=4, action_bits=4, seed=0, **values):
+    """Return a ClassifierSystem with ``quiet(**values)``."""
+    return ClassifierSystem(condition_bits, action_bits, quiet(**values), seed=seed)
+
+
+def strengths(cs):
+    """Return the strengths of the store, in store order."""
+    return [r.strength for r in cs.rules()]
+
+
+def matches(condition, message):
+    """Whether a ternary condition matches a message (written out, independent of the code)."""
+    return all(c == '#' or c == m for c, m in zip(condition, message))
+
+
+def best_rule(cs, message):
+    """Return the matching rule with the highest deterministic bid (first on a tie), or None."""
+    p = cs.params
+    best, best_bid = None, -math.inf
+    for rule in cs.rules():
+        if matches(rule.condition, message):
+            bid = p.c_bid * (p.bid1 + p.bid2 * rule.specificity) * rule.strength
+            if bid > best_bid:
+                best, best_bid = rule, bid
+    return best
+
+
+def random_message(gen, bits):
+    """Return a random message of ``bits`` bits from the numpy Generator ``gen``."""
+    return ''.join(str(b) for b in gen.integers(0, 2, bits))
+
+
+# --- Params ----------------------------------------------------------------------------------
+
+BAD_PARAMS = [
+    ('c_bid', 0.0), ('c_bid', 1.5), ('c_bid', -0.1), ('c_bid', math.nan), ('c_bid', math.inf),
+    ('c_bid', '0.1'), ('bid1', -1.0), ('bid2', -0.5), ('sigma_bid', -0.01),
+    ('tax_life', 1.0), ('tax_life', -0.001), ('tax_bid', 1.0), ('tax_bid', -0.5),
+    ('initial_strength', 0.0), ('initial_strength', -3.0), ('max_size', 0), ('max_size', 10.0),
+    ('initial_size', -1), ('initial_size', 10 ** 9), ('p_hash', 1.01), ('p_hash', -0.1),
+    ('cover_p_hash', 2.0), ('ga_period', -1), ('ga_fraction', 1.5), ('p_crossover', -0.1),
+    ('p_mutation', 1.1), ('offspring_strength', 0.0), ('offspring_strength', 1.5),
+    ('replacement', 'random'), ('replacement', 3), ('crowding_factor', 0),
+    ('crowding_subpop', 0), ('message_list_size', 0), ('covering', 1), ('learning', 'yes'),
+    ('strength_floor', math.nan), ('ga_period', True),
+]
+
+
+@pytest.mark.parametrize('name, value', BAD_PARAMS)
+def test_params_reject_bad_value_naming_it(name, value):
+    """Every out-of-range or mistyped value raises ValueError naming the parameter."""
+    with pytest.raises(ValueError, match=rf'parameter {name}\b'):
+        Params(**{name: value})
+
+
+def test_params_bid1_and_bid2_both_zero_is_rejected():
+    """A bid that is always zero (bid1 = bid2 = 0) is refused, naming bid2."""
+    with pytest.raises(ValueError, match=r'parameter bid2\b'):
+        Params(bid1=0.0, bid2=0.0)
+
+
+def test_params_defaults_are_valid_and_round_trip():
+    """Defaults validate; to_dict / from_dict is the identity; ints are accepted for floats."""
+    p = Params()
+    assert Params.from_dict(p.to_dict()) == p
+    q = Params.from_dict({'c_bid': 1, 'tax_life': 0, 'max_size': 7, 'initial_size': 7})
+    assert q.c_bid == 1.0 and isinstance(q.c_bid, float)
+    assert q.tax_life == 0.0 and q.max_size == 7
+
+
+def test_params_from_dict_rejects_unknown_names():
+    """from_dict names every unknown parameter."""
+    with pytest.raises(ValueError, match='unknown classifier-system parameter.*bogus.*cbid'):
+        Params.from_dict({'c_bid': 0.1, 'cbid': 0.2, 'bogus': 1})
+
+
+@pytest.mark.parametrize('bits', [0, 65, -1, '4', 4.0, None])
+def test_system_rejects_bad_bit_counts(bits):
+    """condition_bits and action_bits must be integers from 1 to 64."""
+    with pytest.raises(ValueError, match='condition_bits'):
+        ClassifierSystem(bits, 4, quiet())
+    with pytest.raises(ValueError, match='action_bits'):
+        ClassifierSystem(4, bits, quiet())
+
+
+# --- matching, specificity, bids -------------------------------------------------------------
+
+def test_matching_of_hash_zero_and_one():
+    """'#' matches either bit, '0' and '1' only themselves."""
+    cs = system()
+    for condition in ('####', '1###', '#0#1', '1001', '0000', '##1#'):
+        cs.add_rule(condition, '0000')
+    assert list(cs.match('1001')) == [0, 1, 2, 3]
+    assert list(cs.match('0000')) == [0, 4]
+    assert list(cs.match('1011')) == [0, 1, 2, 5]
+    assert list(cs.match('0111')) == [0, 5]
+
+
+def test_specificity_counts_non_hash_positions():
+    """A rule's specificity is its number of 0/1 positions."""
+    cs = system(condition_bits=6)
+    for condition, spec in (('######', 0), ('1#####', 1), ('#0#1##', 2), ('101010', 6)):
+        i = cs.add_rule(condition, '0000')
+        assert cs.rules()[i].condition == condition
+        assert cs.rules()[i].specificity == spec
+
+
+def test_bids_follow_the_formula():
+    """B = c_bid * (bid1 + bid2 * specificity) * S."""
+    cs = system(c_bid=0.2, bid1=0.5, bid2=0.25)
+    cs.add_rule('####', '0000', 10.0)
+    cs.add_rule('1#0#', '0000', 4.0)
+    cs.add_rule('1101', '0000', 2.0)
+    expected = [0.2 * 0.5 * 10.0, 0.2 * (0.5 + 0.25 * 2) * 4.0, 0.2 * (0.5 + 0.25 * 4) * 2.0]
+    assert list(cs.bids([0, 1, 2])) == pytest.approx(expected, rel=REL)
+
+
+def test_highest_bid_wins_with_noise_off():
+    """The rule with the highest bid wins; specificity counts when bid2 > 0."""
+    cs = system(bid2=0.5)
+    cs.add_rule('####', '0001', 12.0)   # B = 0.1 * 1.0 * 12 = 1.2
+    cs.add_rule('1###', '0010', 9.0)    # B = 0.1 * 1.5 * 9 = 1.35
+    cs.add_rule('1#0#', '0100', 7.0)    # B = 0.1 * 2.0 * 7 = 1.4 (the highest)
+    cs.add_rule('0###', '1000', 50.0)   # does not match
+    assert cs.act('1000') == '0100'
+    cs2 = system(bid2=0.0)             # without specificity the strongest matching rule wins
+    cs2.add_rule('####', '0001', 12.0)
+    cs2.add_rule('1###', '0010', 9.0)
+    cs2.add_rule('0###', '1000', 50.0)
+    assert cs2.act('1000') == '0001'
+
+
+def test_only_winner_pays_and_taxes_apply():
+    """Only the winner pays its bid; life tax on every rule, bid tax on every bidder."""
+    cs = system(tax_life=0.01, tax_bid=0.02)
+    cs.add_rule('1###', '0001', 10.0)   # bidder, wins (B = 1.0)
+    cs.add_rule('#0##', '0010', 5.0)    # bidder, loses (B = 0.5)
+    cs.add_rule('0###', '0100', 20.0)   # not a bidder
+    assert cs.act('1000') == '0001'
+    assert strengths(cs) == pytest.approx([
+        10.0 - 0.01 * 10.0 - 0.02 * 10.0 - 1.0,
+        5.0 - 0.01 * 5.0 - 0.02 * 5.0,
+        20.0 - 0.01 * 20.0], rel=REL)
+
+
+def test_reward_and_punishment_go_to_previous_winner():
+    """reinforce(R) adds R to the last winner only, R > 0 a reward and R < 0 a punishment."""
+    cs = system(tax_life=0.0, tax_bid=0.0)
+    cs.add_rule('1###', '0001', 10.0)
+    cs.add_rule('0###', '0010', 10.0)
+    assert cs.act('1000') == '0001'
+    cs.reinforce(2.5)
+    assert strengths(cs) == pytest.approx([10.0 - 1.0 + 2.5, 10.0], rel=REL)
+    assert cs.act('0000') == '0010'
+    cs.reinforce(-4.0)
+    assert strengths(cs) == pytest.approx([11.5, 10.0 - 1.0 - 4.0], rel=REL)
+    assert cs.counters['rewards'] == 1 and cs.counters['punishments'] == 1
+
+
+def test_strength_update_over_two_cycles_exactly():
+    """S(t+1) = S(t) - B(t) + R(t) - T(t) on a 3-rule store over two cycles."""
+    cs = system(c_bid=0.1, bid1=1.0, bid2=0.5, tax_life=0.005, tax_bid=0.01)
+    cs.add_rule('1###', '0001', 10.0)
+    cs.add_rule('10##', '0010', 8.0)
+    cs.add_rule('0###', '0100', 12.0)
+    # Cycle 1, '1000': rules 0 and 1 bid 0.1*1.5*10 = 1.5 and 0.1*2.0*8 = 1.6; rule 1 wins.
+    assert cs.act('1000') == '0010'
+    s0 = 10.0 - 0.005 * 10.0 - 0.01 * 10.0
+    s1 = 8.0 - 0.005 * 8.0 - 0.01 * 8.0 - 1.6
+    s2 = 12.0 - 0.005 * 12.0
+    assert strengths(cs) == pytest.approx([s0, s1, s2], rel=REL)
+    assert strengths(cs) == pytest.approx([9.85, 6.28, 11.94], rel=REL)
+    cs.reinforce(3.0)
+    s1 += 3.0
+    assert strengths(cs) == pytest.approx([9.85, 9.28, 11.94], rel=REL)
+    # Cycle 2, '1100': only rule 0 matches; it bids 0.1 * 1.5 * 9.85 = 1.4775 and wins.
+    assert cs.act('1100') == '0001'
+    s0, s1, s2 = s0 - 0.005 * s0 - 0.01 * s0 - 0.15 * s0, s1 - 0.005 * s1, s2 - 0.005 * s2
+    assert strengths(cs) == pytest.approx([s0, s1, s2], rel=REL)
+    assert strengths(cs) == pytest.approx([8.22475, 9.2336, 11.8803], rel=REL)
+    cs.reinforce(-2.0)
+    assert strengths(cs) == pytest.approx([6.22475, 9.2336, 11.8803], rel=REL)
+    assert cs.counters['cycles'] == 2
+
+
+def test_learning_off_changes_no_strength():
+    """With learning off the winner is the highest bid and no strength changes."""
+    cs = system(learning=False, sigma_bid=0.5)
+    cs.add_rule('1###', '0001', 10.0)
+    cs.add_rule('1###', '0010', 10.5)
+    for _ in range(20):
+        assert cs.act('1111') == '0010'
+        cs.reinforce(-100.0)
+    assert strengths(cs) == [10.0, 10.5]
+
+
+# --- rewards: errors and bookkeeping ---------------------------------------------------------
+
+def test_reward_with_nothing_pending_is_refused():
+    """A reward with no pending action raises NoPendingActionError and changes no strength."""
+    cs = system()
+    cs.add_rule('1###', '0001', 10.0)
+    before = cs.state()
+    with pytest.raises(NoPendingActionError):
+        cs.reinforce(3.0)
+    assert cs.state() == before
+    cs.act('1000')
+    cs.reinforce(3.0)
+    after = cs.state()
+    with pytest.raises(NoPendingActionError):   # the same action cannot be paid twice
+        cs.reinforce(3.0)
+    assert cs.state() == after
+    assert cs.act('0000') is None               # nothing matched: nothing to reward either
+    after = cs.state()
+    with pytest.raises(NoPendingActionError):
+        cs.reinforce(-1.0)
+    assert cs.state() == after
+
+
+@pytest.mark.parametrize('reward', [math.nan, math.inf, -math.inf, '3', None, True])
+def test_non_finite_reward_is_refused(reward):
+    """A reward that is not a finite number raises ValueError and keeps the action pending."""
+    cs = system()
+    cs.add_rule('1###', '0001', 10.0)
+    cs.act('1000')
+    before = cs.state()
+    with pytest.raises(ValueError, match='reward'):
+        cs.reinforce(reward)
+    assert cs.state() == before and cs.pending
+    cs.reinforce(1.0)
+    assert not cs.pending
+
+
+def test_act_without_reward_counts_unrewarded():
+    """act() twice without a reward in between counts one 'unrewarded' action."""
+    cs = system()
+    cs.add_rule('####', '0001', 10.0)
+    cs.act('1000')
+    assert cs.pending
+    cs.act('1000')
+    assert cs.counters['unrewarded'] == 1
+    cs.reinforce(1.0)
+    cs.act('1000')
+    assert cs.counters['unrewarded'] == 1
+
+
+BAD_MESSAGES = ['101', '10101', '', '10a1', '10 1', '1012', '1O10', '\uff11010', 1010, None,
+                b'1010', ['1', '0', '1', '0'], 10.0]
+
+
+@pytest.mark.parametrize('message', BAD_MESSAGES)
+def test_bad_message_changes_nothing(message):
+    """A bad message raises ValueError from act/match/post, and the whole state is unchanged."""
+    cs = ClassifierSystem(4, 4, Params(initial_size=20), seed=3)
+    for m in ('1000', '0110', '1111'):
+        cs.act(m)
+        cs.reinforce(1.0)
+    cs.act('0101')          # leave an action pending
+    cs.post(['0001'], tag='t')
+    before = cs.state()
+    with pytest.raises(ValueError, match='message'):
+        cs.act(message)
+    with pytest.raises(ValueError, match='message'):
+        cs.match(message)
+    with pytest.raises(ValueError, match='message'):
+        cs.post(['0011', message])
+    assert cs.state() == before
+
+
+# --- removal, covering, store size -----------------------------------------------------------
+
+def test_punishment_below_floor_removes_rule():
+    """A punishment that takes a rule below strength_floor removes it (the last rule moves in)."""
+    cs = system(strength_floor=0.0)
+    cs.add_rule('0###', '0001', 10.0)
+    cs.add_rule('1###', '0010', 1.0)
+    cs.add_rule('11##', '0100', 3.0)
+    cs.act('0000')                     # rule 0: 10 - 0.05 - 0.1 - 1.0 = 8.85
+    cs.reinforce(-8.0)                 # 0.85 >= 0: kept
+    assert cs.size == 3
+    assert strengths(cs)[0] == pytest.approx(0.85, rel=1e-9)
+    cs.act('0000')                     # 0.85 * (1 - 0.005 - 0.01 - 0.1) = 0.75225
+    cs.reinforce(-1.0)                 # -0.24775 < 0: removed
+    assert cs.size == 2
+    assert [r.condition for r in cs.rules()] == ['11##', '1###']
+    assert cs.counters['removed'] == 1
+    cs5 = system(strength_floor=5.0)
+    cs5.add_rule('0###', '0001', 10.0)
+    cs5.act('0000')                    # 8.85
+    cs5.reinforce(-3.0)                # 5.85: kept
+    assert cs5.size == 1
+    cs5.act('0000')                    # 5.85 * 0.885 = 5.17725
+    cs5.reinforce(-0.5)                # 4.67725 < 5: removed
+    assert cs5.size == 0 and cs5.counters['removed'] == 1
+
+
+def test_ga_removes_rules_below_floor():
+    """When the GA runs it removes every rule below strength_floor."""
+    cs = system(strength_floor=5.0, ga_period=1, ga_fraction=0.2, tax_life=0.0, tax_bid=0.0,
+                p_mutation=0.0, max_size=50)
+    for i in range(8):
+        cs.add_rule('1' + format(i, '03b'), '0001', 20.0)
+    cs.add_rule('1111', '0010', 1.0)
+    cs.add_rule('1110', '0100', 2.0)
+    assert cs.act('0000') is None      # no GA before the first cycle
+    assert cs.size == 10
+    assert cs.act('0000') is None      # GA: 2 offspring, the two weak rules removed
+    assert cs.counters['ga_runs'] == 1
+    rules = cs.rules()
+    assert all(r.strength >= 5.0 for r in rules)
+    assert [r for r in rules if r.strength == 20.0] == rules[:8]
+    assert not [r for r in rules if r.condition in ('1111', '1110') and r.strength < 5.0]
+    assert cs.counters['removed'] >= 2
+    assert cs.size == 10 + cs.counters['offspring'] - cs.counters['removed']
+
+
+def test_covering_creates_a_matching_rule():
+    """No match and covering on: a rule with condition == message and initial_strength acts."""
+    cs = system(covering=True, cover_p_hash=0.0, initial_strength=7.0)
+    cs.add_rule('1###', '0001', 10.0)
+    action = cs.act('0110')
+    assert cs.size == 2 and cs.counters['covered'] == 1 and cs.counters['no_match'] == 0
+    new = cs.rules()[1]
+    assert new.condition == '0110'
+    assert new.action == action and cs.pending
+    assert new.strength == pytest.approx(7.0 - 0.005 * 7.0 - 0.01 * 7.0 - 0.1 * 7.0, rel=REL)
+    assert cs.rules()[0].strength == pytest.approx(10.0 - 0.005 * 10.0, rel=REL)
+    assert cs.act('0110') == action    # it matches now: no more covering
+    assert cs.counters['covered'] == 1
+
+
+def test_covering_with_hashes_still_matches():
+    """cover_p_hash = 1 makes an all-# rule; any cover_p_hash gives a matching condition."""
+    cs = system(covering=True, cover_p_hash=1.0)
+    cs.act('0110')
+    assert cs.rules()[0].condition == '####'
+    cs = system(covering=True, cover_p_hash=0.5, condition_bits=12, seed=5)
+    gen = np.random.default_rng(11)
+    for _ in range(30):
+        m = random_message(gen, 12)
+        if not len(cs.match(m)):
+            cs.act(m)
+            rule = cs.rules()[-1]
+            assert matches(rule.condition, m)
+
+
+def test_covering_at_the_widest_action():
+    """Covering works for every allowed action width, up to MAX_BITS = 64."""
+    for bits in (1, 63, 64):
+        cs = system(action_bits=bits, covering=True)
+        action = cs.act('0110')
+        assert action is not None and re.fullmatch(f'[01]{{{bits}}}', action)
+        assert cs.rules()[0].condition == '0110'
+
+
+def test_covering_off_returns_none_and_counts_no_match():
+    """With covering off a message nobody matches gives None, no pending action, no new rule."""
+    cs = system(covering=False)
+    cs.add_rule('1###', '0001', 10.0)
+    assert cs.act('0110') is None
+    assert cs.size == 1 and not cs.pending
+    assert cs.counters['no_match'] == 1 and cs.counters['cycles'] == 1
+    assert strengths(cs) == pytest.approx([10.0 - 0.005 * 10.0], rel=REL)   # life tax still
+
+
+def test_covering_in_full_store_replaces_weakest():
+    """Covering into a full store replaces the weakest rule."""
+    cs = system(covering=True, max_size=3)
+    cs.add_rule('1###', '0001', 10.0)
+    cs.add_rule('11##', '0010', 2.0)
+    cs.add_rule('111#', '0100', 6.0)
+    cs.act('0000')
+    assert cs.size == 3
+    assert [r.condition for r in cs.rules()] == ['1###', '0000', '111#']
+    assert cs.counters['removed'] == 1 and cs.counters['covered'] == 1
+
+
+def test_store_size_grows_and_never_exceeds_max_size():
+    """Under covering and the GA the store grows from initial_size and stays <= max_size."""
+    p = Params(initial_size=5, max_size=40, ga_period=5, covering=True, cover_p_hash=0.1)
+    cs = ClassifierSystem(10, 3, p, seed=2)
+    gen = np.random.default_rng(7)
+    assert cs.size == 5
+    sizes = []
+    for _ in range(600):
+        m = random_message(gen, 10)
+        action = cs.act(m)
+        sizes.append(cs.size)
+        cs.reinforce(1.0 if action[0] == m[0] else -1.0)
+        sizes.append(cs.size)
+    assert max(sizes) == 40
+    assert min(sizes) >= 1
+    assert cs.counters['covered'] > 0 and cs.counters['ga_runs'] > 0
+
+
+# --- GA --------------------------------------------------------------------------------------
+
+def test_ga_invariants_on_random_messages():
+    """With the GA every cycle: rules stay well formed, counters add up, size <= max_size."""
+    p = Params(initial_size=30, max_size=60, ga_period=1, ga_fraction=0.3, p_mutation=0.1,
+               covering=True, cover_p_hash=0.3)
+    cs = ClassifierSystem(8, 3, p, seed=4)
+    gen = np.random.default_rng(8)
+    condition, action = re.compile('[01#]{8}'), re.compile('[01]{3}')
+    for t in range(400):
+        n, runs = cs.size, cs.counters['ga_runs']
+        m = random_message(gen, 8)
+        a = cs.act(m)
+        count = int(round(0.3 * n / 2)) * 2   # offspring per generation, as Params documents
+        expect_run = t > 0 and n >= 2 and count >= 2
+        assert cs.counters['ga_runs'] == runs + expect_run
+        assert action.fullmatch(a)
+        cs.reinforce(2.0 if a == m[:3] else -3.0)
+        assert cs.size <= 60
+        c = cs.counters
+        assert cs.size == 30 + c['covered'] + c['offspring'] - c['removed']
+    for rule in cs.rules():
+        assert condition.fullmatch(rule.condition)
+        assert action.fullmatch(rule.action)
+        assert rule.specificity == 8 - rule.condition.count('#')
+        assert math.isfinite(rule.strength) and rule.strength >= p.strength_floor
+    assert cs.counters['ga_runs'] > 300 and cs.counters['offspring'] >= cs.counters['ga_runs']
+
+
+def ga_once(cs, message='0000'):
+    """
+    Run the GA exactly once (ga_period=1); return the action of the cycle it ran in.
+
+    ``message`` must match no rule of the store, so the first cycle changes no strength (with
+    the taxes off); the GA runs before the second cycle's auction.
+    """
+    assert cs.act(message) is None
+    action = cs.act(message)
+    assert cs.counters['ga_runs'] == 1
+    return action
+
+
+PARENTS = (('1#01#0', '101'), ('10#1#1', '010'))
+
+
+def test_crossover_recombines_parents():
+    """p_mutation=0, p_crossover=1: each pair of children swaps tails of its two parents."""
+    recombined = 0
+    for seed in range(20):
+        cs = system(condition_bits=6, action_bits=3, seed=seed, ga_period=1, ga_fraction=1.0,
+                    p_crossover=1.0, p_mutation=0.0, max_size=2, replacement='weakest',
+                    tax_life=0.0, tax_bid=0.0)
+        for condition, action in PARENTS:
+            cs.add_rule(condition, action, 10.0)
+        assert ga_once(cs, '000000') is None
+        parents = [c + a for c, a in PARENTS]
+        children = [r.condition + r.action for r in cs.rules()]
+        assert len(children) == 2
+        assert [r.strength for r in cs.rules()] == [5.0, 5.0]   # 0.5 * mean(10, 10)
+        options = set()
+        for p1 in parents:
+            for p2 in parents:
+                for cut in range(1, 9):
+                    options.add((p1[:cut] + p2[cut:], p2[:cut] + p1[cut:]))
+        assert tuple(sorted(children)) in {tuple(sorted(o)) for o in options}
+        for position in range(9):   # children are made of the parents' symbols at each position
+            assert {c[position] for c in children} <= {p[position] for p in parents}
+        if set(children) - set(parents):
+            recombined += 1
+            assert sorted(c[i] for c in children for i in range(9)) == \
+                sorted(p[i] for p in parents for i in range(9))
+    assert recombined >= 5
+
+
+def test_mutation_changes_every_position():
+    """p_mutation=1, p_crossover=0: every symbol of every child differs from its parent's."""
+    for seed in range(10):
+        cs = system(condition_bits=6, action_bits=3, seed=seed, ga_period=1, ga_fraction=1.0,
+                    p_crossover=0.0, p_mutation=1.0, max_size=2, replacement='weakest',
+                    tax_life=0.0, tax_bid=0.0)
+        cs.add_rule('1#01#0', '101', 10.0)
+        cs.add_rule('1#01#0', '101', 10.0)
+        ga_once(cs, '000000')   # the children may match it: strengths are not checked here
+        for rule in cs.rules():
+            assert all(a != b for a, b in zip(rule.condition, '1#01#0'))
+            assert rule.action == '010'
+            assert re.fullmatch('[01#]{6}', rule.condition)
+
+
+def test_weakest_replacement_replaces_the_weakest():
+    """'weakest': in a full store the offspring replace exactly the weakest rules."""
+    cs = system(seed=1, ga_period=1, ga_fraction=0.4, p_mutation=0.0, max_size=10,
+                replacement='weakest', tax_life=0.0, tax_bid=0.0)
+    for i in range(10):
+        cs.add_rule('1' + format(i % 8, '03b'), format(i, '04b'), 10.0 + i)
+    before = cs.rules()
+    assert ga_once(cs) is None
+    after = cs.rules()
+    assert len(after) == 10
+    assert cs.counters['offspring'] == 4 and cs.counters['removed'] == 4
+    kept = [r for r in after if r in before]
+    assert sorted(kept) == sorted(before[4:])               # strengths 14 .. 19 survive
+    assert [after[i] for i in range(4, 10)] == before[4:]   # in place
+    for child in after[:4]:
+        assert child not in before
+        assert 0.5 * 10.0 <= child.strength <= 0.5 * 19.0
+
+
+def test_crowding_replaces_only_weak_candidates():
+    """'crowding': victims are the weakest of their subpopulations, most similar to the child."""
+    for seed in range(10):
+        cs = system(seed=seed, ga_period=1, ga_fraction=0.2, p_mutation=0.0, max_size=10,
+                    replacement='crowding', crowding_factor=20, crowding_subpop=60,
+                    tax_life=0.0, tax_bid=0.0)
+        for i in range(8):
+            cs.add_rule('1111', format(i, '04b'), 100.0)
+        cs.add_rule('1111', '1111', 0.5)    # weak, identical condition to the offspring
+        cs.add_rule('0000', '1111', 0.5)    # weak, every position differs
+        before = cs.rules()
+        assert ga_once(cs, '0101') is None
+        after = cs.rules()
+        assert after[:8] == before[:8]      # strong rules are never candidates here
+        assert after[9] == before[9]        # the dissimilar weak rule is spared
+        assert after[8] != before[8]        # the similar weak rule is replaced
+        assert 25.0 <= after[8].strength <= 50.0   # 0.5 * mean of two parents' strengths
+        assert cs.counters['offspring'] == 1 and cs.counters['removed'] == 1
+
+
+def test_ga_offspring_counter_matches_store_when_store_nearly_full():
+    """
+    Offspring placed in the last free slots are not overwritten by their own siblings.
+
+    A store of 10 equal rules with room for one more: a generation of 2 offspring should leave
+    2 offspring in the store (one added, one replacing an old rule), as counters['offspring']
+    says.
+    """
+    cs = system(seed=1, ga_period=1, ga_fraction=0.2, p_mutation=0.0, max_size=11,
+                replacement='weakest', tax_life=0.0, tax_bid=0.0)
+    for i in range(10):
+        cs.add_rule('1' + format(i % 8, '03b'), format(i, '04b'), 10.0)
+    assert ga_once(cs) is None
+    children = [r for r in cs.rules() if r.strength == 5.0]   # 0.5 * mean(10, 10)
+    assert cs.counters['offspring'] == 2
+    assert len(children) == cs.counters['offspring']
+    assert sum(r.strength == 10.0 for r in cs.rules()) == 9
+
+
+# --- message list ----------------------------------------------------------------------------
+
+def test_message_list_fifo_and_tags():
+    """Messages come out oldest first, each with the tag it was posted with."""
+    ml = MessageList(4, 4)
+    ml.post(['0001', '0010'], tag='a')
+    ml.post(['0100'], tag=7)
+    assert len(ml) == 3
+    assert list(ml) == [('0001', 'a'), ('0010', 'a'), ('0100', 7)]
+    assert ml.pop() == ('0001', 'a')
+    ml.post(['1000'])
+    assert [ml.pop() for _ in range(4)] == [('0010', 'a'), ('0100', 7), ('1000', None), None]
+
+
+def test_message_list_post_is_all_or_none():
+    """A bad message or an overflow rejects the whole post."""
+    ml = MessageList(3, 4)
+    ml.post(['0001'], tag='a')
+    with pytest.raises(ValueError, match='message'):
+        ml.post(['0010', '01x0'], tag='b')
+    assert list(ml) == [('0001', 'a')]
+    with pytest.raises(ValueError, match='full'):
+        ml.post(['0010', '0100', '1000'], tag='c')
+    assert list(ml) == [('0001', 'a')]
+    ml.post(['0010', '0100'], tag='d')
+    assert len(ml) == 3
+    with pytest.raises(ValueError, match='capacity of 3'):
+        ml.post(['1111'])
+    assert len(ml) == 3
+
+
+def test_step_serves_one_message_per_call():
+    """step() acts on the oldest queued message and returns Cycle(message, action, tag)."""
+    cs = system(action_bits=2, message_list_size=3)
+    cs.add_rule('0###', '01', 10.0)
+    cs.add_rule('1###', '10', 10.0)
+    assert cs.step() is None
+    cs.post(['0001', '1000'], tag='x')
+    cs.post(['0110'], tag='y')
+    with pytest.raises(ValueError, match='full'):
+        cs.post(['1111'])
+    first = cs.step()
+    assert isinstance(first, Cycle)
+    assert first == Cycle('0001', '01', 'x')
+    assert cs.counters['cycles'] == 1 and len(cs.messages) == 2 and cs.pending
+    cs.reinforce(1.0)
+    assert cs.step() == Cycle('1000', '10', 'x')
+    assert cs.step() == Cycle('0110', '01', 'y')
+    assert cs.step() is None
+    assert cs.counters['cycles'] == 3 and cs.counters['unrewarded'] == 1
+
+
+# --- save and load ---------------------------------------------------------------------------
+
+def trained(seed=5, cycles=300, **values):
+    """Return a system with learned rules, a pending action and queued messages."""
+    cs = ClassifierSystem(4, 4, Params(initial_size=30, ga_period=50, **values), seed=seed)
+    gen = np.random.default_rng(seed + 100)
+    for _ in range(cycles):
+        m = DIRECTIONS[int(gen.integers(9))]
+        cs.reinforce(3.0 if cs.act(m) == m else -20.0)
+    cs.act('1100')
+    cs.post(['0001', '1001'], tag='queued')
+    return cs
+
+
+def drive(cs, cycles, seed):
+    """Run ``cycles`` cycles on seeded messages; return the actions and the final strengths."""
+    gen = np.random.default_rng(seed)
+    actions = []
+    for _ in range(cycles):
+        if cs.pending:
+            cs.reinforce(3.0)
+        m = DIRECTIONS[int(gen.integers(9))]
+        actions.append(cs.act(m))
+        cs.reinforce(3.0 if actions[-1] == m else -20.0)
+    return actions, strengths(cs)
+
+
+def test_save_load_round_trip_is_exact(tmp_path):
+    """load(save()) restores state() exactly, and both systems then run identically."""
+    a = trained()
+    path = tmp_path / 'store.json'
+    a.save(path)
+    b = ClassifierSystem(4, 4, a.params, seed=999)
+    assert b.state() != a.state()
+    b.load(path)
+    assert b.state() == a.state()
+    assert b.step() == a.step()
+    assert drive(a, 200, 1) == drive(b, 200, 1)
+    assert a.state() == b.state()
+
+
+def test_from_file_builds_the_saved_system(tmp_path):
+    """from_file restores the file's params and state; explicit params override the file's."""
+    a = trained(c_bid=0.12)
+    path = tmp_path / 'store.json'
+    a.save(str(path))
+    b = ClassifierSystem.from_file(path)
+    assert b.params == a.params and b.state() == a.state()
+    assert drive(a, 50, 2) == drive(b, 50, 2)
+    c = ClassifierSystem.from_file(path, Params(c_bid=0.2, initial_size=0))
+    assert c.params.c_bid == 0.2
+    assert c.rules() == ClassifierSystem.from_file(path).rules()
+
+
+def corrupt(path, edit):
+    """Rewrite the JSON store at ``path`` with ``edit(data)`` applied."""
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+
+
+CORRUPTIONS = {
+    'wrong format': (lambda d: d.update(format='rmlgs_ros.classifier_system/0'), 'format'),
+    'no format': (lambda d: d.pop('format'), 'format'),
+    'condition bits': (lambda d: d.update(condition_bits=5), 'condition_bits'),
+    'action bits': (lambda d: d.update(action_bits=3), 'action_bits'),
+    'bad condition symbol': (lambda d: d['rules'][0].__setitem__(0, '1x##'), 'rule 0'),
+    'short condition': (lambda d: d['rules'][1].__setitem__(0, '1##'), 'rule 1'),
+    'bad action symbol': (lambda d: d['rules'][2].__setitem__(1, '01#0'), 'rule 2'),
+    'nan strength': (lambda d: d['rules'][0].__setitem__(2, math.nan), 'strength'),
+    'string strength': (lambda d: d['rules'][0].__setitem__(2, '3.0'), 'strength'),
+    'rule not a triple': (lambda d: d['rules'].__setitem__(0, ['####', '0000']), 'rule 0'),
+    'rules missing': (lambda d: d.pop('rules'), 'rules'),
+    'too many rules': (lambda d: d.update(rules=d['rules'] * 1001), 'max_size'),
+    'counters': (lambda d: d['counters'].pop('cycles'), 'counters'),
+    'negative counter': (lambda d: d['counters'].update(cycles=-1), 'counters'),
+    'pending out of range': (lambda d: d.update(pending=10 ** 6), 'pending'),
+    'bad message': (lambda d: d.update(messages=[['01x1', None]]), 'messages'),
+    'rng': (lambda d: d.update(rng={'bit_generator': 'PCG64'}), 'rng'),
+    'only a format': (lambda d: (d.clear(), d.update(format=None)), 'format'),
+}
+
+
+@pytest.mark.parametrize('case', sorted(CORRUPTIONS))
+def test_load_rejects_bad_store_and_changes_nothing(tmp_path, case):
+    """A corrupt store raises ValueError naming the file and the fault; the system is unchanged."""
+    edit, what = CORRUPTIONS[case]
+    path = tmp_path / 'store.json'
+    trained(seed=8).save(path)
+    corrupt(path, edit)
+    cs = trained(seed=9)
+    before = cs.state()
+    with pytest.raises(ValueError, match=re.escape(str(path)) + '.*' + re.escape(what)):
+        cs.load(path)
+    assert cs.state() == before
+    with pytest.raises(ValueError):
+        ClassifierSystem.from_file(path)
+
+
+@pytest.mark.parametrize('content', ['{not json', '', '[1, 2', '\xff\xfe', 'null', '[]'])
+def test_load_rejects_corrupt_json(tmp_path, content):
+    """Corrupt JSON or JSON of the wrong shape raises ValueError; nothing changes."""
+    path = tmp_path / 'store.json'
+    path.write_text(content, encoding='latin-1')
+    cs = trained(seed=3, cycles=50)
+    before = cs.state()
+    with pytest.raises(ValueError, match=re.escape(str(path))):
+        cs.load(path)
+    assert cs.state() == before
+    with pytest.raises(ValueError, match=re.escape(str(path))):
+        ClassifierSystem.from_file(path)
+
+
+def test_load_rejects_truncated_and_missing_files(tmp_path):
+    """A truncated file or a missing one raises ValueError; nothing changes."""
+    path = tmp_path / 'store.json'
+    trained(seed=4, cycles=50).save(path)
+    text = path.read_text()
+    cs = trained(seed=6, cycles=50)
+    before = cs.state()
+    for cut in (1, len(text) // 3, len(text) // 2, len(text) - 2):
+        path.write_text(text[:cut])
+        with pytest.raises(ValueError, match='cannot read a rule store'):
+            cs.load(path)
+        assert cs.state() == before
+    with pytest.raises(ValueError, match='cannot read a rule store'):
+        cs.load(tmp_path / 'missing.json')
+    with pytest.raises(ValueError, match='cannot read a rule store'):
+        ClassifierSystem.from_file(tmp_path / 'missing.json')
+    assert cs.state() == before
+
+
+def test_load_rejects_out_of_range_rng_state_with_value_error(tmp_path):
+    """An RNG state integer out of range (a corrupt file) is a ValueError like any other fault."""
+    path = tmp_path / 'store.json'
+    trained(seed=4, cycles=20).save(path)
+    corrupt(path, lambda d: d['rng']['state'].update(state=-1))
+    cs = trained(seed=6, cycles=20)
+    before = cs.state()
+    with pytest.raises(ValueError, match='rng'):
+        cs.load(path)
+    assert cs.state() == before
+
+
+def test_save_is_atomic(tmp_path, monkeypatch):
+    """Saving leaves no temporary file, replaces an existing file, and a failed save keeps it."""
+    path = tmp_path / 'store.json'
+    path.write_text('old contents')
+    cs = trained(seed=2, cycles=50)
+    cs.save(path)
+    assert os.listdir(tmp_path) == ['store.json']
+    assert json.loads(path.read_text()) == json.loads(json.dumps(cs.state()))
+    good = path.read_text()
+    cs.post(['0000'], tag=object())   # not JSON-serialisable: the save must fail
+    with pytest.raises(TypeError):
+        cs.save(path)
+    assert path.read_text() == good
+    assert os.listdir(tmp_path) == ['store.json']
+    monkeypatch.chdir(tmp_path)       # a bare file name saves into the current directory
+    trained(seed=2, cycles=10).save('bare.json')
+    assert sorted(os.listdir(tmp_path)) == ['bare.json', 'store.json']
+
+
+# --- determinism and learning ----------------------------------------------------------------
+
+def run_seeded(seed, cycles=500):
+    """Run a default system for ``cycles`` cycles on messages from a fixed generator."""
+    cs = ClassifierSystem(6, 3, Params(), seed=seed)
+    gen = np.random.default_rng(12345)
+    actions = []
+    for _ in range(cycles):
+        m = random_message(gen, 6)
+        actions.append(cs.act(m))
+        cs.reinforce(3.0 if actions[-1] == m[:3] else -20.0)
+    return actions, cs.rules(), cs.counters
+
+
+def test_same_seed_same_run_different_seed_differs():
+    """The same seed gives identical rules and actions over 500 cycles; another seed differs."""
+    a, b, c = run_seeded(17), run_seeded(17), run_seeded(18)
+    assert a == b
+    assert a[2]['ga_runs'] == 4
+    assert a[1] != c[1] and a[0] != c[0]
+
+
+def learn_directions(seed, steps=2000, block=50):
+    """
+    Train a default system on 'direction -> same move'; return it and its first perfect step.
+
+    Rewards are +3 for a correct action (action == message) and -20 for a wrong one; the block
+    is perfect when all of its 50 responses were correct (blocks end at multiples of 50).
+    """
+    cs = ClassifierSystem(4, 4, Params(), seed=seed)
+    gen = np.random.default_rng([seed, 2024])
+    correct, first_perfect = 0, None
+    for step in range(1, steps + 1):
+        m = DIRECTIONS[int(gen.integers(len(DIRECTIONS)))]
+        ok = cs.act(m) == m
+        cs.reinforce(3.0 if ok else -20.0)
+        correct += ok
+        if step % block == 0:
+            if correct == block and first_perfect is None:
+                first_perfect = step
+            correct = 0
+    return cs, first_perfect
+
+
+@pytest.fixture(scope='module')
+def learned():
+    """Systems trained on the direction task, seeds 0-9."""
+    return [learn_directions(seed) for seed in range(10)]
+
+
+def test_engine_learns_direction_mapping(learned):
+    """A perfect block of 50 within 2,000 steps in at least 9 of 10 seeds."""
+    firsts = [first for _, first in learned]
+    assert sum(first is not None for first in firsts) >= 9, firsts
+
+
+def test_strongest_matching_rule_is_right_after_learning(learned):
+    """After learning, the highest-bid matching rule for each of the 9 messages is right."""
+    good = 0
+    for cs, _ in learned:
+        rules = {m: best_rule(cs, m) for m in DIRECTIONS}
+        good += all(r is not None and r.action == m for m, r in rules.items())
+    assert good >= 9
+
+
+def test_counters_after_learning_are_consistent(learned):
+    """Every cycle got exactly one reward or punishment; the store size adds up."""
+    for cs, _ in learned:
+        c = cs.counters
+        assert c['cycles'] == 2000 == c['rewards'] + c['punishments']
+        assert c['unrewarded'] == 0 and c['no_match'] == 0
+        assert cs.size == 50 + c['covered'] + c['offspring'] - c['removed'] <= cs.params.max_size
+        assert collections.Counter(len(r.condition) for r in cs.rules()) == {4: cs.size}

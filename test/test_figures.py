@@ -1,0 +1,180 @@
+"""The report figures, drawn from a real report folder of a pure-core run (no ROS)."""
+
+import os
+import struct
+
+import pytest
+from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.reinforcement import Performance
+from rmlgs_ros.core.world import WorldConfig
+from rmlgs_ros.report import figures
+from rmlgs_ros.report.writer import RunReport
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+NAMES = ('fig6_cumulative.png', 'fig7_last50.png', 'world_initial.png', 'world_final.png',
+         'rules.png')
+
+
+def write_report(folder, env_type, steps, seed):
+    """
+    Run the pure core and write its report folder as the supervisor does.
+
+    Return the step records.
+    """
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
+        parameters = f.read()
+    report = RunReport(str(folder), {'env_type': env_type, 'steps': steps, 'seed': seed,
+                                     'mode': 'pure core', 'parameters': parameters})
+    records, end = [], -1
+    for _ in range(steps):
+        record = experiment.step()
+        records.append(record)
+        report.step(record)
+        if 'outcome' in record:
+            report.episode({'episode': experiment.program.episodes - 1,
+                            'outcome': record['outcome'], 'steps': record['step'] - end,
+                            'end_step': record['step']})
+            end = record['step']
+    for name, lcs in experiment.lcs.items():
+        lcs.system.save(report.path('rules', name + '.json'))
+    report.finish(experiment.program.summary())
+    return records
+
+
+@pytest.fixture(scope='module', params=[(1, 1200), (4, 1500)], ids=['env1', 'env4'])
+def run(request, tmp_path_factory):
+    env_type, steps = request.param
+    folder = tmp_path_factory.mktemp(f'report_env{env_type}')
+    records = write_report(folder, env_type, steps, seed=3)
+    return folder, records
+
+
+def png_size(path):
+    with open(path, 'rb') as f:
+        head = f.read(24)
+    assert head[:8] == PNG_SIGNATURE, f'{path} is not a PNG'
+    assert head[12:16] == b'IHDR'
+    return struct.unpack('>II', head[16:24])
+
+
+def test_make_figures_writes_every_png(run, tmp_path):
+    folder, _ = run
+    paths = figures.make_figures(str(folder), str(tmp_path / 'out'))
+    assert [os.path.basename(p) for p in paths] == list(NAMES)
+    for path in paths:
+        assert os.path.dirname(path) == str(tmp_path / 'out')
+        width, height = png_size(path)
+        assert 600 <= width <= 2000 and 400 <= height <= 1500, (path, width, height)
+        assert os.path.getsize(path) > 10_000, path
+
+
+def test_make_figures_default_folder(run):
+    folder, _ = run
+    paths = figures.make_figures(str(folder))
+    assert all(os.path.dirname(p) == os.path.join(str(folder), 'figures') for p in paths)
+
+
+def test_curves_match_the_trainers_measure(run):
+    """The curves from steps.csv equal what Performance counts from the records themselves."""
+    folder, records = run
+    report = figures.load_report(str(folder))
+    curves = figures.performance_curves(report.steps, report.block)
+    measure = {name: Performance(50) for name in ('lcs_c', 'lcs_1', 'lcs_2')}
+    expected = {name: ([], [], []) for name in measure}  # steps, cumulative, block values
+    for record in records:
+        responses = (('lcs_c', record['lcs_c_correct']), (record['lcs'], record['lcs_correct']))
+        for name, ok in responses:
+            before = measure[name].total
+            measure[name].add(ok)
+            expected[name][0].append(record['step'])
+            expected[name][1].append(measure[name].cumulative)
+            if measure[name].total % 50 == 0:
+                expected[name][2].append((record['step'], measure[name].last_block))
+            assert measure[name].total == before + 1
+    for name, (steps, cumulative, blocks) in expected.items():
+        curve = curves[name]
+        assert curve.step.tolist() == steps, name
+        assert curve.cumulative.tolist() == pytest.approx(cumulative), name
+        assert curve.block_step.tolist() == [s for s, _ in blocks], name
+        assert curve.block.tolist() == pytest.approx([v for _, v in blocks]), name
+        assert len(steps) > 100, name
+    total = len(records)
+    assert curves['lcs_1'].step.size + curves['lcs_2'].step.size == total
+
+
+def test_episode_paths_follow_the_world(run):
+    """Each reconstructed move lands where the next record has the robot; endings agree."""
+    folder, records = run
+    report = figures.load_report(str(folder))
+    spans = figures.episode_spans(report)
+    outcomes = [(r['step'], r['outcome']) for r in records if 'outcome' in r]
+    assert [(last, outcome) for _, last, outcome in spans if outcome] == outcomes
+    assert spans[0][0] == 0 and spans[-1][1] == len(records) - 1
+    for first, last, outcome in spans:
+        path = figures.episode_path(report, first, last, outcome)
+        for k, cells in enumerate(path.robots):
+            recorded = [tuple(records[i]['robots'][k]) for i in range(first, last + 1)]
+            assert cells[:-1] == recorded
+        assert path.light[:last - first + 1] == [tuple(records[i]['light'])
+                                                 for i in range(first, last + 1)]
+        if outcome == 'goal':
+            assert path.light[-1] == report.goal
+        elif outcome == 'caught':
+            active = records[last]['active']
+            assert path.light[-1] == path.robots[active][-1]
+        # The reconstructed end of every step but the last is the next record's position.
+        for i in range(first, last):
+            record = records[i]
+            k = record['active']
+            cells = 2 if record['lcs'] == 'lcs_2' else 1
+            end = figures.walk(tuple(record['robots'][k]), record['action'], cells,
+                               tuple(record['light']), report.width, report.height)
+            assert end == tuple(records[i + 1]['robots'][k])
+
+
+def test_strongest_rules_are_sorted(run):
+    folder, _ = run
+    report = figures.load_report(str(folder))
+    for name, data in report.rules.items():
+        top = figures.strongest_rules(data, 12)
+        assert len(top) == min(12, len(data['rules']))
+        strengths = [s for _, _, s in top]
+        assert strengths == sorted(strengths, reverse=True)
+        assert strengths[0] == max(s for _, _, s in data['rules'])
+    assert figures.rule_meaning('lcs_c', '1') == 'to LCS-2'
+    assert figures.rule_meaning('lcs_1', '1100') == 'NE'
+    assert figures.rule_meaning('lcs_2', '1010') == 'stay'
+
+
+def test_main_prints_the_paths(run, tmp_path, capsys):
+    folder, _ = run
+    assert figures.main([str(folder), '--out', str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [str(tmp_path / name) for name in NAMES]
+
+
+@pytest.mark.parametrize('make', ['missing', 'empty', 'no_steps', 'bad_header'])
+def test_not_a_report_exits_2_with_one_line(tmp_path, capsys, make):
+    folder = tmp_path / 'folder'
+    if make != 'missing':
+        folder.mkdir()
+    if make in ('no_steps', 'bad_header'):
+        (folder / 'config.json').write_text('{}')
+    if make == 'bad_header':
+        (folder / 'steps.csv').write_text('a,b,c\n1,2,3\n')
+    assert figures.main([str(folder)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ''
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith('figures: error: ')
+    assert 'not a report folder' in lines[0]
+
+
+def test_a_run_without_a_complete_episode(tmp_path):
+    """A run too short to end an episode still gets every figure."""
+    records = write_report(tmp_path / 'short', 1, 3, seed=0)
+    assert not any('outcome' in r for r in records)
+    paths = figures.make_figures(str(tmp_path / 'short'))
+    assert len(paths) == len(NAMES) and all(os.path.getsize(p) > 0 for p in paths)

@@ -1,0 +1,238 @@
+"""
+Tests of the two-level hierarchy and the pure experiment loop (rmlgs_ros.core.hierarchy).
+
+The learning tests run LCS-C, LCS-1 and LCS-2 with the default Params on each environment type
+(seeds 0-9, 2,000 steps each) and check that each LCS learns its behaviour.
+"""
+
+import collections
+import functools
+import math
+import re
+import zlib
+
+import pytest
+from rmlgs_ros.core.classifier import ClassifierSystem, Params
+from rmlgs_ros.core.hierarchy import (Experiment, make_record, Responder, route, SPECS,
+                                      stream_seed)
+from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
+from rmlgs_ros.core.world import move_of, WorldConfig
+
+DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
+FIELDS = {'step', 'episode', 'goal', 'light', 'robots', 'active', 'observation', 'lcs_c_action',
+          'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct'}
+TRAINER = TrainerConfig(reward=3.0, punishment=-20.0, block=50)
+
+
+def world_config(env_type):
+    """Return the paper's world for ``env_type``, with every value given."""
+    return WorldConfig(env_type=env_type, width=20, height=20, goal=(10, 10),
+                       light_move_probability=0.5, emergency_distance=4,
+                       robot_starts=((0, 0), (19, 0), (0, 19)))
+
+
+def matches(condition, message):
+    """Whether a ternary condition matches a message."""
+    return all(c == '#' or c == m for c, m in zip(condition, message))
+
+
+def best_rule(system, message):
+    """Return the matching rule with the highest deterministic bid (first on a tie), or None."""
+    p = system.params
+    best, best_bid = None, -math.inf
+    for rule in system.rules():
+        if matches(rule.condition, message):
+            bid = p.c_bid * (p.bid1 + p.bid2 * rule.specificity) * rule.strength
+            if bid > best_bid:
+                best, best_bid = rule, bid
+    return best
+
+
+# --- the pieces ------------------------------------------------------------------------------
+
+def test_specs_and_route():
+    """LCS-C: 5 bits in, 1 out; LCS-1/LCS-2: 4 in, 4 out, moving 1 and 2 cells; '1' -> LCS-2."""
+    assert {k: (s.condition_bits, s.action_bits, s.cells) for k, s in SPECS.items()} == \
+        {'lcs_c': (5, 1, 0), 'lcs_1': (4, 4, 1), 'lcs_2': (4, 4, 2)}
+    assert route('0') == 'lcs_1' and route('1') == 'lcs_2'
+
+
+def test_stream_seed_is_stable_and_distinct():
+    """Each component's stream seed is [seed, crc32(name)]: stable, different per component."""
+    assert stream_seed(7, 'world') == [7, zlib.crc32(b'world')]
+    assert stream_seed(7, 'lcs_1') == stream_seed(7, 'lcs_1')
+    seeds = {tuple(stream_seed(3, name)) for name in ('world', 'lcs_c', 'lcs_1', 'lcs_2')}
+    assert len(seeds) == 4
+
+
+def test_responder_always_answers_and_refuses_stray_rewards():
+    """No match (covering off) gives all zeros and no reward; a match is paid as usual."""
+    system = ClassifierSystem(4, 4, Params(initial_size=0, covering=False, sigma_bid=0.0,
+                                           tax_life=0.0, tax_bid=0.0, c_bid=0.1))
+    responder = Responder(system)
+    assert responder.respond('1000') == '0000'
+    assert responder.reward(3.0) is False
+    system.add_rule('1###', '1000', 10.0)
+    assert responder.respond('1000') == '1000'
+    assert responder.reward(3.0) is True
+    assert system.rules()[0].strength == pytest.approx(10.0 - 1.0 + 3.0, rel=1e-12)
+    assert responder.reward(3.0) is False
+    assert system.rules()[0].strength == pytest.approx(12.0, rel=1e-12)
+
+
+def test_make_record_fields():
+    """make_record copies the positions as lists and keeps the decisions and verdicts."""
+    state = {'step': 4, 'episode': 2, 'goal': (10, 10), 'light': (3, 4),
+             'robots': [(1, 1), (5, 5), (9, 9)], 'active': 1}
+    record = make_record(4, state, '01100', '0', 'lcs_1', '1100', (3.0, -20.0), (True, False))
+    assert record == {'step': 4, 'episode': 2, 'goal': [10, 10], 'light': [3, 4],
+                      'robots': [[1, 1], [5, 5], [9, 9]], 'active': 1, 'observation': '01100',
+                      'lcs_c_action': '0', 'lcs': 'lcs_1', 'action': '1100',
+                      'lcs_c_reward': 3.0, 'lcs_reward': -20.0, 'lcs_c_correct': True,
+                      'lcs_correct': False}
+
+
+# --- the loop --------------------------------------------------------------------------------
+
+def records(seed, steps, env_type=4, params=None):
+    """Run an experiment; return its records and summary."""
+    experiment = Experiment(world_config(env_type), TRAINER, params, seed=seed)
+    out = []
+    summary = experiment.run(steps, out.append)
+    return out, summary
+
+
+def test_same_seed_same_records():
+    """Two experiments with the same seed give identical records; another seed differs."""
+    a, b, c = records(11, 300), records(11, 300), records(12, 300)
+    assert a == b
+    assert a[0] != c[0]
+
+
+def test_records_have_all_fields_and_agree_with_the_rules():
+    """Every record has every field, and its verdicts, rewards and routing are consistent."""
+    out, summary = records(5, 600)
+    episode, ended = 0, 0
+    for i, record in enumerate(out):
+        assert set(record) - {'outcome'} == FIELDS
+        assert record['step'] == i and record['episode'] == episode
+        assert record['goal'] == [10, 10] and len(record['robots']) == 3
+        robot, light = record['robots'][record['active']], record['light']
+        near = max(abs(light[0] - 10), abs(light[1] - 10)) <= 4
+        flags = (light[1] > robot[1], light[0] > robot[0], light[1] < robot[1],
+                 light[0] < robot[0])
+        assert record['observation'] == ('1' if near else '0') + \
+            ''.join('1' if f else '0' for f in flags)
+        assert re.fullmatch('[01]', record['lcs_c_action'])
+        assert re.fullmatch('[01]{4}', record['action'])
+        assert record['lcs'] == ('lcs_2' if record['lcs_c_action'] == '1' else 'lcs_1')
+        assert record['lcs_c_correct'] == (record['lcs_c_action'] == record['observation'][0])
+        assert record['lcs_correct'] == (move_of(record['action'])
+                                         == move_of(record['observation'][1:]))
+        assert record['lcs_c_reward'] == (3.0 if record['lcs_c_correct'] else -20.0)
+        assert record['lcs_reward'] == (3.0 if record['lcs_correct'] else -20.0)
+        if 'outcome' in record:
+            assert record['outcome'] in ('caught', 'goal')
+            episode += 1
+            ended += 1
+    assert ended > 5
+    assert summary['episodes'] == ended
+    perf = summary['performance']
+    assert perf['lcs_c']['responses'] == perf['system']['responses'] == 600
+    assert perf['lcs_1']['responses'] + perf['lcs_2']['responses'] == 600
+    assert perf['lcs_c']['correct'] == sum(r['lcs_c_correct'] for r in out)
+    assert perf['system']['correct'] == sum(r['lcs_c_correct'] and r['lcs_correct'] for r in out)
+    assert summary['caught'] == sum(r.get('outcome') == 'caught' for r in out)
+
+
+def test_params_reach_each_lcs():
+    """An LCS-C with no rules and no covering always answers '0', so LCS-1 always moves."""
+    params = {'lcs_c': Params(initial_size=0, covering=False)}
+    out, summary = records(2, 200, env_type=1, params=params)
+    assert {r['lcs_c_action'] for r in out} == {'0'} and {r['lcs'] for r in out} == {'lcs_1'}
+    assert summary['performance']['lcs_2']['responses'] == 0
+    experiment = Experiment(world_config(1), TRAINER, params, seed=2)
+    experiment.run(10)
+    assert experiment.lcs['lcs_c'].system.size == 0
+    assert experiment.lcs['lcs_c'].system.counters['no_match'] == 10
+    assert experiment.lcs['lcs_c'].system.counters['rewards'] == 0
+
+
+# --- learning --------------------------------------------------------------------------------
+
+STEPS, SEEDS = 2000, range(10)
+# Messages an LCS must have answered at least this often before its rules are judged.
+SEEN = 10
+# How many messages each LCS must have learned, per environment type. With a fixed start the
+# robot begins in the corner (0, 0), so the light is almost always north or east of it: LCS-1
+# sees only north, north-east and east often (the other directions ~0-20 times in 2,000 steps).
+MIN_LEARNED = {1: {'lcs_c': 5, 'lcs_1': 2, 'lcs_2': 3}, 2: {'lcs_c': 10, 'lcs_1': 5, 'lcs_2': 5},
+               3: {'lcs_c': 5, 'lcs_1': 5, 'lcs_2': 5}, 4: {'lcs_c': 10, 'lcs_1': 5, 'lcs_2': 5}}
+
+
+@functools.lru_cache(maxsize=None)
+def learned(env_type):
+    """Run seeds 0-9 for 2,000 steps; per seed: first perfect block per LCS, messages, rules."""
+    runs = []
+    for seed in SEEDS:
+        experiment = Experiment(world_config(env_type), TRAINER, seed=seed)
+        seen = {name: collections.Counter() for name in SPECS}
+        first = {}
+        for step in range(1, STEPS + 1):
+            record = experiment.step()
+            seen['lcs_c'][record['observation']] += 1
+            seen[record['lcs']][record['observation'][1:]] += 1
+            for name in SPECS:
+                if name not in first and \
+                        experiment.program.performance[name].last_block == 1.0:
+                    first[name] = step
+        runs.append((first, seen, {name: r.system for name, r in experiment.lcs.items()}))
+    return runs
+
+
+@pytest.mark.parametrize('env_type', [1, 2, 3, 4])
+def test_each_lcs_reaches_a_perfect_block(env_type):
+    """Each LCS has a block of 50 responses all right within 2,000 steps in >= 9 of 10 seeds."""
+    runs = learned(env_type)
+    for name in SPECS:
+        firsts = [first.get(name) for first, _, _ in runs]
+        assert sum(f is not None for f in firsts) >= 9, (name, firsts)
+
+
+def judge(name, system, seen):
+    """Return (messages judged, messages whose strongest matching rule answers wrongly)."""
+    messages = [e + d for e in '01' for d in DIRECTIONS] if name == 'lcs_c' else DIRECTIONS[1:]
+    judged, wrong = [], []
+    for message in messages:
+        rule = best_rule(system, message)
+        if rule is None or rule.strength <= system.params.initial_strength \
+                or seen[message] < SEEN:
+            continue
+        judged.append(message)
+        if name == 'lcs_c':
+            ok = rule.action == message[0]
+        else:
+            ok = move_correct(message, rule.action)
+        if not ok:
+            wrong.append((message, rule))
+    return judged, wrong
+
+
+@pytest.mark.parametrize('env_type', [1, 2, 3, 4])
+def test_strongest_rules_give_the_right_answers(env_type):
+    """
+    After 2,000 steps the highest-bid matching rule answers right.
+
+    Judged: every message (LCS-C: 18, emergency bit x 9 directions; LCS-1/LCS-2: the 8 non-zero
+    directions) that the LCS answered at least SEEN times and whose strongest matching rule is
+    stronger than initial_strength. In >= 9 of 10 seeds all of them are right, and at least
+    MIN_LEARNED of them were judged.
+    """
+    runs = learned(env_type)
+    for name in SPECS:
+        good, report = 0, []
+        for seed, (_, seen, systems) in zip(SEEDS, runs):
+            judged, wrong = judge(name, systems[name], seen[name])
+            good += not wrong and len(judged) >= MIN_LEARNED[env_type][name]
+            report.append((seed, len(judged), wrong))
+        assert good >= 9, (name, report)
