@@ -100,9 +100,10 @@ def parse_args(argv):
     return args
 
 
-def node_arguments(name: str, args, params_file: str, report: RunReport) -> list:
+def node_arguments(name: str, args, params_file: str, report: RunReport, namespace: str) -> list:
     """Return the ROS arguments of one node of the run."""
-    ros = ['--ros-args', '-r', f'__node:={name}', '--params-file', params_file,
+    ros = ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
+           '--params-file', params_file,
            '-p', f'seed:={args.seed}']
     if name == 'world':
         ros += ['-p', f'world.env_type:={args.env_type}', '-p', f'steps:={args.steps}',
@@ -120,16 +121,21 @@ class Monitor(Node):
         self.report = report
         self.program = ReinforcementProgram()
         self.steps = 0
+        self._early = {}
         self.last_record_at = time.monotonic()
         self.first_perfect = dict.fromkeys(MEASURES)
         self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
         self.create_subscription(String, EPISODE, self.on_episode, STEP_QOS)
 
     def on_record(self, msg: String) -> None:
-        """Log the next step (a repeat or a gap is ignored)."""
+        """Log the steps in order (one that comes early waits for those before it)."""
         record = json.loads(msg.data)
-        if record['step'] != self.steps:
-            return
+        if record['step'] >= self.steps:
+            self._early[record['step']] = record
+        while self.steps in self._early:
+            self._log(self._early.pop(self.steps))
+
+    def _log(self, record: dict) -> None:
         self.report.step(record)
         self.program.score(record['lcs_c_correct'], record['lcs'], record['lcs_correct'])
         for name, p in self.program.performance.items():
@@ -216,9 +222,11 @@ def run_experiment(args, log=print) -> int:
                                 'seed': args.seed, 'mode': mode, 'domain_id': domain,
                                 'params_file': params_file,
                                 'parameters': open(params_file).read()})
+    # A namespace of its own too: even a run that ignores the domain lock cannot mix in.
+    namespace = f'/rmlgs_{os.getpid()}_{domain}'
     context = rclpy.Context()
     context.init(domain_id=domain)
-    monitor = Monitor(report, context=context)
+    monitor = Monitor(report, context=context, namespace=namespace)
     executor = make_executor(context)
     executor.add_node(monitor)
     children, nodes = Children(env, report.path('logs')), []
@@ -232,12 +240,13 @@ def run_experiment(args, log=print) -> int:
             make = {'world': WorldNode, 'trainer': TrainerNode,
                     **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
             for name in NODES:
+                argv = node_arguments(name, args, params_file, report, namespace)
                 nodes.append(make[name](context=context, use_global_arguments=False,
-                                        cli_args=node_arguments(name, args, params_file, report)))
+                                        cli_args=argv))
                 executor.add_node(nodes[-1])
         else:
             for name in NODES:
-                children.start(name, node_arguments(name, args, params_file, report))
+                children.start(name, node_arguments(name, args, params_file, report, namespace))
         failure = wait_for_nodes(monitor, executor, children, args.discovery_timeout)
         if failure is None:
             log(f'all {len(NODES)} nodes discovered')
@@ -269,12 +278,19 @@ def run_experiment(args, log=print) -> int:
     return status
 
 
+def missing_nodes(monitor) -> list:
+    """Return the nodes of the run that are not in the graph."""
+    ns = monitor.get_namespace()
+    present = {n for n, node_ns in monitor.get_node_names_and_namespaces() if node_ns == ns}
+    return [n for n in NODES if n not in present]
+
+
 def wait_for_nodes(monitor, executor, children, timeout):
     """Spin until every node is in the graph; return None, or why not."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        missing = [n for n in NODES if n not in monitor.get_node_names()]
+        missing = missing_nodes(monitor)
         if not missing:
             return None
         dead = children.exited()
@@ -295,7 +311,7 @@ def follow(monitor, executor, children, args, log):
         if dead:
             return 'node(s) died: ' + ', '.join(f'{n} (exit {c})' for n, c in dead.items())
         if now - monitor.last_record_at > args.stall_timeout:
-            missing = [n for n in NODES if n not in monitor.get_node_names()]
+            missing = missing_nodes(monitor)
             return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'
                     + (f'; gone: {", ".join(missing)}' if missing else ''))
         if args.progress and now >= next_progress:

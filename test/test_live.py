@@ -97,9 +97,9 @@ def test_live_view_draws_an_experiment():
             assert cells[tuple(robot)][0] == str(i + 1)
             assert cells[tuple(robot)][1] == ('*' if i == rec['active'] else ' ')
         if previous is not None and 'outcome' not in previous:
-            for cell, mark in move_trail(previous, rec):
-                if cell not in [tuple(r) for r in rec['robots']] + [tuple(rec['light']),
-                                                                     (10, 10)]:
+            covered = {tuple(r) for r in rec['robots']} | {tuple(rec['light']), (10, 10)}
+            for cell, mark in dict(move_trail(previous, rec)).items():
+                if cell not in covered:
                     assert cells[cell] == mark + ' '
         if previous is not None and 'outcome' in previous:
             episodes += 1

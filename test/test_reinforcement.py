@@ -48,7 +48,7 @@ def test_move_correct_for_every_direction(direction):
 
 
 def test_performance_block_and_cumulative():
-    """cumulative counts from the start; last_block is set when each block of 50 completes."""
+    """The cumulative measure counts from the start; last_block is set as each block completes."""
     p = Performance()
     assert p.cumulative is None and p.last_block is None
     for i in range(50):

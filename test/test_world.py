@@ -149,8 +149,8 @@ def test_light_never_moves_away_from_the_goal():
         episode, light = w.episode, w.light
         result = w.apply(moves[int(gen.integers(9))], int(gen.integers(1, 3)))
         if w.episode == episode:
-            assert distance(w.light, (10, 10)) in (distance(light, (10, 10)),
-                                                  distance(light, (10, 10)) - 1)
+            before = distance(light, (10, 10))
+            assert distance(w.light, (10, 10)) in (before, before - 1)
             assert distance(w.light, light) <= 1
         else:
             episodes += 1
