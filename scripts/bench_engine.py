@@ -71,14 +71,18 @@ def run(system, batch):
 
 
 def calibrate(size, bits, seconds, ga_period):
-    """Return a cycle count (a multiple of the GA period) that takes about ``seconds``."""
-    system = make_system(size, bits, True, 12345)
-    cycles, elapsed = ga_period, 0.0
-    while elapsed < 0.05:
-        cycles *= 2
-        elapsed = run(system, messages(cycles, bits, 54321))
-    want = seconds * cycles / elapsed
-    return max(ga_period * 2, int(round(want / ga_period)) * ga_period)
+    """
+    Return a cycle count that takes about ``seconds`` with the GA on.
+
+    The count is ``k * ga_period + 1``: the GA runs before cycles ga_period + 1, 2 * ga_period
+    + 1, ..., so such a run holds exactly ``k`` generations, one per ``ga_period`` cycles.
+    """
+    k, elapsed = 1, 0.0
+    while elapsed < 0.1:
+        k *= 2
+        system = make_system(size, bits, True, 12345)
+        elapsed = run(system, messages(k * ga_period + 1, bits, 54321))
+    return max(2, int(round(seconds / elapsed * k))) * ga_period + 1
 
 
 def measure(size, bits, ga, cycles, runs):

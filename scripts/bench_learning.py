@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 from rmlgs_ros.core.hierarchy import Experiment, route, SPECS, stream_seed
-from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct)
+from rmlgs_ros.core.reinforcement import move_correct, ReinforcementProgram, switch_correct
 from rmlgs_ros.core.world import ENV_TYPES, move_of, World, WorldConfig
 
 LCS = ('lcs_c', 'lcs_1', 'lcs_2')
@@ -58,7 +58,7 @@ class Tally:
     """Per-LCS responses, blocks and the cumulative proportion at the checkpoints."""
 
     def __init__(self, checkpoints):
-        self.checkpoints = [c for c in checkpoints]
+        self.checkpoints = list(checkpoints)
         self.total = dict.fromkeys((*LCS, 'system'), 0)
         self.correct = dict.fromkeys((*LCS, 'system'), 0)
         self.block = dict.fromkeys(LCS, 0)
@@ -88,6 +88,12 @@ class Tally:
             'responses': dict(self.total),
             'P_at': {str(k): v for k, v in self.at.items()},
             'learned_step': {n: learned_step(self.blocks[n]) for n in LCS},
+            'first_perfect_block': {n: next((s for s, v in self.blocks[n] if v == 1.0), None)
+                                    for n in LCS},
+            'blocks_below_after_first_perfect': {
+                n: sum(v < STAY for s, v in self.blocks[n]
+                       if s > next((s for s, v in self.blocks[n] if v == 1.0), steps))
+                for n in LCS},
             'blocks': {n: len(self.blocks[n]) for n in LCS},
             'episodes': len(self.episodes),
             'catch_rate': (sum(c for _, c in self.episodes) / len(self.episodes)
@@ -183,8 +189,27 @@ def summarise(runs, env_types, seeds, steps, checkpoints):
                              and r['rmlgs']['learned_step'][n] < TARGET_STEPS for n in LCS)
                          for r in rs)
         lines.append(row + f'| {verdict[e]}/{len(rs)}')
-    if misses:
+    if 0 < len(misses) <= 12:
         lines.append('  beyond the target: ' + '; '.join(misses))
+    elif misses:
+        lines.append(f'  {len(misses)} (run, LCS) pairs beyond the target (--json lists them)')
+    lines.append('')
+    lines.append(f'First perfect block (median step over seeds; never = count of seeds with '
+                 f'none) and blocks below {STAY:.0%} after it (mean per run, of the blocks)')
+    head = f'{"env":>3} ' + ''.join(f'| {LABEL[n]:<26} ' for n in LCS)
+    lines += [head, '-' * len(head)]
+    for e, rs in by_env.items():
+        row = f'{e:>3} '
+        for n in LCS:
+            first = [r['rmlgs']['first_perfect_block'][n] for r in rs]
+            got = [v for v in first if v is not None]
+            below = _mean(r['rmlgs']['blocks_below_after_first_perfect'][n] for r in rs)
+            blocks = _mean(r['rmlgs']['blocks'][n] for r in rs)
+            text = f'{int(statistics.median(got)) if got else "never":>5}' + \
+                (f' (never {len(first) - len(got)})' if len(got) < len(first) else '') + \
+                f', {below:.1f} of {blocks:.0f}'
+            row += f'| {text:<26} '
+        lines.append(row)
     lines.append('')
     points = [c for c in checkpoints if c <= steps]
     names = (*LCS, 'system')

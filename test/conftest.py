@@ -23,7 +23,7 @@ def ros_context():
 
 
 def spin_until(executor, done, timeout):
-    """Spin ``executor`` until ``done()`` is true or ``timeout`` seconds pass; return ``done()``."""
+    """Spin ``executor`` until ``done()`` is true or ``timeout`` seconds pass; return it."""
     deadline = time.monotonic() + timeout
     while not done() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)

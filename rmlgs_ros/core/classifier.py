@@ -422,7 +422,7 @@ class ClassifierSystem:
                 messages.post([message], tag)
             rng = np.random.default_rng()
             rng.bit_generator.state = data['rng']
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, OverflowError) as e:
             raise ValueError(f'invalid rule store: messages or rng: {e}') from None
         # Everything is valid: swap it in.
         self._allocate(self.params.max_size)
@@ -543,7 +543,7 @@ class ClassifierSystem:
     def _cover(self, message: str) -> int:
         cond = ''.join('#' if self._rng.random() < self.params.cover_p_hash else c
                        for c in message)
-        action = self._action_string(self._rng.integers(0, 2 ** self.action_bits))
+        action = ''.join('01'[b] for b in self._rng.integers(0, 2, self.action_bits))
         self.counters['covered'] += 1
         return self.add_rule(cond, action)
 
@@ -580,7 +580,7 @@ class ClassifierSystem:
         self._append(care[:room], value[:room], action[:room], parent_strength[:room])
         if room < count:
             rest = slice(room, count)
-            victims = self._victims(care[rest], value[rest])
+            victims = self._victims(care[rest], value[rest], n)  # old rules only
             victims, first = np.unique(victims, return_index=True)
             chosen = np.arange(room, count)[first]
             self._put(victims, care[chosen], value[chosen], action[chosen],
@@ -596,9 +596,9 @@ class ClassifierSystem:
             self.counters['removed'] += self._n - n
             self._n = n
 
-    def _victims(self, care, value) -> np.ndarray:
-        """Choose a rule to replace for each child (crowding or weakest-first)."""
-        p, n, k = self.params, self._n, len(care)
+    def _victims(self, care, value, n: int) -> np.ndarray:
+        """Choose one of the first ``n`` rules to replace for each child (crowding or weakest)."""
+        p, k = self.params, len(care)
         strength = self._strength[:n]
         if p.replacement == 'weakest':
             return np.argpartition(strength, k - 1)[:k] if k < n else np.arange(n)

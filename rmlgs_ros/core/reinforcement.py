@@ -70,9 +70,13 @@ class TrainerConfig:
 
     def __post_init__(self):
         """Check the values; raise ``ValueError`` naming the bad one."""
-        for name, ok in (('reward', math.isfinite(self.reward) and self.reward > 0),
-                         ('punishment', math.isfinite(self.punishment) and self.punishment < 0),
-                         ('block', isinstance(self.block, int) and self.block >= 1)):
+        def number(v):
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+        for name, ok in (('reward', number(self.reward) and self.reward > 0),
+                         ('punishment', number(self.punishment) and self.punishment < 0),
+                         ('block', isinstance(self.block, int) and not isinstance(self.block, bool)
+                          and self.block >= 1)):
             if not ok:
                 raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is invalid')
 

@@ -74,6 +74,7 @@ class WorldConfig:
              and 0 <= self.light_move_probability <= 1, 'light_move_probability')
         need(len(self.goal) == 2 and self.inside(self.goal), 'goal')
         robots = ENV_TYPES[self.env_type][0]
+        need(self.width * self.height >= robots + 2, 'width')  # room for robots, goal, light
         need(len(self.robot_starts) >= robots
              and all(len(c) == 2 and self.inside(c) and c != self.goal
                      for c in self.robot_starts[:robots]), 'robot_starts')
