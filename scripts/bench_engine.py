@@ -124,7 +124,7 @@ def print_table(results, checks, bits):
     print(f'\nclassifier-system engine, {bits}-bit messages, {ACTION_BITS}-bit actions, '
           f'median of {results[0]["runs"]} runs\n')
     head = (f'{"rules":>8} {"GA":>3} {"cycles":>7} {"median s":>9} {"cycles/s":>10} '
-            f'{"us/cycle":>9} {"ns/cycle/rule":>14} {"min size":>9} {"GA runs":>8}')
+            f'{"us/cycle":>9} {"ns/cycle/rule":>14} {"end size":>9} {"GA runs":>8}')
     print(head)
     print('-' * len(head))
     for r in results:
@@ -132,6 +132,8 @@ def print_table(results, checks, bits):
               f'{r["median_s"]:>9.3f} {r["cycles_per_s"]:>10.0f} {r["us_per_cycle"]:>9.1f} '
               f'{r["ns_per_cycle_per_rule"]:>14.2f} {r["final_size_min"]:>9} '
               f'{r["ga_runs_per_run"]:>8}')
+    print('(end size: the smallest store at the end of a run; punishment removes rules, and '
+          'with the GA off only covering adds any)')
     print('\nGA share of a cycle (us/cycle with GA - without) / with:')
     by = {(r['size'], r['ga']): r for r in results}
     for size in sorted({r['size'] for r in results}):

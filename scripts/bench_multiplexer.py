@@ -111,9 +111,9 @@ def main(argv=None):
         results = pool.map(run, jobs, chunksize=1)
     wall = time.perf_counter() - start
     print()
-    head = (f'{"mux":>4} {"params":<13} | ' + ' '.join(f'{"acc@" + str(c // 1000) + "k":>9}'
-                                                      for c in CHECKPOINTS)
-            + f' | {"first 100% window (per seed)":<30} | {"rules":>5} | {"steps/s":>7}')
+    accs = ' '.join(f'{"acc@" + str(c // 1000) + "k":>9}' for c in CHECKPOINTS)
+    head = (f'{"mux":>4} {"params":<13} | {accs} | {"first 100% window (per seed)":<30} | '
+            f'{"rules":>5} | {"steps/s":>7}')
     print(head)
     print('-' * len(head))
     for size in PROBLEMS:

@@ -706,6 +706,8 @@ CORRUPTIONS = {
     'counters': (lambda d: d['counters'].pop('cycles'), 'counters'),
     'negative counter': (lambda d: d['counters'].update(cycles=-1), 'counters'),
     'pending out of range': (lambda d: d.update(pending=10 ** 6), 'pending'),
+    'pending a boolean': (lambda d: d.update(pending=True), 'pending'),
+    'counter a boolean': (lambda d: d['counters'].update(cycles=True), 'counters'),
     'bad message': (lambda d: d.update(messages=[['01x1', None]]), 'messages'),
     'rng': (lambda d: d.update(rng={'bit_generator': 'PCG64'}), 'rng'),
     'only a format': (lambda d: (d.clear(), d.update(format=None)), 'format'),
@@ -796,7 +798,7 @@ def test_save_is_atomic(tmp_path, monkeypatch):
 
 def run_seeded(seed, cycles=500):
     """Run a default system for ``cycles`` cycles on messages from a fixed generator."""
-    cs = ClassifierSystem(6, 3, Params(), seed=seed)
+    cs = ClassifierSystem(6, 3, Params(ga_period=100), seed=seed)
     gen = np.random.default_rng(12345)
     actions = []
     for _ in range(cycles):

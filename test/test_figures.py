@@ -43,7 +43,8 @@ def write_report(folder, env_type, steps, seed):
     return records
 
 
-@pytest.fixture(scope='module', params=[(1, 1200), (4, 1500)], ids=['env1', 'env4'])
+@pytest.fixture(scope='module', params=[(1, 1200), (4, 1500), (2, 4100)],
+                ids=['env1', 'env4', 'env2-long'])
 def run(request, tmp_path_factory):
     env_type, steps = request.param
     folder = tmp_path_factory.mktemp(f'report_env{env_type}')

@@ -18,8 +18,8 @@ from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
 from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 1)
-SEED = 1
+BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 0)
+SEED = 0
 DIRECTIONS = ('1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
 
 

@@ -305,6 +305,8 @@ BAD_CONFIGS = [
     ('width', {'width': 2.5}), ('height', {'height': 1}), ('height', {'height': None}),
     ('emergency_distance', {'emergency_distance': -1}),
     ('emergency_distance', {'emergency_distance': 1.5}),
+    ('emergency_distance', {'emergency_distance': True}), ('env_type', {'env_type': True}),
+    ('env_type', {'env_type': 2.0}),
     ('light_move_probability', {'light_move_probability': 1.5}),
     ('light_move_probability', {'light_move_probability': -0.1}),
     ('light_move_probability', {'light_move_probability': float('nan')}),
@@ -318,7 +320,9 @@ BAD_CONFIGS = [
 ]
 
 
-@pytest.mark.parametrize('name, values', BAD_CONFIGS)
+@pytest.mark.parametrize('name, values', BAD_CONFIGS,
+                         ids=[','.join(f'{k}={v!r}' for k, v in values.items())
+                              for _, values in BAD_CONFIGS])
 def test_world_config_names_the_bad_parameter(name, values):
     """Every invalid value raises ValueError naming the parameter."""
     with pytest.raises(ValueError, match=rf'parameter {name}\b'):

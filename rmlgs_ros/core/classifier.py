@@ -412,9 +412,11 @@ class ClassifierSystem:
             strength.append(float(rule[2]))
         counters = data.get('counters')
         need(isinstance(counters, dict) and set(counters) == set(COUNTERS)
-             and all(isinstance(v, int) and v >= 0 for v in counters.values()), 'counters')
+             and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                     for v in counters.values()), 'counters')
         pending = data.get('pending')
-        need(pending is None or (isinstance(pending, int) and 0 <= pending < len(rules)),
+        need(pending is None or (isinstance(pending, int) and not isinstance(pending, bool)
+                                 and 0 <= pending < len(rules)),
              'pending')
         messages = MessageList(self.params.message_list_size, self.condition_bits)
         try:

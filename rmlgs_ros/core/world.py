@@ -65,7 +65,8 @@ class WorldConfig:
 
         object.__setattr__(self, 'goal', tuple(self.goal))
         object.__setattr__(self, 'robot_starts', tuple(tuple(c) for c in self.robot_starts))
-        need(self.env_type in ENV_TYPES, 'env_type')
+        need(isinstance(self.env_type, int) and not isinstance(self.env_type, bool)
+             and self.env_type in ENV_TYPES, 'env_type')
         for name in ('width', 'height', 'emergency_distance'):
             value = getattr(self, name)
             need(isinstance(value, int) and not isinstance(value, bool) and value >= 0, name)

@@ -290,26 +290,37 @@ def _run_title(report: Report) -> str:
             f'{", " + c["mode"] if c.get("mode") else ""}')
 
 
+ZOOM = 2000  # steps of the zoomed panel of a long run's Figure 6
+
+
 def draw_cumulative(report: Report, curves: Dict[str, Curve], out: str) -> str:
     """Figure 6: proportion correct from the start, for each LCS, against the run's step."""
-    fig = _figure(10, 5.6)
-    ax = fig.add_subplot()
-    for name in ('lcs_c', 'lcs_1', 'lcs_2', 'system'):
-        c = curves[name]
-        if not len(c.step):
-            continue
-        label = f'{NAMES[name]}: {c.cumulative[-1]:.3f} over {len(c.step)} responses'
-        ax.plot(c.step, c.cumulative, color=COLOURS[name], label=label,
-                linewidth=1.0 if name == 'system' else 1.8,
-                linestyle=':' if name == 'system' else '-')
-    ax.set_ylim(0, 1.02)
-    ax.set_xlim(0, max(1, len(report.steps['step']) - 1))
-    ax.set_xlabel("the run's step (each curve is plotted at the steps its LCS responded)")
-    ax.set_ylabel('proportion correct from the start\n(correct / responses of that LCS)')
-    ax.set_title('Figure 6: proportion of correct responses from the start\n'
+    steps = len(report.steps['step'])
+    zoom = steps > 2 * ZOOM
+    fig = _figure(12 if zoom else 10, 5.6)
+    axes = fig.subplots(1, 2, width_ratios=(2, 1)) if zoom else [fig.add_subplot()]
+    for j, ax in enumerate(axes):
+        end = ZOOM if j else steps
+        for name in ('lcs_c', 'lcs_1', 'lcs_2', 'system'):
+            c = curves[name]
+            keep = c.step < end
+            if not keep.any():
+                continue
+            label = f'{NAMES[name]}: {c.cumulative[-1]:.3f} over {len(c.step)} responses'
+            ax.plot(c.step[keep], c.cumulative[keep], color=COLOURS[name], label=label,
+                    linewidth=1.0 if name == 'system' else 1.8,
+                    linestyle=':' if name == 'system' else '-')
+        ax.set_ylim(0, 1.02)
+        ax.set_xlim(0, max(1, end - 1))
+        ax.grid(True, alpha=0.3)
+    axes[0].set_xlabel("the run's step (each curve is plotted at the steps its LCS responded)")
+    axes[0].set_ylabel('proportion correct from the start\n(correct / responses of that LCS)')
+    axes[0].legend(loc='lower right', fontsize=9)
+    if zoom:
+        axes[1].set_title(f'the first {ZOOM} steps', fontsize=10)
+        axes[1].set_xlabel("the run's step")
+    fig.suptitle('Figure 6: proportion of correct responses from the start\n'
                  + _run_title(report), fontsize=11)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc='lower right', fontsize=9)
     fig.tight_layout()
     return _save(fig, out, 'fig6_cumulative.png')
 

@@ -1,0 +1,495 @@
+#!/usr/bin/env python3
+"""
+Speed benchmark: steps per second of RMLGS with and without ROS 2, against a plain rclpy ring.
+
+(i) the pure core loop (``Experiment``, no ROS); (ii) the five nodes in one process (the
+supervisor with ``--in-process``: one executor); (iii) the five nodes as processes (the
+supervisor). A step of RMLGS has 3 hops on its critical path (world -> lcs_c -> lcs_1/lcs_2 ->
+world); the trainer's side messages (observation and state to the trainer, each action to the
+trainer, its rewards back, the step record to the supervisor) are off that path. The ceiling
+is a plain rclpy ring of the same 3 hops, one ``std_msgs/String`` of the same size passed round
+with the same QoS and the same executor (``make_executor``, spun like the nodes spin): its three
+nodes in one process, and as three processes. Steps per second of the supervisor are its own
+measure (from the moment every node is discovered to the last step recorded); peak memory is
+each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
+discovery to this machine. Each figure is the median of ``--repeats`` runs.
+
+  scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--env-type 1] [--json PATH]
+
+Run it with a venv's python (``.venv/kilted/bin/python scripts/bench_speed.py``): the supervisor
+and the node executables are taken from that venv's bin.
+"""
+
+import argparse
+import glob
+import json
+import os
+import platform
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+HOPS = 3
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TARGET = 0.5
+PAYLOAD = 'step=123456 bits=10100'
+ENV_ROBOTS = {1: 1, 2: 1, 3: 3, 4: 3}
+
+
+# --- memory --------------------------------------------------------------------------------
+
+def vm_hwm_kib(pid: int):
+    """Return the peak resident set (VmHWM, KiB) of a running process, or None."""
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            for line in f:
+                if line.startswith('VmHWM:'):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def children_of(pid: int) -> list:
+    """Return the pids whose parent is ``pid``."""
+    found = []
+    for status in glob.glob('/proc/[0-9]*/status'):
+        try:
+            with open(status) as f:
+                for line in f:
+                    if line.startswith('PPid:'):
+                        if int(line.split()[1]) == pid:
+                            found.append(int(status.split('/')[2]))
+                        break
+        except OSError:
+            continue
+    return found
+
+
+def process_name(pid: int) -> str:
+    """Return a node's name from its command line (``__node:=name``), else the program's."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            argv = f.read().decode(errors='replace').split('\0')
+    except OSError:
+        return str(pid)
+    for arg in argv:
+        if arg.startswith('__node:='):
+            return arg.split('=', 1)[1]
+        if arg.startswith('--pattern-node='):
+            return arg.split('=', 1)[1]
+    script = len(argv) > 1 and 'python' in os.path.basename(argv[0])
+    return os.path.basename(argv[1] if script else argv[0])
+
+
+class MemoryWatch:
+    """Polls the peak memory of a process and of its children while it runs."""
+
+    def __init__(self, proc, label: str, children=True):
+        self.proc, self.label, self.children = proc, label, children
+        self.peak = {}
+
+    def poll(self):
+        pids = {self.label: self.proc.pid}
+        if self.children:
+            for pid in children_of(self.proc.pid):
+                pids[process_name(pid)] = pid
+        for name, pid in pids.items():
+            value = vm_hwm_kib(pid)
+            if value is not None:
+                self.peak[name] = max(value, self.peak.get(name, 0))
+
+    def wait(self, timeout: float):
+        deadline = time.monotonic() + timeout
+        while self.proc.poll() is None:
+            self.poll()
+            if time.monotonic() > deadline:
+                stop(self.proc)
+                raise RuntimeError(f'{self.label} did not finish within {timeout:.0f} s')
+            time.sleep(0.1)
+        return self.proc.returncode
+
+
+def stop(proc, waits=(5.0, 3.0)):
+    """Stop a process this script started: SIGINT, then SIGTERM, then SIGKILL."""
+    for sig, wait in ((signal.SIGINT, waits[0]), (signal.SIGTERM, waits[1]),
+                      (signal.SIGKILL, 5.0)):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+# --- (i) the pure core ---------------------------------------------------------------------
+
+def bench_pure(steps: int, env_type: int, seed: int) -> float:
+    from rmlgs_ros.core.hierarchy import Experiment
+    from rmlgs_ros.core.world import WorldConfig
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    start = time.perf_counter()
+    experiment.run(steps)
+    return steps / (time.perf_counter() - start)
+
+
+# --- (ii) and (iii) the supervisor ---------------------------------------------------------
+
+def params_file(folder: str, env_type: int, steps: int, lcs=None) -> str:
+    """
+    Write a copy of config/rmlgs.yaml with this run's values; return its path.
+
+    ``lcs`` maps ``lcs.*`` names to values for every LCS. The world's run values go in too:
+    rcl lets a node-specific entry of the file (``world:``) beat the supervisor's wildcard
+    ``-p`` overrides, which made every run env type 1 before the supervisor put its nodes in a
+    namespace (where the ``world:`` entries no longer apply at all). The env type is checked
+    after the run either way.
+    """
+    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
+        text = f.read()
+    values = {'world.env_type': env_type, 'steps': steps, 'recorders': 1,
+              **{f'lcs.{k}': v for k, v in (lcs or {}).items()}}
+    for key, value in values.items():
+        text, n = re.subn(rf'^(\s+){re.escape(key)}:[^#\n]*', rf'\g<1>{key}: {value} ', text,
+                          count=1, flags=re.M)
+        if n != 1:
+            raise RuntimeError(f'config/rmlgs.yaml has no {key}')
+    path = os.path.join(folder, 'params.yaml')
+    with open(path, 'w') as f:
+        f.write(text)
+    return path
+
+
+def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, timeout: float,
+                     lcs=None):
+    """Run the supervisor once; return (steps/s, {process: VmHWM KiB})."""
+    exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
+    with tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
+        argv = [exe, '--steps', str(steps), '--env-type', str(env_type), '--seed', str(seed),
+                '--report-dir', tmp, '--progress', '0',
+                '--params-file', params_file(tmp, env_type, steps, lcs)]
+        if in_process:
+            argv.append('--in-process')
+        with open(os.path.join(tmp, 'supervisor.out'), 'w') as out:
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out,
+                                    stderr=subprocess.STDOUT)
+            watch = MemoryWatch(proc, 'supervisor', children=not in_process)
+            code = watch.wait(timeout)
+        summaries = glob.glob(os.path.join(tmp, '*', 'summary.json'))
+        if code != 0 or len(summaries) != 1:
+            with open(os.path.join(tmp, 'supervisor.out')) as f:
+                raise RuntimeError(f'supervisor exited {code}:\n{f.read()[-2000:]}')
+        with open(summaries[0]) as f:
+            summary = json.load(f)
+        with open(os.path.join(os.path.dirname(summaries[0]), 'steps.csv')) as f:
+            f.readline()
+            robots = f.readline().split(',')[3].count(':')
+    if summary['steps_done'] != steps:
+        raise RuntimeError(f'supervisor did {summary["steps_done"]} of {steps} steps')
+    if robots != ENV_ROBOTS[env_type]:
+        raise RuntimeError(f'env type {env_type} asked, the run had {robots} robot(s)')
+    return summary['steps_per_second'], watch.peak
+
+
+# --- the ceilings: plain rclpy nodes passing messages, no work ------------------------------
+
+# A pattern: node -> {topic it takes: topics it then publishes}; the first node drives: it
+# publishes its outputs to start a step and counts a step each time its input arrives.
+RING = {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % HOPS}']} for i in range(HOPS)}
+SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), with no work done on it
+    'world': {'lcs_1/cmd_move': ['observation', 'world_state']},
+    'lcs_c': {'observation': ['lcs_c/action', 'lcs_1/input'], 'lcs_c/reward': []},
+    'lcs_1': {'lcs_1/input': ['lcs_1/action', 'lcs_1/cmd_move'], 'lcs_1/reward': []},
+    'trainer': {'observation': [], 'world_state': [], 'lcs_c/action': ['lcs_c/reward'],
+                'lcs_1/action': ['lcs_1/reward', 'step_record', 'performance']},
+    'monitor': {'step_record': []},
+}
+PATTERNS = {'ring': RING, 'skeleton': SKELETON}
+RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step record
+
+
+def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=None):
+    """Build one node of a pattern; return (node, its publishers, the driver's outputs)."""
+    from rclpy.node import Node
+    from rmlgs_ros.nodes.common import RECORD_QOS, STEP_QOS
+    from std_msgs.msg import String
+    rules = PATTERNS[pattern][name]
+    node = Node(name, namespace=namespace, context=context, use_global_arguments=False)
+    pubs = {}
+    for outs in rules.values():
+        for topic in outs:
+            if topic not in pubs:
+                qos = RECORD_QOS if topic == 'step_record' else STEP_QOS
+                pubs[topic] = node.create_publisher(String, topic, qos)
+    messages = {t: String(data=RECORD if t == 'step_record' else PAYLOAD) for t in pubs}
+
+    def publish(topics):
+        for topic in topics:
+            pubs[topic].publish(messages[topic])
+
+    for topic, outs in rules.items():
+        qos = RECORD_QOS if topic == 'step_record' else STEP_QOS
+        if on_count is not None:
+            def callback(msg, outs=outs):
+                if on_count():
+                    publish(outs)
+        else:
+            def callback(msg, outs=outs):
+                publish(outs)
+        node.create_subscription(String, topic, callback, qos)
+    first_outs = next(iter(rules.values()))
+    return node, pubs, lambda: publish(first_outs)
+
+
+def pattern_driver(pattern: str, steps: int, namespace: str, domain: int, local: bool) -> float:
+    """
+    Run the driver (and, with ``local``, every node of the pattern on the same executor).
+
+    Return steps per second: each step is one message round the critical path.
+    """
+    import rclpy
+    from rmlgs_ros.nodes.common import make_executor, SPIN_TIMEOUT
+    context = rclpy.Context()
+    context.init(domain_id=domain)
+    executor = make_executor(context)
+    state = {'count': 0}
+
+    def count():
+        state['count'] += 1
+        return state['count'] < steps
+
+    names = list(PATTERNS[pattern])
+    nodes = []
+    for name in names if local else names[:1]:
+        node, _, start = _pattern_node(context, pattern, name, namespace,
+                                       count if name == names[0] else None)
+        nodes.append((node, start))
+        executor.add_node(node)
+    graph, start = nodes[0]
+    topics = {t for rules in PATTERNS[pattern].values() for t, outs in rules.items()}
+    topics |= {o for rules in PATTERNS[pattern].values() for outs in rules.values()
+               for o in outs if o != 'performance'}
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # every topic has its publisher and its subscriber
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        if all(graph.count_subscribers(f'{namespace}/{t}') >= 1
+               and graph.count_publishers(f'{namespace}/{t}') >= 1 for t in topics):
+            break
+    else:
+        raise RuntimeError(f'the {pattern} never connected')
+    time.sleep(0.5)  # let matching settle on every side
+    began = time.perf_counter()
+    start()
+    while state['count'] < steps:
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        if time.perf_counter() - began > 300:
+            raise RuntimeError(f'the {pattern} stalled at {state["count"]} of {steps}')
+    rate = steps / (time.perf_counter() - began)
+    for node, _ in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    context.try_shutdown()
+    return rate
+
+
+def pattern_node(pattern: str, name: str, namespace: str, domain: int) -> int:
+    """Run one node of a pattern as its own process until SIGINT."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rmlgs_ros.nodes.common import make_executor, SPIN_TIMEOUT
+    rclpy.init(domain_id=domain)
+    node, _, _ = _pattern_node(None, pattern, name, namespace)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def bench_pattern(pattern: str, steps: int, processes: bool, timeout: float):
+    """Run a pattern once in a domain of its own; return (steps/s, {process: VmHWM KiB})."""
+    from rmlgs_ros.isolation import DomainLock, isolated_env
+    me = os.path.abspath(__file__)
+    names = list(PATTERNS[pattern])
+    lock = DomainLock()
+    domain = lock.acquire()
+    try:
+        env = isolated_env(domain)
+        namespace = f'/{pattern}_{os.getpid()}_{domain}'
+        common = ['--pattern', pattern, '--namespace', namespace, '--domain', str(domain)]
+        others = []
+        if processes:
+            for name in names[1:]:
+                others.append(subprocess.Popen([sys.executable, me, f'--pattern-node={name}',
+                                                *common], env=env, stdin=subprocess.DEVNULL))
+        with tempfile.TemporaryFile('w+') as out:
+            driver = subprocess.Popen(
+                [sys.executable, me, '--pattern-driver', '--steps', str(steps), *common]
+                + ([] if processes else ['--local']),
+                env=env, stdin=subprocess.DEVNULL, stdout=out)
+            watches = [MemoryWatch(driver, f'{names[0]} (driver)', children=False)] + \
+                [MemoryWatch(proc, name, children=False)
+                 for name, proc in zip(names[1:], others)]
+            try:
+                deadline = time.monotonic() + timeout
+                while driver.poll() is None:
+                    for w in watches:
+                        w.poll()
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(f'the {pattern} driver did not finish')
+                    time.sleep(0.1)
+            finally:
+                for proc in [driver] + others:
+                    stop(proc)
+            out.seek(0)
+            text = out.read()
+        if driver.returncode != 0:
+            raise RuntimeError(f'{pattern} driver exited {driver.returncode}: {text[-1000:]}')
+        rate = json.loads(text.strip().splitlines()[-1])['rate']
+    finally:
+        lock.release()
+    peak = {}
+    for w in watches:
+        peak.update(w.peak)
+    return rate, peak
+
+
+# --- the report ----------------------------------------------------------------------------
+
+def machine() -> dict:
+    model = '?'
+    try:
+        with open('/proc/cpuinfo') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    model = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {'nproc': os.cpu_count(), 'cpu': model, 'python': platform.python_version(),
+            'ros_distro': os.environ.get('ROS_DISTRO'), 'executable': sys.executable}
+
+
+def median_peaks(peaks: list) -> dict:
+    names = sorted({n for p in peaks for n in p})
+    return {n: statistics.median(p[n] for p in peaks if n in p) for n in names}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--steps', type=int, default=5000, help='steps per run (default 5000)')
+    parser.add_argument('--pure-steps', type=int, default=20000,
+                        help='steps per pure-core run (default 20000)')
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--env-type', type=int, default=1)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
+    parser.add_argument('--quick', action='store_true', help='smoke run: 1 run of 500 steps')
+    parser.add_argument('--json', metavar='PATH')
+    # The pattern's own processes (used by this script itself).
+    parser.add_argument('--pattern', choices=sorted(PATTERNS), help=argparse.SUPPRESS)
+    parser.add_argument('--pattern-driver', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--pattern-node', help=argparse.SUPPRESS)
+    parser.add_argument('--local', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--namespace', help=argparse.SUPPRESS)
+    parser.add_argument('--domain', type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.pattern_node:
+        return pattern_node(args.pattern, args.pattern_node, args.namespace, args.domain)
+    if args.pattern_driver:
+        rate = pattern_driver(args.pattern, args.steps, args.namespace, args.domain, args.local)
+        print(json.dumps({'rate': rate}), flush=True)
+        return 0
+    if args.quick:
+        args.steps, args.pure_steps, args.repeats = 500, 2000, 1
+
+    info = machine()
+    print(f'bench_speed: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}, '
+          f'{args.repeats} runs each, env type {args.env_type}, {args.steps} steps per ROS run',
+          flush=True)
+    results = {'machine': info, 'steps': args.steps, 'pure_steps': args.pure_steps,
+               'repeats': args.repeats, 'hops': HOPS, 'env_type': args.env_type, 'runs': {}}
+    cases = [
+        ('pure', lambda: (bench_pure(args.pure_steps, args.env_type, args.seed), {})),
+        ('in_process', lambda: bench_supervisor(args.steps, args.env_type, args.seed, True,
+                                                args.timeout)),
+        ('ring_in_process', lambda: bench_pattern('ring', args.steps, False, args.timeout)),
+        ('skeleton_in_process', lambda: bench_pattern('skeleton', args.steps, False,
+                                                      args.timeout)),
+        ('processes', lambda: bench_supervisor(args.steps, args.env_type, args.seed, False,
+                                               args.timeout)),
+        ('ring_processes', lambda: bench_pattern('ring', args.steps, True, args.timeout)),
+        ('skeleton_processes', lambda: bench_pattern('skeleton', args.steps, True,
+                                                     args.timeout)),
+    ]
+    for name, run in cases:
+        rates, peaks = [], []
+        for _ in range(args.repeats):
+            rate, peak = run()
+            rates.append(rate)
+            peaks.append(peak)
+            print(f'  {name}: {rate:.0f} steps/s', flush=True)
+        results['runs'][name] = {'rates': rates, 'median': statistics.median(rates),
+                                 'peak_kib': median_peaks(peaks)}
+    r = {k: v['median'] for k, v in results['runs'].items()}
+    ratios = {'in_process': r['in_process'] / r['ring_in_process'],
+              'processes': r['processes'] / r['ring_processes'],
+              'in_process_vs_skeleton': r['in_process'] / r['skeleton_in_process'],
+              'processes_vs_skeleton': r['processes'] / r['skeleton_processes']}
+    holds = ratios['in_process'] >= TARGET and ratios['processes'] >= TARGET
+    results.update({'ratios': ratios, 'target': TARGET, 'target_holds': holds})
+    print()
+    print(f'{"what":<58} {"steps/s":>8}  {"runs":<20}')
+    print('-' * 90)
+    skeleton = len(SKELETON)
+    rows = [('pure', '(i) pure core loop (Experiment, no ROS)'),
+            ('in_process', '(ii) 5 nodes + supervisor, one process, one executor'),
+            ('ring_in_process', f'     ceiling: {HOPS}-hop rclpy ring, one process'),
+            ('skeleton_in_process', '     skeleton: every message of a step, no work, '
+                                    'one process'),
+            ('processes', '(iii) 5 node processes + supervisor'),
+            ('ring_processes', f'     ceiling: {HOPS}-hop rclpy ring, {HOPS} processes'),
+            ('skeleton_processes', '     skeleton: every message of a step, no work, '
+                                   f'{skeleton} proc.')]
+    for key, label in rows:
+        runs = ' '.join(f'{v:.0f}' for v in results['runs'][key]['rates'])
+        print(f'{label:<58} {r[key]:>8.0f}  {runs:<20}')
+    print()
+    print(f'(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
+          f'{ratios["processes"]:.2f}   target >= {TARGET:.0%} of the ceiling: '
+          + ('HOLDS' if holds else 'DOES NOT HOLD'))
+    print(f'(ii) / skeleton = {ratios["in_process_vs_skeleton"]:.2f}   (iii) / skeleton = '
+          f'{ratios["processes_vs_skeleton"]:.2f}')
+    print(f'Ceiling: one ring round trip = one step = {HOPS} hops, the critical path of a step '
+          '(world -> lcs_c -> lcs_x -> world).')
+    print(f'Skeleton: the {sum(len(o) for n in SKELETON.values() for o in n.values())} '
+          'publishes of a step (observation to lcs_c and trainer, state, 2 actions, the '
+          'forward, the move, 2 rewards, record, performance) as std_msgs/String, '
+          f'{skeleton} nodes.')
+    print()
+    print('Peak memory (VmHWM, MiB, median of the runs)')
+    for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',
+                'skeleton_in_process', 'skeleton_processes'):
+        peak = results['runs'][key]['peak_kib']
+        print(f'  {key:<20} ' + ', '.join(f'{n} {v / 1024:.0f}' for n, v in peak.items()))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(results, f, indent=1)
+        print(f'results: {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""The parameter file: every key is a declared parameter, and its value is the node's default."""
+
+import os
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+yaml = pytest.importorskip('yaml')
+
+from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
+from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
+from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
+
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
+NODES = {'world': WorldNode, 'trainer': TrainerNode,
+         **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in ('lcs_c', 'lcs_1', 'lcs_2')}}
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_every_key_is_declared_with_that_default(ros_context, name):
+    """No typo, no stale key, no drift between the file and the code."""
+    with open(CONFIG) as f:
+        config = yaml.safe_load(f)
+    shared = config['/**']['ros__parameters']
+    keys = dict(config[name]['ros__parameters'])
+    if name.startswith('lcs'):
+        keys.update(shared)
+    elif name == 'world':  # the trainer draws no random numbers: it has no seed
+        keys['seed'] = shared['seed']
+    node = NODES[name](context=ros_context, use_global_arguments=False)
+    try:
+        for key, value in keys.items():
+            assert node.has_parameter(key), f'{name}: {key} is not declared'
+            assert node.get_parameter(key).value == value, key
+    finally:
+        node.destroy_node()
