@@ -31,7 +31,8 @@
     lcs.learning: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)
-    checkpoint.period: 0          # steps between checkpoints (0: at shutdown only)
+    checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
+    checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
 
 world:
@@ -39,6 +40,8 @@ world:
     steps: 0                      # 0: no limit (the supervisor sets --steps)
     resend_timeout: 0.5           # s without an answer before the pending step is re-sent
     recorders: 0                  # step_record subscribers to wait for (the supervisor: 1)
+    checkpoint.path: ''           # the world saved after each step (the supervisor: the report)
+    checkpoint.resume: false
     world.env_type: 1             # 1..4, see the README
     world.width: 20
     world.height: 20
@@ -53,6 +56,8 @@ trainer:
     trainer.punishment: -20.0
     trainer.block: 50
     performance_period: 1         # steps between performance messages
+    checkpoint.path: ''           # the counters saved after each step
+    checkpoint.resume: false
 
 lcs_c:
   ros__parameters:

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Optional
 
 import rclpy
 from rclpy.node import Node
@@ -32,6 +33,7 @@ from std_msgs.msg import String
 PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
 STOP_WAIT = (5.0, 3.0)  # seconds after SIGINT, then after SIGTERM, before the next signal
+RESTART_DELAY, MAX_RESTART_DELAY = 0.5, 8.0  # seconds; doubled after each restart of a node
 
 
 def share_file(*parts) -> str:
@@ -92,6 +94,10 @@ def parse_args(argv):
                         help='seconds to wait for every node to appear (default 30)')
     parser.add_argument('--stall-timeout', type=float, default=30.0,
                         help='seconds without a new step before the run fails (default 30)')
+    parser.add_argument('--max-restarts', type=int, default=5,
+                        help='restarts of one node before the run fails (default 5)')
+    parser.add_argument('--checkpoint-period', type=int, default=50,
+                        help='LCS cycles between rule-store checkpoints (default 50)')
     parser.add_argument('--progress', type=float, default=1.0,
                         help='seconds between progress lines (0: none; default 1)')
     args = parser.parse_args(argv)
@@ -108,9 +114,13 @@ def node_arguments(name: str, args, params_file: str, report: RunReport, namespa
     if name == 'world':
         ros += ['-p', f'world.env_type:={args.env_type}', '-p', f'steps:={args.steps}',
                 '-p', 'recorders:=1']
-    elif name in LCS_NAMES:
-        ros += ['-p', f'checkpoint.path:={report.path("rules", name + ".json")}']
-    return ros
+    # Checkpoints: a node that is restarted goes on from where it was.
+    if name in LCS_NAMES:
+        ros += ['-p', f'checkpoint.path:={report.path("rules", name + ".json")}',
+                '-p', f'checkpoint.period:={args.checkpoint_period}']
+    else:
+        ros += ['-p', f'checkpoint.path:={report.path("state", name + ".json")}']
+    return ros + ['-p', 'checkpoint.resume:=true']
 
 
 class Monitor(Node):
@@ -121,6 +131,7 @@ class Monitor(Node):
         self.report = report
         self.program = ReinforcementProgram()
         self.steps = 0
+        self.restarts = {}
         self._early = {}
         self.last_record_at = time.monotonic()
         self.first_perfect = dict.fromkeys(MEASURES)
@@ -156,10 +167,11 @@ class Children:
 
     def __init__(self, env: dict, logs: str):
         self.env, self.logs = env, logs
-        self.procs = {}
+        self.procs, self.argv = {}, {}
 
-    def start(self, name: str, argv: list) -> None:
-        """Start one node."""
+    def start(self, name: str, argv: Optional[list] = None) -> None:
+        """Start one node (again, with the same arguments, when ``argv`` is None)."""
+        argv = self.argv.setdefault(name, argv)
         log = open(os.path.join(self.logs, f'{name}.log'), 'ab')
         self.procs[name] = subprocess.Popen([find_executable(name), *argv], env=self.env,
                                             stdin=subprocess.DEVNULL, stdout=log,
@@ -251,7 +263,7 @@ def run_experiment(args, log=print) -> int:
         if failure is None:
             log(f'all {len(NODES)} nodes discovered')
             started = time.monotonic()
-            failure = follow(monitor, executor, children, args, log)
+            failure = follow(monitor, executor, children, args, log, report)
         status = 0 if failure is None else 1
     except KeyboardInterrupt:
         failure, status = 'interrupted', 130
@@ -264,7 +276,8 @@ def run_experiment(args, log=print) -> int:
                    'seed': args.seed, 'mode': mode, 'domain_id': domain, 'report': folder,
                    'elapsed_s': elapsed, 'steps_per_second': monitor.steps / max(elapsed, 1e-9),
                    'first_perfect_block': monitor.first_perfect, 'failure': failure,
-                   'stopped_with': stopped, **monitor.program.summary()}
+                   'stopped_with': stopped, 'restarts': monitor.restarts,
+                   **monitor.program.summary()}
         report.finish(summary)
         for node in nodes + [monitor]:
             executor.remove_node(node)
@@ -300,16 +313,31 @@ def wait_for_nodes(monitor, executor, children, timeout):
     return f'node(s) never appeared within {timeout:.0f} s: {", ".join(missing)}'
 
 
-def follow(monitor, executor, children, args, log):
-    """Spin until every step is recorded; return None, or why the run failed."""
+def follow(monitor, executor, children, args, log, report):
+    """Spin until every step is recorded, restarting nodes that die; return None or why not."""
     next_progress = time.monotonic() + args.progress
     monitor.last_record_at = time.monotonic()
+    restart_at = {}
     while monitor.steps < args.steps:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
         now = time.monotonic()
-        dead = children.exited()
-        if dead:
-            return 'node(s) died: ' + ', '.join(f'{n} (exit {c})' for n, c in dead.items())
+        for name, code in children.exited().items():
+            if name in restart_at:
+                continue
+            count = monitor.restarts.get(name, 0)
+            if count >= args.max_restarts:
+                return f'{name} died {count + 1} times (last exit {code}): not restarted again'
+            delay = min(RESTART_DELAY * 2 ** count, MAX_RESTART_DELAY)
+            monitor.restarts[name] = count + 1
+            restart_at[name] = now + delay
+            report.event(monitor.steps, name, 'died', f'exit {code}')
+            log(f'{name} died (exit {code}) at step {monitor.steps}: restart {count + 1} of '
+                f'{args.max_restarts} in {delay:.1f} s')
+        for name in [n for n, t in restart_at.items() if now >= t]:
+            del restart_at[name]
+            children.start(name)
+            report.event(monitor.steps, name, 'restarted')
+            monitor.last_record_at = now
         if now - monitor.last_record_at > args.stall_timeout:
             missing = missing_nodes(monitor)
             return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'

@@ -103,16 +103,21 @@ def main(argv=None):
     print(f'bench_multiplexer: ClassifierSystem alone, {args.seeds} seeds x {args.steps} steps, '
           f'reward {args.reward:+g} / punishment {args.punishment:+g}, online accuracy over the '
           f'last {WINDOW} responses')
+    shown = ('max_size', 'initial_size', 'cover_p_hash', 'p_hash', 'bid1', 'bid2', 'c_bid',
+             'sigma_bid', 'tax_life', 'tax_bid', 'ga_period', 'ga_fraction', 'p_mutation',
+             'replacement')
     for name in args.params:
-        print(f'  params {name}: engine defaults'
-              + ''.join(f', {k}={v}' for k, v in PARAM_SETS[name].items()))
+        values = {**Params().to_dict(), **PARAM_SETS[name]}
+        print(f'  params {name}: the engine defaults'
+              + ''.join(f', {k}={v}' for k, v in PARAM_SETS[name].items())
+              + '; in effect: ' + ' '.join(f'{k}={values[k]}' for k in shown))
     start = time.perf_counter()
     with multiprocessing.Pool(args.workers) as pool:
         results = pool.map(run, jobs, chunksize=1)
     wall = time.perf_counter() - start
     print()
     accs = ' '.join(f'{"acc@" + str(c // 1000) + "k":>9}' for c in CHECKPOINTS)
-    head = (f'{"mux":>4} {"params":<13} | {accs} | {"first 100% window (per seed)":<30} | '
+    head = (f'{"mux":>4} {"params":<13} | {accs} | {"first 100% window (per seed)":<34} | '
             f'{"rules":>5} | {"steps/s":>7}')
     print(head)
     print('-' * len(head))
@@ -129,7 +134,7 @@ def main(argv=None):
             rules = statistics.mean(r['rules'] for r in rs)
             rate = statistics.median(r['steps_per_second'] for r in rs)
             print(f'{size:>4} {name:<13} | ' + ' '.join(f'{a:>9}' for a in accs)
-                  + f' | {firsts:<30} | {rules:>5.0f} | {rate:>7.0f}')
+                  + f' | {firsts:<34} | {rules:>5.0f} | {rate:>7.0f}')
     print(f'\n(acc@n: mean over seeds of the proportion right in responses n-{WINDOW + 1}..n; '
           f'{len(results)} runs in {wall:.0f} s wall)')
     if args.json:

@@ -84,7 +84,8 @@ def test_ctrl_c_stops_every_node(tmp_path):
         if 'all 5 nodes discovered' in lines[-1]:
             break
     assert len(leftovers(tag)) == 6, ''.join(lines)  # the supervisor and five nodes
-    time.sleep(1.0)
+    while time.monotonic() < deadline and len(report_rows(tmp_path)[1]) < 100:
+        time.sleep(0.2)  # let it run a while
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 130, out

@@ -20,12 +20,12 @@ import collections
 import dataclasses
 import json
 import math
-import os
 import re
-import tempfile
 from typing import Iterable, NamedTuple, Optional
 
 import numpy as np
+
+from rmlgs_ros.core.files import write_json
 
 FORMAT = 'rmlgs_ros.classifier_system/1'
 MAX_BITS = 64
@@ -193,6 +193,10 @@ class MessageList:
         """Return the oldest ``(message, tag)``, or None when the list is empty."""
         return self._queue.popleft() if self._queue else None
 
+    def clear(self) -> None:
+        """Forget every queued message."""
+        self._queue.clear()
+
     def __len__(self):
         return len(self._queue)
 
@@ -351,26 +355,19 @@ class ClassifierSystem:
             'rules': [[r.condition, r.action, r.strength] for r in self.rules()],
         }
 
-    def save(self, path) -> None:
-        """Write the state to ``path`` as JSON, atomically (a temporary file, then a rename)."""
-        path = os.fspath(path)
-        fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=os.path.dirname(path) or '.')
-        try:
-            with os.fdopen(fd, 'w') as f:
-                json.dump(self.state(), f, indent=1)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+    def save(self, path, extra: Optional[dict] = None, fsync: bool = True) -> None:
+        """Write the state (and ``extra``, e.g. a node's own) to ``path`` as JSON, atomically."""
+        state = self.state()
+        if extra is not None:
+            state['extra'] = extra
+        write_json(path, state, fsync=fsync, indent=1)
 
-    def load(self, path) -> None:
+    def load(self, path) -> Optional[dict]:
         """
         Replace the store, counters and RNG with those saved in ``path`` (params stay).
 
         A file that is unreadable, corrupt, truncated or for other bit lengths raises
-        ``ValueError`` and leaves this system exactly as it was.
+        ``ValueError`` and leaves this system exactly as it was. Returns the file's ``extra``.
         """
         try:
             with open(path) as f:
@@ -381,6 +378,7 @@ class ClassifierSystem:
             self.set_state(data)
         except ValueError as e:
             raise ValueError(f'{path}: {e}') from None
+        return data.get('extra')
 
     def set_state(self, data: dict) -> None:
         """Restore a ``state()``; validate all of it first, so a bad one changes nothing."""

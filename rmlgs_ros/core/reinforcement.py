@@ -105,6 +105,28 @@ class ReinforcementProgram:
         self.episodes += 1
         self.caught += outcome == 'caught'
 
+    def snapshot(self) -> dict:
+        """Return the counters as plain data (to go on after a restart)."""
+        return {'episodes': self.episodes, 'caught': self.caught,
+                'performance': {k: [p.total, p.correct, p.last_block, p._block_correct]
+                                for k, p in self.performance.items()}}
+
+    def restore(self, snapshot: dict) -> None:
+        """Go on from a ``snapshot()``; raise ``ValueError`` (changing nothing) if it is bad."""
+        try:
+            episodes, caught = int(snapshot['episodes']), int(snapshot['caught'])
+            values = {k: [int(v[0]), int(v[1]), None if v[2] is None else float(v[2]),
+                          int(v[3])] for k, v in snapshot['performance'].items()}
+            if set(values) != set(MEASURES):
+                raise ValueError(f'measures {sorted(values)}')
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise ValueError(f'invalid trainer snapshot: {e}') from None
+        self.episodes, self.caught = episodes, caught
+        for k, (total, correct, last_block, block_correct) in values.items():
+            p = self.performance[k]
+            p.total, p.correct, p.last_block, p._block_correct = (total, correct, last_block,
+                                                                  block_correct)
+
     @property
     def catch_rate(self) -> Optional[float]:
         """Return the proportion of ended episodes in which the light was caught."""

@@ -166,6 +166,31 @@ class World:
         return {'step': self.step, 'episode': self.episode, 'goal': self.goal,
                 'light': self.light, 'robots': list(self.robots), 'active': self.active()}
 
+    def snapshot(self) -> dict:
+        """Return everything needed to go on from here: positions, counters, the RNG."""
+        return {'step': self.step, 'episode': self.episode, 'episode_step': self.episode_step,
+                'light': list(self.light), 'robots': [list(r) for r in self.robots],
+                'rng': self._rng.bit_generator.state}
+
+    def restore(self, snapshot: dict) -> None:
+        """Go on from a ``snapshot()``; raise ``ValueError`` (changing nothing) if it is bad."""
+        try:
+            light = tuple(snapshot['light'])
+            robots = [tuple(r) for r in snapshot['robots']]
+            counters = [snapshot[k] for k in ('step', 'episode', 'episode_step')]
+            rng = np.random.default_rng()
+            rng.bit_generator.state = snapshot['rng']
+        except (KeyError, TypeError, ValueError, OverflowError) as e:
+            raise ValueError(f'invalid world snapshot: {e}') from None
+        cells = [light, *robots]
+        if len(robots) != ENV_TYPES[self.config.env_type][0] \
+                or not all(len(c) == 2 and self.config.inside(c) for c in cells) \
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                           for v in counters):
+            raise ValueError('invalid world snapshot: positions or counters')
+        self.light, self.robots, self._rng = light, robots, rng
+        self.step, self.episode, self.episode_step = counters
+
     def _move_light(self) -> None:
         if self._rng.random() >= self.config.light_move_probability:
             return

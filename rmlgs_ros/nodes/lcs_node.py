@@ -56,10 +56,13 @@ NODE_DOCS = {
     'seed': "the run's seed (each node derives its own stream from it and its name)",
     'rules_file': 'rule store to start from (the engine save format; empty: random rules)',
     'checkpoint.path': 'file the rule store is saved to (empty: not saved)',
-    'checkpoint.period': 'steps between checkpoints (0: only at shutdown)',
+    'checkpoint.period': 'cycles between checkpoints (0: only at shutdown)',
+    'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
     'max_abs_reward': 'rewards larger in magnitude than this are refused',
 }
 READ_ONLY = ('max_size', 'message_list_size')
+WINDOW = 16  # steps of observations kept, and inputs held while their observation is late
+GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
 
 
 class LcsNode(RmlgsNode):
@@ -82,20 +85,21 @@ class LcsNode(RmlgsNode):
         self.checkpoint_path = p('checkpoint.path').value
         self.checkpoint_period = p('checkpoint.period').value
         seed = stream_seed(p('seed').value, self.get_name())
-        system = ClassifierSystem(*self.bits, params, seed)
-        rules_file = p('rules_file').value
-        if rules_file:
-            try:
-                system.load(rules_file)
-                self.get_logger().info(f'rule store loaded from {rules_file}: {system.size} rules')
-            except ValueError as e:
-                raise ConfigError(f'{self.get_name()}: {e}') from None
-        self.lcs = Responder(system)
+        self.lcs = Responder(ClassifierSystem(*self.bits, params, seed))
         self.last_step = -1       # the last step acted on
         self.pending_step: Optional[int] = None  # acted on, reward not yet applied
         self.rewarded_step = -1
         self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
         self._queued = set()
+        self._resync = None       # LCS-C: an unexpected step seen once (twice: the world's)
+        self._observed = {}       # LCS-1/2: step -> direction bits of the world's observations
+        self._held = {}           # LCS-1/2: inputs waiting for their step's observation
+        self._blocked = 0         # resends seen while waiting for a reward
+        if p('checkpoint.resume').value and self.checkpoint_path \
+                and os.path.exists(self.checkpoint_path):
+            self.load(self.checkpoint_path, 'checkpoint')
+        elif p('rules_file').value:
+            self.load(p('rules_file').value, 'rules_file')
 
         self.action_pub = self.create_publisher(String, '~/action', STEP_QOS)
         if self.cells:
@@ -103,6 +107,8 @@ class LcsNode(RmlgsNode):
         else:
             self.route_pubs = [self.create_publisher(String, t, STEP_QOS) for t in self.routes]
         self.create_subscription(String, p('input_topic').value, self.on_input, STEP_QOS)
+        if self.cells:
+            self.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
         self.create_subscription(String, '~/reward', self.on_reward, STEP_QOS)
         self.add_on_set_parameters_callback(self._on_set)
 
@@ -113,11 +119,12 @@ class LcsNode(RmlgsNode):
             'input_topic': OBSERVATION if role == 'lcs_c' else '~/input',
             'routes': [lcs_topic('lcs_1', 'input'), lcs_topic('lcs_2', 'input')],
             'seed': 0, 'rules_file': '', 'checkpoint.path': '', 'checkpoint.period': 0,
-            'max_abs_reward': 1000.0,
+            'checkpoint.resume': False, 'max_abs_reward': 1000.0,
         }
+        writable = ('rules_file', 'checkpoint.path', 'checkpoint.period', 'max_abs_reward')
         for name, default in defaults.items():
             self.declare_parameter(name, default, ParameterDescriptor(
-                description=NODE_DOCS[name], read_only=not name.startswith('checkpoint')))
+                description=NODE_DOCS[name], read_only=name not in writable))
 
     # --- the step loop -----------------------------------------------------------------------
 
@@ -132,15 +139,60 @@ class LcsNode(RmlgsNode):
         if step == self.last_step:  # a resend: answer again, changing nothing
             for pub, out in self._outputs:
                 pub.publish(out)
-        elif step not in self._queued:
-            try:
-                self.lcs.system.post([bits], tag=step)
-            except ValueError as e:
-                return self._drop(f'input for step {step} dropped: {e}')
-            self._queued.add(step)
-            return self._serve()
-        elif self.pending_step is not None:  # resent while blocked: ask for the reward again
-            self._outputs[0][0].publish(self._outputs[0][1])
+        elif step in self._queued:
+            if self.pending_step is not None:  # resent while blocked: ask for the reward again
+                self._blocked += 1
+                if self._blocked < GIVE_UP:
+                    self._outputs[0][0].publish(self._outputs[0][1])
+                else:  # the reward is lost for good: go on without it (an implicit 0)
+                    self.get_logger().warning(f'no reward for step {self.pending_step}: '
+                                              f'going on without it')
+                    self.pending_step = None
+                    self._serve()
+        elif self._known(step, bits):
+            self._accept(step, bits)
+
+    def on_observation(self, msg: String) -> None:
+        """LCS-1/2: note the world's observation; an input is taken only if it matches one."""
+        try:
+            step, bits = parse_bits(msg.data, self.bits[0] + 1)
+        except ValueError as e:
+            return self._drop(f'observation dropped: {e}')
+        self._observed[step] = bits[1:]
+        for old in [s for s in self._observed if s < step - WINDOW]:
+            del self._observed[old]
+        held = self._held.pop(step, None)
+        if held is not None and step > self.last_step and self._known(step, held):
+            self._accept(step, held)
+
+    def _known(self, step: int, bits: str) -> bool:
+        """Whether an input belongs to the run: the next step (LCS-C), an observed one (others)."""
+        if not self.cells:
+            if self.last_step < 0 or step == self.last_step + 1 or step == self._resync:
+                return True
+            self._resync = step
+            self._drop(f'input for step {step} dropped: the next step is {self.last_step + 1}')
+            return False
+        seen = self._observed.get(step)
+        if seen is None:
+            if self._observed and step <= max(self._observed):
+                self._drop(f'input for step {step} dropped: no such observation')
+            elif len(self._held) < WINDOW:
+                self._held[step] = bits  # the observation may simply not be here yet
+            return False
+        if seen != bits:
+            self._drop(f'input for step {step} dropped: {bits} is not the observation {seen}')
+            return False
+        return True
+
+    def _accept(self, step: int, bits: str) -> None:
+        try:
+            self.lcs.system.post([bits], tag=step)
+        except ValueError as e:
+            return self._drop(f'input for step {step} dropped: {e}')
+        self._queued.add(step)
+        self._resync = None
+        self._serve()
 
     def on_reward(self, msg: String) -> None:
         """Apply the reward for the pending step, then serve the next queued message."""
@@ -154,8 +206,9 @@ class LcsNode(RmlgsNode):
             return
         self.lcs.reward(reward)
         self.pending_step, self.rewarded_step = None, step
-        if self.checkpoint_period and (step + 1) % self.checkpoint_period == 0:
-            self.save()
+        if self.checkpoint_period \
+                and self.lcs.system.counters['cycles'] % self.checkpoint_period == 0:
+            self.save(fsync=False)
         self._serve()
 
     def _serve(self) -> None:
@@ -168,6 +221,7 @@ class LcsNode(RmlgsNode):
             self._act(tag, message)
 
     def _act(self, step: int, message: str) -> None:
+        self._blocked = 0
         action = self.lcs.respond(message)
         self.last_step = self.pending_step = step
         outputs = [(self.action_pub, String(data=bits_text(step, action)))]
@@ -186,16 +240,42 @@ class LcsNode(RmlgsNode):
         def apply(new):
             self.lcs.system.params = new
         for param in params:
-            if param.name == 'checkpoint.period' and param.value < 0:
-                return SetParametersResult(successful=False, reason='checkpoint.period < 0')
+            if param.name in ('checkpoint.period', 'max_abs_reward') and param.value < 0:
+                return SetParametersResult(successful=False, reason=f'{param.name} < 0')
+            if param.name == 'rules_file' and param.value:
+                if not self.load(param.value, 'rules_file'):
+                    return SetParametersResult(successful=False,
+                                               reason=f'{param.value}: not a valid rule store')
+            if param.name == 'max_abs_reward':
+                self.max_abs_reward = param.value
+            if param.name == 'checkpoint.period':
+                self.checkpoint_period = param.value
+            if param.name == 'checkpoint.path':
+                self.checkpoint_path = param.value
         return reject_or_apply(Params.from_dict, 'lcs', self._lcs_values, params, apply)
 
-    def save(self, path: Optional[str] = None) -> Optional[str]:
-        """Save the rule store (atomically) to ``path`` or the checkpoint path."""
+    def load(self, path: str, what: str) -> bool:
+        """Load a rule store (and, from a checkpoint, where the node was); say what happened."""
+        try:
+            extra = self.lcs.system.load(path) or {}
+        except ValueError as e:
+            store = 'a fresh random store' if self.last_step < 0 else 'its current store'
+            self.get_logger().error(f'{what} refused, keeping {store}: {e}')
+            return False
+        self.last_step = int(extra.get('last_step', self.last_step))
+        self.rewarded_step = int(extra.get('rewarded_step', self.rewarded_step))
+        self.lcs.system.messages.clear()  # the step loop re-sends what is still pending
+        self._queued.clear()
+        self.get_logger().info(f'{what} {path} loaded: {self.lcs.system.size} rules, '
+                               f'last step {self.last_step}')
+        return True
+
+    def save(self, path: Optional[str] = None, fsync: bool = True) -> Optional[str]:
+        """Save the rule store and where the node is (atomically) to ``path`` or the checkpoint."""
         path = path or self.checkpoint_path
         if path:
-            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-            self.lcs.system.save(path)
+            self.lcs.system.save(path, {'last_step': self.last_step,
+                                        'rewarded_step': self.rewarded_step}, fsync=fsync)
         return path or None
 
     def close(self) -> None:

@@ -10,10 +10,12 @@ An action repeated for a judged step gets its reward again (resends change nothi
 from __future__ import annotations
 
 import json
+import os
 
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rmlgs_ros.core.files import read_json, write_json
 from rmlgs_ros.core.hierarchy import make_record, route, SPECS
 from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text, reward_text
 from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
@@ -42,6 +44,12 @@ class TrainerNode(RmlgsNode):
             self.program = ReinforcementProgram(TrainerConfig(**values))
             self.declare_parameter('performance_period', 1, ParameterDescriptor(
                 description='steps between performance messages'))
+            self.declare_parameter('checkpoint.path', '', ParameterDescriptor(
+                description='file the counters are saved to after each step (empty: none)',
+                read_only=True))
+            self.declare_parameter('checkpoint.resume', False, ParameterDescriptor(
+                description='start from the checkpoint if there is one (after a crash)',
+                read_only=True))
             self.period = self.get_parameter('performance_period').value
             if self.period < 1:
                 raise ValueError('parameter performance_period must be >= 1')
@@ -49,6 +57,10 @@ class TrainerNode(RmlgsNode):
             raise ConfigError(f'{self.get_name()}: {e}') from None
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
+        self.checkpoint_path = self.get_parameter('checkpoint.path').value
+        if self.get_parameter('checkpoint.resume').value and self.checkpoint_path \
+                and os.path.exists(self.checkpoint_path):
+            self._resume()
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
                             for n in LCS_NAMES}
         self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
@@ -60,21 +72,24 @@ class TrainerNode(RmlgsNode):
             self.create_subscription(String, lcs_topic(name, 'action'),
                                      lambda msg, name=name: self.on_action(name, msg), STEP_QOS)
 
-    def _entry(self, step: int):
-        if step <= self.recorded - WINDOW:
+    def _entry(self, step: int, what: str):
+        """Return what is known of ``step``, or None (and drop) if it is outside the window."""
+        if not self.recorded - WINDOW < step <= self.recorded + WINDOW:
+            self._drop(f'{what} for step {step} dropped: expected steps near {self.recorded + 1}')
             return None
-        return self.steps.setdefault(step, {'rewards': {}})
+        return self.steps.setdefault(step, {'actions': {}, 'judged': set()})
 
     def on_observation(self, msg: String) -> None:
-        """Keep the observation of a step."""
+        """Keep the observation of a step; judge the actions that came before it."""
         try:
             step, bits = parse_bits(msg.data, SPECS['lcs_c'].condition_bits)
         except ValueError as e:
             return self._drop(f'observation dropped: {e}')
-        entry = self._entry(step)
-        if entry is not None:
-            entry.setdefault('observation', bits)
-            self._judge(step, entry)
+        entry = self._entry(step, 'observation')
+        if entry is not None and 'observation' not in entry:
+            entry['observation'] = bits
+            for name in list(entry['actions']):
+                self._judge(step, entry, name)
 
     def on_state(self, msg: PoseArray) -> None:
         """Keep the world state of a step."""
@@ -82,69 +97,87 @@ class TrainerNode(RmlgsNode):
             step, state = msg_to_state(msg)
         except ValueError as e:
             return self._drop(f'world state dropped: {e}')
-        entry = self._entry(step)
-        if entry is not None:
+        entry = self._entry(step, 'world state')
+        if entry is not None and 'state' not in entry:
             state['active'] = active_robot(state['robots'], state['light'])
-            entry.setdefault('state', state)
-            self._judge(step, entry)
+            entry['state'] = state
+            self._try_record(step, entry)
 
     def on_episode(self, msg: String) -> None:
-        """Count an ended episode."""
+        """Count an ended episode (the next one only: a repeat or a stray one is dropped)."""
         try:
-            self.program.episode_end(parse_episode(msg.data)['outcome'])
+            episode = parse_episode(msg.data)
         except ValueError as e:
-            self._drop(f'episode dropped: {e}')
+            return self._drop(f'episode dropped: {e}')
+        if episode['episode'] != self.program.episodes:
+            return self._drop(f'episode {episode["episode"]} dropped: the next is '
+                              f'{self.program.episodes}')
+        self.program.episode_end(episode['outcome'])
+        self._save()
 
     def on_action(self, name: str, msg: String) -> None:
-        """Judge an action; answer a repeated one with its reward again."""
+        """Judge an action and answer it with its reward (again, if it is repeated)."""
         try:
             step, bits = parse_bits(msg.data, SPECS[name].action_bits)
         except ValueError as e:
             return self._drop(f'{name} action dropped: {e}')
-        entry = self._entry(step)
-        if entry is None:
-            return self._drop(f'{name} action for step {step} dropped: too old')
-        if name in entry['rewards']:
-            if entry['actions'][name] == bits:
-                self._reward(name, step, entry['rewards'][name])
-            return
-        entry.setdefault('actions', {})[name] = bits
-        self._judge(step, entry)
+        entry = self._entry(step, f'{name} action')
+        if entry is not None:
+            entry['actions'][name] = bits  # the latest: a restarted LCS may answer anew
+            entry['judged'].discard(name)
+            self._judge(step, entry, name)
 
-    def _judge(self, step: int, entry: dict) -> None:
-        observation, actions = entry.get('observation'), entry.get('actions', {})
-        if observation is None:
+    def _judge(self, step: int, entry: dict, name: str) -> None:
+        observation = entry.get('observation')
+        if observation is None or name in entry['judged']:
             return
-        rewards = entry['rewards']
-        decision = actions.get('lcs_c')
-        if decision is not None and 'lcs_c' not in rewards:
-            entry['ok_c'] = switch_correct(observation, decision)
-            rewards['lcs_c'] = self.program.reward_for(entry['ok_c'])
-            self._reward('lcs_c', step, rewards['lcs_c'])
+        bits = entry['actions'][name]
+        if name == 'lcs_c':
+            ok = switch_correct(observation, bits)
+        else:
+            ok = move_correct(observation[1:], bits)
+        entry['judged'].add(name)
+        entry.setdefault('ok', {})[name] = ok
+        reward = self.program.reward_for(ok)
+        entry.setdefault('rewards', {})[name] = reward
+        self.reward_pubs[name].publish(String(data=reward_text(step, reward)))
+        self._try_record(step, entry)
+
+    def _try_record(self, step: int, entry: dict) -> None:
+        decision = entry['actions'].get('lcs_c')
         lcs = route(decision) if decision is not None else None
-        if lcs in actions and lcs not in rewards:
-            entry['ok_x'] = move_correct(observation[1:], actions[lcs])
-            rewards[lcs] = self.program.reward_for(entry['ok_x'])
-            self._reward(lcs, step, rewards[lcs])
-        if lcs in rewards and 'state' in entry and step > self.recorded:
-            self._record(step, entry, lcs)
-
-    def _record(self, step: int, entry: dict, lcs: str) -> None:
-        self.program.score(entry['ok_c'], lcs, entry['ok_x'])
+        judged = entry['judged']
+        if step <= self.recorded or 'state' not in entry or 'lcs_c' not in judged \
+                or lcs not in judged:
+            return
+        ok, rewards = entry['ok'], entry['rewards']
+        self.program.score(ok['lcs_c'], lcs, ok[lcs])
         self.recorded = step
-        record = make_record(step, entry['state'], entry['observation'], entry['actions']['lcs_c'],
-                             lcs, entry['actions'][lcs],
-                             (entry['rewards']['lcs_c'], entry['rewards'][lcs]),
-                             (entry['ok_c'], entry['ok_x']))
+        record = make_record(step, entry['state'], entry['observation'], decision, lcs,
+                             entry['actions'][lcs], (rewards['lcs_c'], rewards[lcs]),
+                             (ok['lcs_c'], ok[lcs]))
         self.record_pub.publish(String(data=json.dumps(record)))
         if (step + 1) % self.period == 0:
             self.performance_pub.publish(
                 String(data=performance_text(step, self.program.summary())))
         for old in [s for s in self.steps if s <= step - WINDOW]:
             del self.steps[old]
+        self._save()
 
-    def _reward(self, name: str, step: int, reward: float) -> None:
-        self.reward_pubs[name].publish(String(data=reward_text(step, reward)))
+    def _save(self) -> None:
+        if self.checkpoint_path:
+            write_json(self.checkpoint_path, {'recorded': self.recorded,
+                                              'program': self.program.snapshot()}, fsync=False)
+
+    def _resume(self) -> None:
+        try:
+            data = read_json(self.checkpoint_path)
+            self.program.restore(data['program'])
+            self.recorded = int(data['recorded'])
+        except (ValueError, KeyError, TypeError) as e:
+            self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
+            return
+        self.get_logger().info(f'resumed from {self.checkpoint_path} after step {self.recorded}')
 
 
 def main(args=None):

@@ -9,11 +9,13 @@ seconds without an answer, so a lost message never stalls the run.
 
 from __future__ import annotations
 
+import os
 import time
 
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rmlgs_ros.core.files import read_json, write_json
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
 from rmlgs_ros.core.world import World, WorldConfig
@@ -36,6 +38,8 @@ NODE_DOCS = {
     'steps': 'steps to run (0: no limit)',
     'resend_timeout': 'seconds without an answer before the pending step is re-sent',
     'recorders': 'subscribers of step_record to wait for before step 0 (the supervisor: 1)',
+    'checkpoint.path': 'file the world is saved to after each step (empty: none)',
+    'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
 }
 TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for v in cell]}
 
@@ -61,7 +65,8 @@ class WorldNode(RmlgsNode):
             values = declare_params(self, 'world', WorldConfig, PARAM_DOCS,
                                     read_only=tuple(PARAM_DOCS), to_ros=TO_ROS)
             for name, default in (('seed', 0), ('steps', 0), ('resend_timeout', 0.5),
-                                  ('recorders', 0)):
+                                  ('recorders', 0), ('checkpoint.path', ''),
+                                  ('checkpoint.resume', False)):
                 self.declare_parameter(name, default, ParameterDescriptor(
                     description=NODE_DOCS[name], read_only=True))
             starts = list(values['robot_starts'])
@@ -74,6 +79,15 @@ class WorldNode(RmlgsNode):
         except (ValueError, TypeError, ParameterException) as e:
             raise ConfigError(f'{self.get_name()}: {e}') from None
         self.world = World(config, stream_seed(self.get_parameter('seed').value, 'world'))
+        self.checkpoint_path = self.get_parameter('checkpoint.path').value
+        if self.get_parameter('checkpoint.resume').value and self.checkpoint_path \
+                and os.path.exists(self.checkpoint_path):
+            try:
+                self.world.restore(read_json(self.checkpoint_path))
+                self.get_logger().info(f'resumed from {self.checkpoint_path} at step '
+                                       f'{self.world.step}')
+            except ValueError as e:
+                self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
         self.max_cells = max(spec.cells for spec in SPECS.values())
         self.started = False
         self.done = False
@@ -125,6 +139,8 @@ class WorldNode(RmlgsNode):
                               f'the pending step is {self.world.step}')
         episode = self.world.episode
         result = self.world.apply(move, cells)
+        if self.checkpoint_path:
+            write_json(self.checkpoint_path, self.world.snapshot(), fsync=False)
         if result.outcome:
             self.episode_pub.publish(String(data=episode_text(
                 episode, result.outcome, result.episode_steps, step)))

@@ -2,7 +2,7 @@
 The report folder of one run, written as the run goes (so a long run does not grow in memory).
 
 ``config.json`` (the configuration and versions), ``steps.csv`` (one row a step), ``episodes.csv``
-(one row an episode), ``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final
+(one row an episode), ``events.csv`` (nodes that died, restarts), ``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final
 rule store in the engine's save format) and ``logs/`` (each node's output).
 """
 
@@ -20,6 +20,7 @@ import rmlgs_ros
 STEP_COLUMNS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
                 'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
 EPISODE_COLUMNS = ('episode', 'outcome', 'steps', 'end_step')
+EVENT_COLUMNS = ('time_s', 'step', 'node', 'event', 'detail')
 
 
 def versions() -> dict:
@@ -62,8 +63,12 @@ class RunReport:
         self._episodes = open(self.path('episodes.csv'), 'w', newline='')
         self._step_csv = csv.writer(self._steps)
         self._episode_csv = csv.writer(self._episodes)
+        self._events = open(self.path('events.csv'), 'w', newline='')
+        self._event_csv = csv.writer(self._events)
         self._step_csv.writerow(STEP_COLUMNS)
         self._episode_csv.writerow(EPISODE_COLUMNS)
+        self._event_csv.writerow(EVENT_COLUMNS)
+        self._started = time.monotonic()
 
     def path(self, *parts) -> str:
         """Return a path inside the report folder."""
@@ -77,9 +82,15 @@ class RunReport:
         """Append one ended episode."""
         self._episode_csv.writerow([episode[k] for k in EPISODE_COLUMNS])
 
+    def event(self, step: int, node: str, event: str, detail: str = '') -> None:
+        """Append one event of the run (a node died, was restarted, ...)."""
+        self._event_csv.writerow([f'{time.monotonic() - self._started:.3f}', step, node, event,
+                                  detail])
+        self._events.flush()
+
     def finish(self, summary: dict) -> None:
         """Write the summary and close the logs."""
-        self._steps.close()
-        self._episodes.close()
+        for f in (self._steps, self._episodes, self._events):
+            f.close()
         with open(self.path('summary.json'), 'w') as f:
             json.dump(summary, f, indent=1)
