@@ -17,6 +17,7 @@ import argparse
 import importlib
 import json
 import os
+import shlex
 import statistics
 import sys
 import time
@@ -57,6 +58,8 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--in-process', action='store_true',
                         help='also run the five nodes in one process (the supervisor)')
+    parser.add_argument('--supervisor-args', default='',
+                        help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
     parser.add_argument('--quick', action='store_true',
                         help='smoke run: sizes 100 and 10000, 300 steps, 1 run')
     parser.add_argument('--json', metavar='PATH')
@@ -64,8 +67,12 @@ def main(argv=None):
     if args.quick:
         args.sizes, args.steps, args.repeats = [100, 10000], 300, 1
     info = bench_speed.machine()
+    info['code'] = bench_speed.code_version()
+    extra = shlex.split(args.supervisor_args)
     print(f'bench_scale: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}; '
-          f'initial_size = max_size = n for every LCS; median of {args.repeats} runs')
+          f'initial_size = max_size = n for every LCS; median of {args.repeats} runs'
+          + (f'; supervisor {" ".join(extra)}' if extra and args.in_process else ''))
+    print(f'code: {info["code"]}', flush=True)
     results = []
     for n in args.sizes:
         for env_type in ENV_TYPES:
@@ -78,7 +85,8 @@ def main(argv=None):
             if args.in_process:
                 lcs = {'initial_size': n, 'max_size': n}
                 rates = [bench_speed.bench_supervisor(steps, env_type, args.seed, True, 600.0,
-                                                      lcs)[0] for _ in range(args.repeats)]
+                                                      lcs, extra)[0]
+                         for _ in range(args.repeats)]
                 row['in_process'] = statistics.median(rates)
                 row['in_process_runs'] = rates
             results.append(row)
@@ -102,7 +110,8 @@ def main(argv=None):
           ' replace rules)')
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'machine': info, 'results': results}, f, indent=1)
+            json.dump({'machine': info, 'supervisor_args': extra, 'results': results}, f,
+                      indent=1)
         print(f'results: {args.json}')
     return 0
 

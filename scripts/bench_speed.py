@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import signal
 import statistics
 import subprocess
@@ -166,7 +167,7 @@ def params_file(folder: str, env_type: int, steps: int, lcs=None) -> str:
 
 
 def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, timeout: float,
-                     lcs=None):
+                     lcs=None, extra=()):
     """Run the supervisor once; return (steps/s, {process: VmHWM KiB})."""
     exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
     with tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
@@ -175,6 +176,7 @@ def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, tim
                 '--params-file', params_file(tmp, env_type, steps, lcs)]
         if in_process:
             argv.append('--in-process')
+        argv += list(extra)
         with open(os.path.join(tmp, 'supervisor.out'), 'w') as out:
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out,
                                     stderr=subprocess.STDOUT)
@@ -382,6 +384,20 @@ def machine() -> dict:
             'ros_distro': os.environ.get('ROS_DISTRO'), 'executable': sys.executable}
 
 
+def code_version() -> str:
+    """Return the checkout's commit, and which files differ from it (others edit too)."""
+    try:
+        head = subprocess.run(['git', '-C', ROOT, 'rev-parse', '--short', 'HEAD'],
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(['git', '-C', ROOT, 'status', '--short', '--', 'rmlgs_ros',
+                                'config'], capture_output=True, text=True,
+                               check=True).stdout.split('\n')
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+    changed = [line[3:] for line in dirty if line.strip()]
+    return head + (f' + uncommitted {", ".join(changed)}' if changed else '')
+
+
 def median_peaks(peaks: list) -> dict:
     names = sorted({n for p in peaks for n in p})
     return {n: statistics.median(p[n] for p in peaks if n in p) for n in names}
@@ -397,6 +413,8 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
     parser.add_argument('--quick', action='store_true', help='smoke run: 1 run of 500 steps')
+    parser.add_argument('--supervisor-args', default='',
+                        help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
     parser.add_argument('--json', metavar='PATH')
     # The pattern's own processes (used by this script itself).
     parser.add_argument('--pattern', choices=sorted(PATTERNS), help=argparse.SUPPRESS)
@@ -416,20 +434,24 @@ def main(argv=None):
         args.steps, args.pure_steps, args.repeats = 500, 2000, 1
 
     info = machine()
+    extra = shlex.split(args.supervisor_args)
     print(f'bench_speed: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}, '
-          f'{args.repeats} runs each, env type {args.env_type}, {args.steps} steps per ROS run',
-          flush=True)
-    results = {'machine': info, 'steps': args.steps, 'pure_steps': args.pure_steps,
-               'repeats': args.repeats, 'hops': HOPS, 'env_type': args.env_type, 'runs': {}}
+          f'{args.repeats} runs each, env type {args.env_type}, {args.steps} steps per ROS run'
+          + (f', supervisor {" ".join(extra)}' if extra else ''), flush=True)
+    info['code'] = code_version()
+    print(f'code: {info["code"]}', flush=True)
+    results = {'machine': info, 'supervisor_args': extra, 'steps': args.steps,
+               'pure_steps': args.pure_steps, 'repeats': args.repeats, 'hops': HOPS,
+               'env_type': args.env_type, 'runs': {}}
     cases = [
         ('pure', lambda: (bench_pure(args.pure_steps, args.env_type, args.seed), {})),
         ('in_process', lambda: bench_supervisor(args.steps, args.env_type, args.seed, True,
-                                                args.timeout)),
+                                                args.timeout, extra=extra)),
         ('ring_in_process', lambda: bench_pattern('ring', args.steps, False, args.timeout)),
         ('skeleton_in_process', lambda: bench_pattern('skeleton', args.steps, False,
                                                       args.timeout)),
         ('processes', lambda: bench_supervisor(args.steps, args.env_type, args.seed, False,
-                                               args.timeout)),
+                                               args.timeout, extra=extra)),
         ('ring_processes', lambda: bench_pattern('ring', args.steps, True, args.timeout)),
         ('skeleton_processes', lambda: bench_pattern('skeleton', args.steps, True,
                                                      args.timeout)),

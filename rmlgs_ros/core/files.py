@@ -6,7 +6,8 @@ import tempfile
 
 
 def write_json(path, data, fsync: bool = True, indent=None) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+    """
+    Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
     ``fsync`` also survives a machine crash; without it a killed process still leaves a whole file.
     """

@@ -1,9 +1,10 @@
 """
 The report folder of one run, written as the run goes (so a long run does not grow in memory).
 
-``config.json`` (the configuration and versions), ``steps.csv`` (one row a step), ``episodes.csv``
-(one row an episode), ``events.csv`` (nodes that died, restarts), ``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final
-rule store in the engine's save format) and ``logs/`` (each node's output).
+``config.json`` (the configuration and versions), ``steps.csv`` (one row a step),
+``episodes.csv`` (one row an episode), ``events.csv`` (nodes that died, restarts),
+``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final rule store in the
+engine's save format), ``state/`` (the world's and trainer's checkpoints) and ``logs/``.
 """
 
 import csv
