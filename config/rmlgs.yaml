@@ -1,7 +1,8 @@
 # RMLGS parameters: the supervisor passes this file to every node; by hand:
 #   ros2 run rmlgs_ros world --ros-args --params-file <share>/rmlgs_ros/config/rmlgs.yaml
 # Every key here is a declared parameter (test_config checks it); the README's table says what
-# each means. Values here equal the nodes' own defaults.
+# each means. Values here equal the nodes' own defaults. Sections are /**/<node> so that they apply
+# in any namespace (the supervisor puts each run in one of its own).
 /**:
   ros__parameters:
     seed: 0                       # the run's seed; each node derives its own stream from it
@@ -35,7 +36,7 @@
     checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
 
-world:
+/**/world:
   ros__parameters:
     steps: 0                      # 0: no limit (the supervisor sets --steps)
     resend_timeout: 0.5           # s without an answer before the pending step is re-sent
@@ -50,7 +51,7 @@ world:
     world.emergency_distance: 4
     world.robot_starts: [0, 0, 19, 0, 0, 19]   # x0, y0, x1, y1, x2, y2
 
-trainer:
+/**/trainer:
   ros__parameters:
     trainer.reward: 3.0
     trainer.punishment: -20.0
@@ -59,7 +60,7 @@ trainer:
     checkpoint.path: ''           # the counters saved after each step
     checkpoint.resume: false
 
-lcs_c:
+/**/lcs_c:
   ros__parameters:
     condition_bits: 5
     action_bits: 1
@@ -67,14 +68,14 @@ lcs_c:
     input_topic: observation
     routes: [lcs_1/input, lcs_2/input]
 
-lcs_1:
+/**/lcs_1:
   ros__parameters:
     condition_bits: 4
     action_bits: 4
     cells: 1
     input_topic: ~/input
 
-lcs_2:
+/**/lcs_2:
   ros__parameters:
     condition_bits: 4
     action_bits: 4

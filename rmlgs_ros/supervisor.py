@@ -21,12 +21,12 @@ from typing import Optional
 import rclpy
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from rmlgs_ros.core.protocol import parse_episode, performance_text
+from rmlgs_ros.core.protocol import parse_episode, parse_performance, performance_text
 from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES
 from rmlgs_ros.isolation import DomainLock, isolated_env
-from rmlgs_ros.nodes.common import (EPISODE, LCS_NAMES, make_executor, RECORD_QOS, SPIN_TIMEOUT,
-                                    STEP_QOS, STEP_RECORD)
+from rmlgs_ros.nodes.common import (EPISODE, EVENT_QOS, LCS_NAMES, make_executor, PERFORMANCE,
+                                    RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS, STEP_RECORD)
 from rmlgs_ros.report.writer import run_name, RunReport
 from std_msgs.msg import String
 
@@ -34,6 +34,7 @@ PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
 STOP_WAIT = (5.0, 3.0)  # seconds after SIGINT, then after SIGTERM, before the next signal
 RESTART_DELAY, MAX_RESTART_DELAY = 0.5, 8.0  # seconds; doubled after each restart of a node
+DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
 
 
 def share_file(*parts) -> str:
@@ -136,13 +137,23 @@ class Monitor(Node):
         self.last_record_at = time.monotonic()
         self.first_perfect = dict.fromkeys(MEASURES)
         self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
-        self.create_subscription(String, EPISODE, self.on_episode, STEP_QOS)
+        self.create_subscription(String, EPISODE, self.on_episode, EVENT_QOS)
+        self.trainer_performance = None
+        self.create_subscription(String, PERFORMANCE, self.on_performance, STATUS_QOS)
+
+    def on_performance(self, msg: String) -> None:
+        """Keep the trainer's latest performance line."""
+        self.trainer_performance = msg.data
 
     def on_record(self, msg: String) -> None:
         """Log the steps in order (one that comes early waits for those before it)."""
-        record = json.loads(msg.data)
-        if record['step'] >= self.steps:
-            self._early[record['step']] = record
+        try:
+            record = json.loads(msg.data)
+            step = record['step']
+        except (ValueError, TypeError, KeyError):
+            return
+        if isinstance(step, int) and self.steps <= step < self.steps + 1000:
+            self._early[step] = record
         while self.steps in self._early:
             self._log(self._early.pop(self.steps))
 
@@ -156,8 +167,13 @@ class Monitor(Node):
         self.last_record_at = time.monotonic()
 
     def on_episode(self, msg: String) -> None:
-        """Log an ended episode."""
-        episode = parse_episode(msg.data)
+        """Log an ended episode (the next one only)."""
+        try:
+            episode = parse_episode(msg.data)
+        except ValueError:
+            return
+        if episode['episode'] != self.program.episodes:
+            return
         self.report.episode(episode)
         self.program.episode_end(episode['outcome'])
 
@@ -277,6 +293,7 @@ def run_experiment(args, log=print) -> int:
                    'elapsed_s': elapsed, 'steps_per_second': monitor.steps / max(elapsed, 1e-9),
                    'first_perfect_block': monitor.first_perfect, 'failure': failure,
                    'stopped_with': stopped, 'restarts': monitor.restarts,
+                   'trainer_performance': monitor.trainer_performance,
                    **monitor.program.summary()}
         report.finish(summary)
         for node in nodes + [monitor]:
@@ -345,6 +362,11 @@ def follow(monitor, executor, children, args, log, report):
         if args.progress and now >= next_progress:
             next_progress = now + args.progress
             log(performance_text(monitor.steps, monitor.program.summary()))
+    deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
+    while time.monotonic() < deadline and not (
+            monitor.trainer_performance
+            and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1):
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     return None
 
 

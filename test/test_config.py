@@ -22,7 +22,7 @@ def test_every_key_is_declared_with_that_default(ros_context, name):
     with open(CONFIG) as f:
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']
-    keys = dict(config[name]['ros__parameters'])
+    keys = dict(config[f'/**/{name}']['ros__parameters'])
     if name.startswith('lcs'):
         keys.update(shared)
     elif name == 'world':  # the trainer draws no random numbers: it has no seed

@@ -1,6 +1,8 @@
 """The report figures, drawn from a real report folder of a pure-core run (no ROS)."""
 
+import csv
 import os
+import shutil
 import struct
 
 import pytest
@@ -179,3 +181,23 @@ def test_a_run_without_a_complete_episode(tmp_path):
     assert not any('outcome' in r for r in records)
     paths = figures.make_figures(str(tmp_path / 'short'))
     assert len(paths) == len(NAMES) and all(os.path.getsize(p) > 0 for p in paths)
+
+
+def test_a_report_that_starts_late_with_extra_columns(run, tmp_path):
+    """Steps from 100 on, one row twice, one column more: the figures still follow the steps."""
+    folder, records = run
+    copy = tmp_path / 'copy'
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns('figures'))
+    with open(copy / 'steps.csv', newline='') as f:
+        rows = list(csv.reader(f))
+    rows = [rows[0] + ['extra']] + [r + ['x'] for r in rows[101:]]
+    rows.insert(5, rows[5])
+    with open(copy / 'steps.csv', 'w', newline='') as f:
+        csv.writer(f).writerows(rows)
+    report = figures.load_report(str(copy))
+    assert report.steps['step'].tolist() == list(range(100, len(records)))
+    spans = figures.episode_spans(report)
+    assert spans[0][0] == 100 and all(a <= b for a, b, _ in spans)
+    path = figures.episode_path(report, *spans[-1])
+    assert path.light[0] == tuple(records[spans[-1][0]]['light'])
+    assert len(figures.make_figures(str(copy))) == len(NAMES)

@@ -93,7 +93,7 @@ class LcsNode(RmlgsNode):
         self._queued = set()
         self._resync = None       # LCS-C: an unexpected step seen once (twice: the world's)
         self._observed = {}       # LCS-1/2: step -> direction bits of the world's observations
-        self._held = {}           # LCS-1/2: inputs waiting for their step's observation
+        self._held = {}           # LCS-1/2: step -> inputs waiting for its observation
         self._blocked = 0         # resends seen while waiting for a reward
         if p('checkpoint.resume').value and self.checkpoint_path \
                 and os.path.exists(self.checkpoint_path):
@@ -161,9 +161,11 @@ class LcsNode(RmlgsNode):
         self._observed[step] = bits[1:]
         for old in [s for s in self._observed if s < step - WINDOW]:
             del self._observed[old]
-        held = self._held.pop(step, None)
-        if held is not None and step > self.last_step and self._known(step, held):
-            self._accept(step, held)
+        for old in [s for s in self._held if s < step]:
+            del self._held[old]
+        held = self._held.pop(step, ())
+        if bits[1:] in held and step > self.last_step:
+            self._accept(step, bits[1:])
 
     def _known(self, step: int, bits: str) -> bool:
         """Whether an input belongs to the run: the next step (LCS-C), an observed one (others)."""
@@ -177,8 +179,10 @@ class LcsNode(RmlgsNode):
         if seen is None:
             if self._observed and step <= max(self._observed):
                 self._drop(f'input for step {step} dropped: no such observation')
-            elif len(self._held) < WINDOW:
-                self._held[step] = bits  # the observation may simply not be here yet
+            elif len(self._held) < WINDOW or step in self._held:
+                candidates = self._held.setdefault(step, set())  # the observation may be late
+                if len(candidates) < WINDOW:
+                    candidates.add(bits)
             return False
         if seen != bits:
             self._drop(f'input for step {step} dropped: {bits} is not the observation {seen}')

@@ -21,10 +21,9 @@ from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text,
 from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
                                           TrainerConfig)
 from rmlgs_ros.core.world import active_robot
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, LCS_NAMES, lcs_topic,
-                                    msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS,
-                                    RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD,
-                                    WORLD_STATE)
+from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
+                                    lcs_topic, msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS,
+                                    RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD, WORLD_STATE)
 from std_msgs.msg import String
 
 PARAM_DOCS = {'reward': 'reinforcement of a correct response (> 0)',
@@ -58,16 +57,19 @@ class TrainerNode(RmlgsNode):
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
         self.checkpoint_path = self.get_parameter('checkpoint.path').value
+        self.recent = []          # the last records, kept in the checkpoint
         if self.get_parameter('checkpoint.resume').value and self.checkpoint_path \
                 and os.path.exists(self.checkpoint_path):
             self._resume()
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
                             for n in LCS_NAMES}
         self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
+        for record in self.recent:  # the last ones again: one may have reached only some readers
+            self.record_pub.publish(String(data=record))
         self.performance_pub = self.create_publisher(String, PERFORMANCE, STATUS_QOS)
         self.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
         self.create_subscription(PoseArray, WORLD_STATE, self.on_state, STEP_QOS)
-        self.create_subscription(String, EPISODE, self.on_episode, STEP_QOS)
+        self.create_subscription(String, EPISODE, self.on_episode, EVENT_QOS)
         for name in LCS_NAMES:
             self.create_subscription(String, lcs_topic(name, 'action'),
                                      lambda msg, name=name: self.on_action(name, msg), STEP_QOS)
@@ -109,7 +111,9 @@ class TrainerNode(RmlgsNode):
             episode = parse_episode(msg.data)
         except ValueError as e:
             return self._drop(f'episode dropped: {e}')
-        if episode['episode'] != self.program.episodes:
+        if episode['episode'] < self.program.episodes:
+            return  # counted already (a restarted trainer is sent the recent ones again)
+        if episode['episode'] > self.program.episodes:
             return self._drop(f'episode {episode["episode"]} dropped: the next is '
                               f'{self.program.episodes}')
         self.program.episode_end(episode['outcome'])
@@ -156,17 +160,19 @@ class TrainerNode(RmlgsNode):
         record = make_record(step, entry['state'], entry['observation'], decision, lcs,
                              entry['actions'][lcs], (rewards['lcs_c'], rewards[lcs]),
                              (ok['lcs_c'], ok[lcs]))
-        self.record_pub.publish(String(data=json.dumps(record)))
+        self.recent.append(json.dumps(record))
+        del self.recent[:-WINDOW]
+        self._save()  # before it is published: a record that went out is in the checkpoint
+        self.record_pub.publish(String(data=self.recent[-1]))
         if (step + 1) % self.period == 0:
             self.performance_pub.publish(
                 String(data=performance_text(step, self.program.summary())))
         for old in [s for s in self.steps if s <= step - WINDOW]:
             del self.steps[old]
-        self._save()
 
     def _save(self) -> None:
         if self.checkpoint_path:
-            write_json(self.checkpoint_path, {'recorded': self.recorded,
+            write_json(self.checkpoint_path, {'recorded': self.recorded, 'recent': self.recent,
                                               'program': self.program.snapshot()}, fsync=False)
 
     def _resume(self) -> None:
@@ -174,6 +180,7 @@ class TrainerNode(RmlgsNode):
             data = read_json(self.checkpoint_path)
             self.program.restore(data['program'])
             self.recorded = int(data['recorded'])
+            self.recent = [str(r) for r in data['recent']]
         except (ValueError, KeyError, TypeError) as e:
             self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
             return

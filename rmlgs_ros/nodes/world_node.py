@@ -1,14 +1,16 @@
 """
 The world simulator node: publishes each step's observation and state, applies the moves.
 
-Step 0 goes out once every node of the step loop is discovered (the endpoint counts below). After
-that each motion command for the pending step is applied and the next step published; a motion
-command for any other step is dropped. The pending step is re-sent after ``resend_timeout``
-seconds without an answer, so a lost message never stalls the run.
+Step 0 goes out once every node of the step loop is discovered (the endpoint counts below).
+After that each motion command for the pending step is applied, and the next step is published
+once the trainer has recorded this one; a motion command for any other step is dropped. The
+pending step is re-sent after ``resend_timeout`` seconds without an answer, so a lost message
+never stalls the run.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import time
 
@@ -19,9 +21,10 @@ from rmlgs_ros.core.files import read_json, write_json
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
 from rmlgs_ros.core.world import World, WorldConfig
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, LCS_NAMES, lcs_topic,
-                                    msg_to_move, OBSERVATION, RmlgsNode, run, state_to_msg,
-                                    STEP_QOS, STEP_RECORD, WARN_PERIOD, WORLD_STATE)
+from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
+                                    lcs_topic, msg_to_move, OBSERVATION, RECORD_QOS, RmlgsNode,
+                                    run, state_to_msg, STEP_QOS, STEP_RECORD, WARN_PERIOD,
+                                    WORLD_STATE)
 from std_msgs.msg import String
 
 PARAM_DOCS = {
@@ -93,14 +96,18 @@ class WorldNode(RmlgsNode):
         self.done = False
         self.resends = 0
         self._sent_at = 0.0
-        self._endpoints = _endpoints(self.get_parameter('recorders').value)
+        self._endpoints = _endpoints(self.get_parameter('recorders').value + 1)  # + its own
+        self.recorded = -1        # the last step the trainer recorded
+        self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
+        self._sent = ()           # the messages of the pending step, re-sent on a timeout
         self.obs_pub = self.create_publisher(String, OBSERVATION, STEP_QOS)
         self.state_pub = self.create_publisher(PoseArray, WORLD_STATE, STEP_QOS)
-        self.episode_pub = self.create_publisher(String, EPISODE, STEP_QOS)
+        self.episode_pub = self.create_publisher(String, EPISODE, EVENT_QOS)
         for lcs in LCS_NAMES:
             if SPECS[lcs].cells:
                 self.create_subscription(TwistStamped, lcs_topic(lcs, 'cmd_move'), self.on_move,
                                          STEP_QOS)
+        self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
         self.create_timer(0.05, self._tick)
 
     def ready(self) -> bool:
@@ -118,15 +125,41 @@ class WorldNode(RmlgsNode):
                 self._publish()
         elif time.monotonic() - self._sent_at > self.resend_timeout:
             self.resends += 1
-            self.get_logger().warning(f'no answer for step {self.world.step}: re-sent',
+            self.get_logger().warning(f'no {self._awaiting} for step {self._sent_step}: re-sent',
                                       throttle_duration_sec=WARN_PERIOD)
-            self._publish()
+            self._send()
 
     def _publish(self) -> None:
         world = self.world
-        self.state_pub.publish(state_to_msg(world.step, world.state()))
-        self.obs_pub.publish(String(data=bits_text(world.step, world.observation())))
+        self._sent_step = world.step
+        self._sent = ((self.state_pub, state_to_msg(world.step, world.state())),
+                      (self.obs_pub, String(data=bits_text(world.step, world.observation()))))
+        self._awaiting = 'move'
+        self._send()
+
+    def _send(self) -> None:
+        for pub, msg in self._sent:
+            pub.publish(msg)
         self._sent_at = time.monotonic()
+
+    def on_record(self, msg: String) -> None:
+        """Note that the trainer recorded a step; the next step follows its record."""
+        try:
+            step = json.loads(msg.data)['step']
+        except (ValueError, TypeError, KeyError):
+            return self._drop('step record dropped: malformed')
+        if isinstance(step, int) and step > self.recorded:
+            self.recorded = step
+            self._advance()
+
+    def _advance(self) -> None:
+        if self._awaiting != 'record' or self.recorded < self.world.step - 1:
+            return
+        if self.steps and self.world.step >= self.steps:
+            self.done = True
+            self.get_logger().info(f'finished {self.steps} steps')
+        else:
+            self._publish()
 
     def on_move(self, msg: TwistStamped) -> None:
         """Apply the motion command of the pending step; drop any other."""
@@ -134,7 +167,8 @@ class WorldNode(RmlgsNode):
             step, move, cells = msg_to_move(msg, self.max_cells)
         except ValueError as e:
             return self._drop(f'motion command dropped: {e}')
-        if not self.started or self.done or step != self.world.step:
+        if not self.started or self.done or step != self.world.step \
+                or self._awaiting != 'move':
             return self._drop(f'motion command for step {step} dropped: '
                               f'the pending step is {self.world.step}')
         episode = self.world.episode
@@ -144,11 +178,8 @@ class WorldNode(RmlgsNode):
         if result.outcome:
             self.episode_pub.publish(String(data=episode_text(
                 episode, result.outcome, result.episode_steps, step)))
-        if self.steps and self.world.step >= self.steps:
-            self.done = True
-            self.get_logger().info(f'finished {self.steps} steps')
-        else:
-            self._publish()
+        self._awaiting = 'record'
+        self._advance()
 
 
 def main(args=None):

@@ -29,7 +29,6 @@ import numpy as np
 from rmlgs_ros.core.hierarchy import SPECS
 from rmlgs_ros.core.world import ENV_TYPES, move_of
 from rmlgs_ros.report.live import grid_size
-from rmlgs_ros.report.writer import EPISODE_COLUMNS, STEP_COLUMNS
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
          'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
@@ -41,6 +40,10 @@ ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
              3: 'three robots, fixed starts', 4: 'three robots, random starts'}
 TOP_RULES = 12
 DPI = 100
+# The columns the figures read (steps.csv and episodes.csv may have more).
+STEP_FIELDS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
+               'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
+EPISODE_FIELDS = ('episode', 'outcome', 'steps', 'end_step')
 
 Cell = Tuple[int, int]
 
@@ -54,7 +57,7 @@ class Report(NamedTuple):
 
     folder: str
     config: dict
-    steps: Dict[str, np.ndarray]   # one array per STEP_COLUMNS name; robots as (n, k, 2) ints
+    steps: Dict[str, np.ndarray]   # one array per STEP_FIELDS name; robots as (n, k, 2) ints
     episodes: List[dict]           # complete episodes whose steps are all in steps.csv
     summary: Optional[dict]
     rules: Dict[str, dict]         # lcs name -> the engine's saved state
@@ -97,13 +100,15 @@ def read_steps(path: str) -> Dict[str, np.ndarray]:
         raise ReportError('no steps.csv') from None
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise ReportError(f'steps.csv is unreadable: {e}') from None
-    if not rows or tuple(rows[0]) != STEP_COLUMNS:
+    header = rows[0] if rows else []
+    missing = [c for c in STEP_FIELDS if c not in header]
+    if missing:
         raise ReportError('steps.csv does not start with the step columns '
-                          f'({",".join(STEP_COLUMNS[:3])},...)')
-    rows = [r for r in rows[1:] if len(r) == len(STEP_COLUMNS)]  # a cut last line is dropped
+                          f'({",".join(STEP_FIELDS[:3])},...; missing {",".join(missing)})')
+    rows = [r for r in rows[1:] if len(r) == len(header)]  # a cut last line is dropped
     if not rows:
         raise ReportError('steps.csv has no steps')
-    cols = dict(zip(STEP_COLUMNS, zip(*rows)))
+    cols = dict(zip(header, zip(*rows)))
     try:
         steps = {name: np.array(cols[name], dtype=np.int64)
                  for name in ('step', 'light_x', 'light_y', 'active', 'lcs_c_correct',
@@ -116,21 +121,26 @@ def read_steps(path: str) -> Dict[str, np.ndarray]:
                                     for text in cols['robots']], dtype=np.int64)
     except ValueError as e:
         raise ReportError(f'steps.csv has a malformed value: {e}') from None
-    return steps
+    # In step order, each step once, as far as the steps follow each other without a gap.
+    _, order = np.unique(steps['step'], return_index=True)
+    gaps = np.flatnonzero(np.diff(steps['step'][order]) != 1)
+    if len(gaps):
+        order = order[:gaps[0] + 1]
+    return {name: values[order] for name, values in steps.items()}
 
 
-def read_episodes(path: str, steps_done: int) -> List[dict]:
-    """Read ``episodes.csv``: the episodes that ended within the recorded steps, in order."""
+def read_episodes(path: str, first: int, last: int) -> List[dict]:
+    """Read ``episodes.csv``: the episodes that ended within steps ``first`` to ``last``."""
     episodes = []
     try:
         with open(path, newline='') as f:
             reader = csv.DictReader(f)
-            if tuple(reader.fieldnames or ()) != EPISODE_COLUMNS:
+            if not set(EPISODE_FIELDS) <= set(reader.fieldnames or ()):
                 raise ReportError('episodes.csv does not have the episode columns')
             for row in reader:
                 episode = {'episode': int(row['episode']), 'outcome': row['outcome'],
                            'steps': int(row['steps']), 'end_step': int(row['end_step'])}
-                if episode['end_step'] < steps_done:
+                if first <= episode['end_step'] <= last:
                     episodes.append(episode)
     except FileNotFoundError:
         return []
@@ -148,7 +158,8 @@ def load_report(folder: str) -> Report:
     if not isinstance(config, dict):
         raise ReportError('config.json is not an object')
     steps = read_steps(os.path.join(folder, 'steps.csv'))
-    episodes = read_episodes(os.path.join(folder, 'episodes.csv'), len(steps['step']))
+    episodes = read_episodes(os.path.join(folder, 'episodes.csv'), int(steps['step'][0]),
+                             int(steps['step'][-1]))
     summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
     rules = {}
     for name in SPECS:
@@ -230,12 +241,12 @@ def walk(start: Cell, action: str, cells: int, light: Cell, width: int, height: 
 
 def episode_spans(report: Report) -> List[Tuple[int, int, Optional[str]]]:
     """Return ``(first step, last step, outcome)`` of every episode, the unfinished one last."""
-    spans, first = [], 0
+    first, last = int(report.steps['step'][0]), int(report.steps['step'][-1])
+    spans = []
     for episode in report.episodes:
         if episode['end_step'] >= first:
             spans.append((first, episode['end_step'], episode['outcome']))
             first = episode['end_step'] + 1
-    last = len(report.steps['step']) - 1
     if first <= last:
         spans.append((first, last, None))
     return spans
@@ -244,13 +255,14 @@ def episode_spans(report: Report) -> List[Tuple[int, int, Optional[str]]]:
 def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) -> Path:
     """Return the light's and the robots' paths over steps ``first`` to ``last``."""
     s = report.steps
-    light = [(int(s['light_x'][i]), int(s['light_y'][i])) for i in range(first, last + 1)]
-    robots = [[tuple(int(v) for v in s['robots'][i, k]) for i in range(first, last + 1)]
+    rows = range(first - int(s['step'][0]), last - int(s['step'][0]) + 1)
+    light = [(int(s['light_x'][i]), int(s['light_y'][i])) for i in rows]
+    robots = [[tuple(int(v) for v in s['robots'][i, k]) for i in rows]
               for k in range(s['robots'].shape[1])]
     # Where the last step ended (the next row is already the next episode's start).
-    active = int(s['active'][last])
-    lcs = str(s['lcs'][last])
-    end = walk(robots[active][-1], str(s['action'][last]), SPECS[lcs].cells, light[-1],
+    active = int(s['active'][rows[-1]])
+    lcs = str(s['lcs'][rows[-1]])
+    end = walk(robots[active][-1], str(s['action'][rows[-1]]), SPECS[lcs].cells, light[-1],
                report.width, report.height)
     for k, path in enumerate(robots):
         path.append(end if k == active else path[-1])
@@ -259,7 +271,7 @@ def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) 
     elif outcome == 'caught':
         light.append(light[-1] if end == light[-1] else end)
     moves = []
-    for j, i in enumerate(range(first, last + 1)):
+    for j, i in enumerate(rows):
         k = int(s['active'][i])
         if j + 1 < len(robots[k]) and robots[k][j] != robots[k][j + 1]:
             moves.append((k, str(s['lcs'][i]), robots[k][j], robots[k][j + 1]))

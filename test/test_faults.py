@@ -1,0 +1,243 @@
+"""Fault injection: killed nodes, malformed messages, invalid parameters, corrupt files."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from geometry_msgs.msg import Pose, PoseArray, TwistStamped  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rmlgs_ros.core.classifier import Params  # noqa: E402
+from rmlgs_ros.core.protocol import parse_bits, parse_performance  # noqa: E402
+from rmlgs_ros.nodes.common import (EPISODE, LCS_NAMES, OBSERVATION, STEP_QOS,  # noqa: E402
+                                    WORLD_STATE)
+from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from test_nodes import core_records, System  # noqa: E402
+from test_supervisor import BIN, leftovers, supervisor  # noqa: E402
+
+NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
+
+
+def child_pid(tag, name):
+    """Return the pid of the run's node ``name``."""
+    for pid in leftovers(tag):
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            argv = f.read().split(b'\0')
+        if any(a.endswith(f'/{name}'.encode()) for a in argv[:2]):
+            return pid
+    return None
+
+
+def rows_of(folder, name):
+    """Return the rows of a CSV file of the report."""
+    with open(os.path.join(folder, name)) as f:
+        return list(csv.DictReader(f))
+
+
+def lcs_responses(rows, name):
+    """Return (step, correct) of every response of one LCS."""
+    if name == 'lcs_c':
+        return [(int(r['step']), r['lcs_c_correct'] == '1') for r in rows]
+    return [(int(r['step']), r['lcs_correct'] == '1') for r in rows if r['lcs'] == name]
+
+
+@pytest.mark.parametrize('name', NODES)
+def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
+    """SIGKILL one node at a random step: it is restarted, every step is there, nothing lost."""
+    steps = 2500
+    kill_at = int(np.random.default_rng(NODES.index(name)).integers(900, 1400))
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '3')
+    deadline = time.monotonic() + 60
+    folder = None
+    while time.monotonic() < deadline:
+        dirs = os.listdir(tmp_path)
+        folder = dirs and os.path.join(tmp_path, dirs[0])
+        if folder and os.path.exists(os.path.join(folder, 'steps.csv')) \
+                and len(rows_of(folder, 'steps.csv')) >= kill_at:
+            break
+        time.sleep(0.05)
+    pid = child_pid(tag, name)
+    assert pid, f'{name} not found'
+    os.kill(pid, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out
+    assert f'{name} died (exit -9)' in out
+    assert leftovers(tag) == []
+    rows = rows_of(folder, 'steps.csv')
+    assert [int(r['step']) for r in rows] == list(range(steps))  # every step, in order
+    events = rows_of(folder, 'events.csv')
+    assert [(e['node'], e['event']) for e in events] == [(name, 'died'), (name, 'restarted')]
+    with open(os.path.join(folder, 'summary.json')) as f:
+        summary = json.load(f)
+    # The trainer's own counters went on (they did not start over at the restart).
+    trainer = parse_performance(summary['trainer_performance'])
+    assert trainer['step'] == steps - 1
+    assert trainer['lcs_c'][0] == round(summary['performance']['lcs_c']['cumulative'], 3)
+    if name in LCS_NAMES:  # it resumed from its checkpoint: as good as before, not a fresh store
+        responses = lcs_responses(rows, name)
+        killed = int(events[0]['step'])
+        before = [ok for s, ok in responses if s < killed][-100:]
+        after = [ok for s, ok in responses if s >= killed][:50]
+        assert len(after) == 50
+        assert np.mean(after) >= min(np.mean(before), 0.98) - 0.1, (np.mean(before), after)
+
+
+class Fuzzer:
+    """Publishes malformed, stale and unknown-step messages on every input topic, each step."""
+
+    def __init__(self, node, seed=0):
+        self.rng = np.random.default_rng(seed)
+        self.node = node
+        self.sent = 0
+        string_topics = [OBSERVATION, EPISODE] + [f'{n}/{t}' for n in LCS_NAMES
+                                                   for t in ('input', 'action', 'reward')]
+        self.strings = {t: node.create_publisher(String, t, STEP_QOS) for t in string_topics}
+        self.moves = [node.create_publisher(TwistStamped, f'{n}/cmd_move', STEP_QOS)
+                      for n in ('lcs_1', 'lcs_2')]
+        self.state = node.create_publisher(PoseArray, WORLD_STATE, STEP_QOS)
+        node.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
+
+    def bad_text(self, step):
+        """Return one malformed or off-step text."""
+        r = self.rng
+        bits = ''.join(r.choice(list('01'), int(r.integers(0, 9))))
+        far = step + int(r.integers(1000, 10 ** 6))
+        return str(r.choice([
+            f'step={step} bits={bits}2', f'step={step} bits=', f'step=-1 bits=10100',
+            f'step={far} bits={bits}', f'step={max(step - 3, 0)} bits=00000',
+            'garbage', '', 'step=1e3 bits=0101', f'step={step} reward=nan',
+            f'step={step} reward=inf', f'step={step} reward=1e300', f'step={far} reward=3.0',
+            f'step={max(step - 5, 0)} reward=-20.0', f'step={step} bits=01x0',
+            f'episode=99999 outcome=caught steps=1 end_step={step}', 'episode=x',
+            f'step={2 ** 40} bits=0101']))
+
+    def on_observation(self, msg):
+        """Send one bad message on every input topic."""
+        try:  # it hears its own messages on this topic too
+            step, _ = parse_bits(msg.data, 5)
+        except ValueError:
+            return
+        for pub in self.strings.values():
+            pub.publish(String(data=self.bad_text(step)))
+        for pub in self.moves:
+            twist = TwistStamped()
+            twist.header.stamp.sec = int(self.rng.choice([max(step - 2, 0), step + 10 ** 5]))
+            twist.twist.linear.x = float(self.rng.choice([np.nan, 1e9, 0.5, -3.0]))
+            pub.publish(twist)
+            twist = TwistStamped()  # the right step, but no grid move
+            twist.header.stamp.sec = step
+            twist.twist.linear.x, twist.twist.linear.y = float(self.rng.choice([7.0, 1.5])), 0.0
+            pub.publish(twist)
+        state = PoseArray()
+        state.header.stamp.sec = step + int(self.rng.integers(1, 3))
+        state.poses = [Pose() for _ in range(int(self.rng.integers(0, 3)))]
+        if state.poses:
+            state.poses[0].position.x = 0.5
+        self.state.publish(state)
+        self.sent += len(self.strings) + 2 * len(self.moves) + 1
+
+
+def test_malformed_messages_change_nothing(ros_context):
+    """Thousands of bad messages on every input topic: no node dies, the run is the clean one."""
+    steps = 800
+    s = System(ros_context, 2, steps, seed=6)
+    fuzz_node = rclpy.create_node('fuzzer', context=ros_context)
+    fuzzer = Fuzzer(fuzz_node)
+    s.executor.add_node(fuzz_node)
+    s.nodes.append(fuzz_node)
+    try:
+        assert s.run(steps, timeout=120), f'{len(s.records)} of {steps} steps'
+        assert fuzzer.sent > 10000
+        assert s.records == core_records(2, steps, 6)
+        for node in (s.world, s.trainer, *s.lcs.values()):
+            assert node.dropped > 0, node.get_name()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize('exe, param', [
+    ('lcs_1', 'lcs.max_size:=-1'), ('lcs_2', 'lcs.p_mutation:=1.5'),
+    ('lcs_c', 'lcs.replacement:=nearest'), ('world', 'world.env_type:=9'),
+    ('world', 'world.light_move_probability:=2.0'), ('trainer', 'trainer.reward:=-1.0'),
+    ('lcs_1', 'lcs.c_bid:=abc')])
+def test_invalid_parameter_at_start(exe, param):
+    """One clear line naming the parameter, a non-zero exit, no traceback."""
+    proc = subprocess.run([os.path.join(BIN, exe), '--ros-args', '-p', param],
+                          capture_output=True, text=True, timeout=30)
+    name = param.split(':=')[0].split('.')[-1]
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and 'Traceback' not in proc.stderr, lines
+
+
+def test_invalid_parameter_at_run_time_is_refused(ros_context):
+    """ros2 param set with a bad value: refused with a reason, nothing changes."""
+    node = LcsNode('lcs_1', context=ros_context)
+    try:
+        before = node.lcs.system.params
+        result = node.set_parameters([Parameter('lcs.p_mutation', value=1.5)])[0]
+        assert not result.successful and 'p_mutation' in result.reason
+        assert node.lcs.system.params == before
+        assert node.get_parameter('lcs.p_mutation').value == before.p_mutation
+        result = node.set_parameters([Parameter('lcs.p_mutation', value=0.05)])[0]
+        assert result.successful and node.lcs.system.params.p_mutation == 0.05
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('content', ['{"format": "rmlgs_ros.classifier_system/1", "rul',
+                                     '', '{"format": "other"}'])
+def test_corrupt_checkpoint_starts_fresh_and_says_so(ros_context, tmp_path, content):
+    """A corrupt or truncated checkpoint is refused: the node starts with a fresh store."""
+    path = tmp_path / 'lcs_1.json'
+    path.write_text(content)
+    node = LcsNode('lcs_1', context=ros_context, cli_args=[
+        '--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true'])
+    try:
+        assert node.lcs.system.size == Params().initial_size
+        assert node.last_step == -1
+    finally:
+        node.destroy_node()
+
+
+def test_bad_rules_file_at_run_time_keeps_the_store(ros_context, tmp_path):
+    """Setting rules_file to a store for other bit lengths is refused; the store is unchanged."""
+    node = LcsNode('lcs_1', context=ros_context)
+    other = LcsNode('lcs_c', context=ros_context)  # 5-bit conditions, 1-bit actions
+    try:
+        other.save(str(tmp_path / 'lcs_c.json'))
+        before = json.dumps(node.lcs.system.state())
+        result = node.set_parameters([Parameter('rules_file', value=str(tmp_path / 'lcs_c.json'))])
+        assert not result[0].successful
+        assert json.dumps(node.lcs.system.state()) == before
+        node.save(str(tmp_path / 'lcs_1.json'))
+        result = node.set_parameters([Parameter('rules_file', value=str(tmp_path / 'lcs_1.json'))])
+        assert result[0].successful
+    finally:
+        node.destroy_node()
+        other.destroy_node()
+
+
+def test_a_node_that_cannot_start_is_named(tmp_path):
+    """A node that exits before the run begins: the supervisor names it and exits non-zero."""
+    yaml = pytest.importorskip('yaml')
+    params = tmp_path / 'bad.yaml'
+    with open(os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')) as f:
+        config = yaml.safe_load(f)
+    config['/**/lcs_2']['ros__parameters']['lcs.max_size'] = -5
+    params.write_text(yaml.safe_dump(config))
+    proc, tag = supervisor(tmp_path / 'runs', '--steps', '100', '--params-file', str(params),
+                           '--discovery-timeout', '20')
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert 'lcs_2 (exit 2)' in out
+    assert leftovers(tag) == []
