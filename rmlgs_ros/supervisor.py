@@ -29,6 +29,7 @@ from rmlgs_ros.nodes.common import (EPISODE, EVENT_QOS, LCS_NAMES, make_executor
                                     RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS, STEP_RECORD)
 from rmlgs_ros.report.writer import run_name, RunReport
 from std_msgs.msg import String
+import yaml
 
 PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
@@ -107,21 +108,40 @@ def parse_args(argv):
     return args
 
 
-def node_arguments(name: str, args, params_file: str, report: RunReport, namespace: str) -> list:
-    """Return the ROS arguments of one node of the run."""
-    ros = ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
-           '--params-file', params_file,
-           '-p', f'seed:={args.seed}']
-    if name == 'world':
-        ros += ['-p', f'world.env_type:={args.env_type}', '-p', f'steps:={args.steps}',
-                '-p', 'recorders:=1']
+def run_parameters(args, params_file: str, report: RunReport) -> str:
+    """
+    Write the run's own parameter file into the report: the given one plus this run's settings.
+
+    Each node's settings go in its own ``/**/<node>`` section (on the command line, ``-p`` would
+    lose to a node section of the file).
+    """
+    with open(params_file) as f:
+        params = yaml.safe_load(f)
+    if not isinstance(params, dict):
+        raise ValueError(f'{params_file}: not a ROS 2 parameter file')
+
+    def section(name):
+        return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
+    params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
+    section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
+                             'recorders': 1})
     # Checkpoints: a node that is restarted goes on from where it was.
-    if name in LCS_NAMES:
-        ros += ['-p', f'checkpoint.path:={report.path("rules", name + ".json")}',
-                '-p', f'checkpoint.period:={args.checkpoint_period}']
-    else:
-        ros += ['-p', f'checkpoint.path:={report.path("state", name + ".json")}']
-    return ros + ['-p', 'checkpoint.resume:=true']
+    for name in NODES:
+        folder = 'rules' if name in LCS_NAMES else 'state'
+        section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
+                              'checkpoint.resume': True})
+        if name in LCS_NAMES:
+            section(name)['checkpoint.period'] = args.checkpoint_period
+    path = report.path('parameters.yaml')
+    with open(path, 'w') as f:
+        yaml.safe_dump(params, f, sort_keys=False)
+    return path
+
+
+def node_arguments(name: str, params_file: str, namespace: str) -> list:
+    """Return the ROS arguments of one node of the run."""
+    return ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
+            '--params-file', params_file]
 
 
 class Monitor(Node):
@@ -248,8 +268,13 @@ def run_experiment(args, log=print) -> int:
     folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
     report = RunReport(folder, {'env_type': args.env_type, 'steps': args.steps,
                                 'seed': args.seed, 'mode': mode, 'domain_id': domain,
-                                'params_file': params_file,
-                                'parameters': open(params_file).read()})
+                                'params_file': params_file})
+    try:
+        params_file = run_parameters(args, params_file, report)
+    except (OSError, ValueError, yaml.YAMLError) as e:
+        print(f'error: {e}', file=sys.stderr)
+        lock.release()
+        return 2
     # A namespace of its own too: even a run that ignores the domain lock cannot mix in.
     namespace = f'/rmlgs_{os.getpid()}_{domain}'
     context = rclpy.Context()
@@ -268,13 +293,13 @@ def run_experiment(args, log=print) -> int:
             make = {'world': WorldNode, 'trainer': TrainerNode,
                     **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
             for name in NODES:
-                argv = node_arguments(name, args, params_file, report, namespace)
+                argv = node_arguments(name, params_file, namespace)
                 nodes.append(make[name](context=context, use_global_arguments=False,
                                         cli_args=argv))
                 executor.add_node(nodes[-1])
         else:
             for name in NODES:
-                children.start(name, node_arguments(name, args, params_file, report, namespace))
+                children.start(name, node_arguments(name, params_file, namespace))
         failure = wait_for_nodes(monitor, executor, children, args.discovery_timeout)
         if failure is None:
             log(f'all {len(NODES)} nodes discovered')

@@ -5,15 +5,14 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
+geometry = pytest.importorskip('geometry_msgs.msg')
 
-from geometry_msgs.msg import Pose, PoseArray, TwistStamped  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rmlgs_ros.core.classifier import Params  # noqa: E402
 from rmlgs_ros.core.protocol import parse_bits, parse_performance  # noqa: E402
@@ -98,12 +97,12 @@ class Fuzzer:
         self.rng = np.random.default_rng(seed)
         self.node = node
         self.sent = 0
-        string_topics = [OBSERVATION, EPISODE] + [f'{n}/{t}' for n in LCS_NAMES
-                                                   for t in ('input', 'action', 'reward')]
+        string_topics = [OBSERVATION, EPISODE]
+        string_topics += [f'{n}/{t}' for n in LCS_NAMES for t in ('input', 'action', 'reward')]
         self.strings = {t: node.create_publisher(String, t, STEP_QOS) for t in string_topics}
-        self.moves = [node.create_publisher(TwistStamped, f'{n}/cmd_move', STEP_QOS)
+        self.moves = [node.create_publisher(geometry.TwistStamped, f'{n}/cmd_move', STEP_QOS)
                       for n in ('lcs_1', 'lcs_2')]
-        self.state = node.create_publisher(PoseArray, WORLD_STATE, STEP_QOS)
+        self.state = node.create_publisher(geometry.PoseArray, WORLD_STATE, STEP_QOS)
         node.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
 
     def bad_text(self, step):
@@ -112,7 +111,7 @@ class Fuzzer:
         bits = ''.join(r.choice(list('01'), int(r.integers(0, 9))))
         far = step + int(r.integers(1000, 10 ** 6))
         return str(r.choice([
-            f'step={step} bits={bits}2', f'step={step} bits=', f'step=-1 bits=10100',
+            f'step={step} bits={bits}2', f'step={step} bits=', 'step=-1 bits=10100',
             f'step={far} bits={bits}', f'step={max(step - 3, 0)} bits=00000',
             'garbage', '', 'step=1e3 bits=0101', f'step={step} reward=nan',
             f'step={step} reward=inf', f'step={step} reward=1e300', f'step={far} reward=3.0',
@@ -129,17 +128,17 @@ class Fuzzer:
         for pub in self.strings.values():
             pub.publish(String(data=self.bad_text(step)))
         for pub in self.moves:
-            twist = TwistStamped()
+            twist = geometry.TwistStamped()
             twist.header.stamp.sec = int(self.rng.choice([max(step - 2, 0), step + 10 ** 5]))
             twist.twist.linear.x = float(self.rng.choice([np.nan, 1e9, 0.5, -3.0]))
             pub.publish(twist)
-            twist = TwistStamped()  # the right step, but no grid move
+            twist = geometry.TwistStamped()  # the right step, but no grid move
             twist.header.stamp.sec = step
             twist.twist.linear.x, twist.twist.linear.y = float(self.rng.choice([7.0, 1.5])), 0.0
             pub.publish(twist)
-        state = PoseArray()
+        state = geometry.PoseArray()
         state.header.stamp.sec = step + int(self.rng.integers(1, 3))
-        state.poses = [Pose() for _ in range(int(self.rng.integers(0, 3)))]
+        state.poses = [geometry.Pose() for _ in range(int(self.rng.integers(0, 3)))]
         if state.poses:
             state.poses[0].position.x = 0.5
         self.state.publish(state)
