@@ -34,7 +34,8 @@ class DomainLock:
                 continue
             self._file, self.domain_id = f, domain_id
             return domain_id
-        raise RuntimeError(f'no free ROS domain ID in {list(ids)}: other runs hold them all')
+        raise RuntimeError(f'no free ROS domain ID in {list(ids)}: other runs on this machine '
+                           'hold them')
 
     def release(self) -> None:
         """Give the domain back."""

@@ -92,6 +92,11 @@ def parse_args(argv):
     parser.add_argument('--domain-id', type=int, help='ROS domain ID (default: the lowest free)')
     parser.add_argument('--discovery', choices=('localhost', 'subnet'), default='localhost',
                         help='DDS discovery range (default localhost)')
+    parser.add_argument('--nodes', default=','.join(NODES),
+                        help='the nodes this supervisor starts; the others are expected from '
+                        'elsewhere, e.g. another host (default: all five)')
+    parser.add_argument('--namespace', help="the run's ROS namespace (default: one of its own, "
+                        '/rmlgs_<pid>_<domain>); nodes started elsewhere must use it too')
     parser.add_argument('--discovery-timeout', type=float, default=30.0,
                         help='seconds to wait for every node to appear (default 30)')
     parser.add_argument('--stall-timeout', type=float, default=30.0,
@@ -105,6 +110,10 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error('--steps must be at least 1')
+    args.nodes = [n for n in args.nodes.split(',') if n]
+    unknown = sorted(set(args.nodes) - set(NODES))
+    if unknown:
+        parser.error(f'--nodes: unknown node(s) {", ".join(unknown)}; they are {", ".join(NODES)}')
     return args
 
 
@@ -261,7 +270,11 @@ def run_experiment(args, log=print) -> int:
     """Run one experiment; return the exit status (0: every step done)."""
     params_file = args.params_file or share_file('config', 'rmlgs.yaml')
     lock = DomainLock(args.domain_id)
-    domain = lock.acquire()
+    try:
+        domain = lock.acquire()
+    except RuntimeError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
     env = isolated_env(domain, args.discovery == 'localhost')
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     mode = 'in-process' if args.in_process else 'processes'
@@ -276,7 +289,7 @@ def run_experiment(args, log=print) -> int:
         lock.release()
         return 2
     # A namespace of its own too: even a run that ignores the domain lock cannot mix in.
-    namespace = f'/rmlgs_{os.getpid()}_{domain}'
+    namespace = args.namespace or f'/rmlgs_{os.getpid()}_{domain}'
     context = rclpy.Context()
     context.init(domain_id=domain)
     monitor = Monitor(report, context=context, namespace=namespace)
@@ -292,13 +305,13 @@ def run_experiment(args, log=print) -> int:
             from rmlgs_ros.nodes.world_node import WorldNode
             make = {'world': WorldNode, 'trainer': TrainerNode,
                     **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
-            for name in NODES:
+            for name in args.nodes:
                 argv = node_arguments(name, params_file, namespace)
                 nodes.append(make[name](context=context, use_global_arguments=False,
                                         cli_args=argv))
                 executor.add_node(nodes[-1])
         else:
-            for name in NODES:
+            for name in args.nodes:
                 children.start(name, node_arguments(name, params_file, namespace))
         failure = wait_for_nodes(monitor, executor, children, args.discovery_timeout)
         if failure is None:

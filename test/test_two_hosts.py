@@ -1,0 +1,80 @@
+"""Two hosts: the LCS nodes in one network namespace, world, trainer and supervisor in another."""
+
+import json
+import os
+import subprocess
+import uuid
+
+import pytest
+
+pytest.importorskip('rclpy')
+
+from rmlgs_ros.isolation import DomainLock, isolated_env  # noqa: E402
+from test_supervisor import BIN, core_rows, leftovers, report_rows  # noqa: E402
+
+ADDRESSES = ('10.213.7.1/24', '10.213.7.2/24')  # a private test network inside our namespaces
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
+
+
+def ip(*args, check=True):
+    """Run ``ip`` and return the completed process."""
+    return subprocess.run(['ip', *args], capture_output=True, text=True, check=check)
+
+
+@pytest.fixture
+def hosts():
+    """Make two network namespaces joined by a veth pair; yield their names; remove them."""
+    tag = uuid.uuid4().hex[:6]
+    names = (f'rmlgs_lcs_{tag}', f'rmlgs_world_{tag}')
+    try:
+        ip('netns', 'add', names[0])
+    except (OSError, subprocess.CalledProcessError) as e:
+        pytest.skip(f'network namespaces are not allowed here: {e}')
+    try:
+        ip('netns', 'add', names[1])
+        veth = (f'va{tag}', f'vb{tag}')
+        ip('link', 'add', veth[0], 'type', 'veth', 'peer', 'name', veth[1])
+        for ns, dev, address in zip(names, veth, ADDRESSES):
+            ip('link', 'set', dev, 'netns', ns)
+            ip('-n', ns, 'addr', 'add', address, 'dev', dev)
+            ip('-n', ns, 'link', 'set', dev, 'up', 'multicast', 'on')
+            ip('-n', ns, 'link', 'set', 'lo', 'up')
+            ip('-n', ns, 'route', 'add', 'default', 'dev', dev)
+        yield names
+    finally:
+        for ns in names:
+            ip('netns', 'del', ns, check=False)
+
+
+def test_run_across_two_hosts_gives_the_one_host_result(hosts, tmp_path):
+    """The run completes over the veth link, with the same steps as on one host."""
+    tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
+    with DomainLock() as domain:
+        pass  # a free domain; the supervisor takes it for the run
+    env = isolated_env(domain, localhost=False)
+    env.update({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', tag.split('=')[0]: tag.split('=')[1]})
+    namespace = f'/two_hosts_{domain}'
+    lcs = [subprocess.Popen(['ip', 'netns', 'exec', hosts[0], os.path.join(BIN, name),
+                             '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
+                             '--params-file', CONFIG, '-p', 'seed:=4'],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+           for name in ('lcs_c', 'lcs_1', 'lcs_2')]
+    try:
+        proc = subprocess.run(
+            ['ip', 'netns', 'exec', hosts[1], os.path.join(BIN, 'supervisor'),
+             '--nodes', 'world,trainer', '--namespace', namespace, '--domain-id',
+             str(domain), '--discovery', 'subnet', '--env-type', '3', '--steps', '300',
+             '--seed', '4', '--report-dir', str(tmp_path), '--progress', '0'],
+            env=env, capture_output=True, text=True, timeout=180)
+    finally:
+        for p in lcs:
+            p.terminate()
+        for p in lcs:
+            p.wait(timeout=20)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    # The step loop really crossed the link: 300 steps are well over 100 kB each way.
+    stats = ip('-n', hosts[0], '-s', '-j', 'link', 'show').stdout
+    link = [i for i in json.loads(stats) if i['ifname'] != 'lo'][0]['stats64']
+    assert link['rx']['bytes'] > 100_000 and link['tx']['bytes'] > 100_000, link
+    assert report_rows(tmp_path)[1] == core_rows(3, 300, 4)
+    assert leftovers(tag) == []
