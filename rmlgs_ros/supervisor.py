@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rmlgs_ros.core.protocol import parse_episode, parse_performance, performance_text
 from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
-from rmlgs_ros.core.world import ENV_TYPES
+from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
 from rmlgs_ros.nodes.common import (EPISODE, EVENT_QOS, LCS_NAMES, make_executor, PERFORMANCE,
                                     RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS, STEP_RECORD)
@@ -105,6 +105,10 @@ def parse_args(argv):
                         help='restarts of one node before the run fails (default 5)')
     parser.add_argument('--checkpoint-period', type=int, default=50,
                         help='LCS cycles between rule-store checkpoints (default 50)')
+    parser.add_argument('--no-figures', action='store_true',
+                        help="don't draw the figures of the report at the end")
+    parser.add_argument('--live', type=int, nargs='?', const=1, metavar='EVERY',
+                        help='show the world in the terminal, every EVERY steps (default 1)')
     parser.add_argument('--progress', type=float, default=1.0,
                         help='seconds between progress lines (0: none; default 1)')
     args = parser.parse_args(argv)
@@ -144,7 +148,7 @@ def run_parameters(args, params_file: str, report: RunReport) -> str:
     path = report.path('parameters.yaml')
     with open(path, 'w') as f:
         yaml.safe_dump(params, f, sort_keys=False)
-    return path
+    return path, section('world')
 
 
 def node_arguments(name: str, params_file: str, namespace: str) -> list:
@@ -161,6 +165,7 @@ class Monitor(Node):
         self.report = report
         self.program = ReinforcementProgram()
         self.steps = 0
+        self.live = None
         self.restarts = {}
         self._early = {}
         self.last_record_at = time.monotonic()
@@ -188,6 +193,8 @@ class Monitor(Node):
 
     def _log(self, record: dict) -> None:
         self.report.step(record)
+        if self.live:
+            self.live.update(record)
         self.program.score(record['lcs_c_correct'], record['lcs'], record['lcs_correct'])
         for name, p in self.program.performance.items():
             if self.first_perfect[name] is None and p.last_block == 1.0:
@@ -204,6 +211,8 @@ class Monitor(Node):
         if episode['episode'] != self.program.episodes:
             return
         self.report.episode(episode)
+        if self.live:
+            self.live.episode_end(episode['end_step'])
         self.program.episode_end(episode['outcome'])
 
 
@@ -283,7 +292,7 @@ def run_experiment(args, log=print) -> int:
                                 'seed': args.seed, 'mode': mode, 'domain_id': domain,
                                 'params_file': params_file})
     try:
-        params_file = run_parameters(args, params_file, report)
+        params_file, world_params = run_parameters(args, params_file, report)
     except (OSError, ValueError, yaml.YAMLError) as e:
         print(f'error: {e}', file=sys.stderr)
         lock.release()
@@ -293,6 +302,12 @@ def run_experiment(args, log=print) -> int:
     context = rclpy.Context()
     context.init(domain_id=domain)
     monitor = Monitor(report, context=context, namespace=namespace)
+    if args.live:
+        from rmlgs_ros.report.live import LiveView
+        defaults = WorldConfig()
+        monitor.live = LiveView(world_params.get('world.width', defaults.width),
+                                world_params.get('world.height', defaults.height),
+                                every=args.live)
     executor = make_executor(context)
     executor.add_node(monitor)
     children, nodes = Children(env, report.path('logs')), []
@@ -343,7 +358,21 @@ def run_experiment(args, log=print) -> int:
     if failure:
         print(f'error: {failure}', file=sys.stderr)
     print_summary(summary)
+    if not args.no_figures and monitor.steps:
+        draw_figures(folder)
     return status
+
+
+def draw_figures(folder: str) -> None:
+    """Draw the report's figures (the ``figures`` command does the same later)."""
+    try:
+        from rmlgs_ros.report.figures import make_figures
+        paths = make_figures(folder)
+    except (ImportError, ValueError, OSError) as e:
+        print(f'figures not drawn: {e}', file=sys.stderr)
+        return
+    print(f'  figures: {", ".join(os.path.basename(p) for p in paths)} in '
+          f'{os.path.dirname(paths[0]) if paths else folder}')
 
 
 def missing_nodes(monitor) -> list:

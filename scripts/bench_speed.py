@@ -4,17 +4,21 @@ Speed benchmark: steps per second of RMLGS with and without ROS 2, against a pla
 
 (i) the pure core loop (``Experiment``, no ROS); (ii) the five nodes in one process (the
 supervisor with ``--in-process``: one executor); (iii) the five nodes as processes (the
-supervisor). A step of RMLGS has 3 hops on its critical path (world -> lcs_c -> lcs_1/lcs_2 ->
-world); the trainer's side messages (observation and state to the trainer, each action to the
-trainer, its rewards back, the step record to the supervisor) are off that path. The ceiling
-is a plain rclpy ring of the same 3 hops, one ``std_msgs/String`` of the same size passed round
-with the same QoS and the same executor (``make_executor``, spun like the nodes spin): its three
-nodes in one process, and as three processes. Steps per second of the supervisor are its own
-measure (from the moment every node is discovered to the last step recorded); peak memory is
-each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
+supervisor). A step of RMLGS has 4 hops on its critical path: world -> lcs_c -> lcs_1/lcs_2 ->
+trainer -> world (the world starts the next step once it has both the move, which lcs_x sends
+it directly, and the trainer's step record); the other messages (observation and state to the
+trainer, LCS-C's action to the trainer, the rewards, the record to the supervisor) are off that
+path. The ceiling is a plain rclpy ring of the same ``--hops`` hops (default 4; 3 was the path
+before the world waited for the record): one ``std_msgs/String`` of the same size passed round
+with the same QoS and the same executor (``make_executor``, spun like the nodes spin), its
+nodes in one process, and each its own process. The skeleton sends every message of a step
+between five plain nodes, with no work done on them. Steps per second of the supervisor are its
+own measure (from the moment every node is discovered to the last step recorded); peak memory
+is each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
 discovery to this machine. Each figure is the median of ``--repeats`` runs.
 
-  scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--env-type 1] [--json PATH]
+  scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--hops 4] [--json PATH]
+                         [--supervisor-args '--checkpoint-period 0']
 
 Run it with a venv's python (``.venv/kilted/bin/python scripts/bench_speed.py``): the supervisor
 and the node executables are taken from that venv's bin.
@@ -34,7 +38,7 @@ import sys
 import tempfile
 import time
 
-HOPS = 3
+HOPS = 4  # world -> lcs_c -> lcs_x -> trainer -> world (the world waits for the record)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TARGET = 0.5
 PAYLOAD = 'step=123456 bits=10100'
@@ -202,16 +206,22 @@ def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, tim
 
 # A pattern: node -> {topic it takes: topics it then publishes}; the first node drives: it
 # publishes its outputs to start a step and counts a step each time its input arrives.
-RING = {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % HOPS}']} for i in range(HOPS)}
+def ring(hops: int) -> dict:
+    """Return the pattern of a plain ring of ``hops`` hops."""
+    return {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % hops}']} for i in range(hops)}
+
+
 SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), with no work done on it
-    'world': {'lcs_1/cmd_move': ['observation', 'world_state']},
+    # The world starts the next step once it has both the move and the trainer's record.
+    'world': {'lcs_1/cmd_move': ['observation', 'world_state'],
+              'step_record': ['observation', 'world_state']},
     'lcs_c': {'observation': ['lcs_c/action', 'lcs_1/input'], 'lcs_c/reward': []},
     'lcs_1': {'lcs_1/input': ['lcs_1/action', 'lcs_1/cmd_move'], 'lcs_1/reward': []},
     'trainer': {'observation': [], 'world_state': [], 'lcs_c/action': ['lcs_c/reward'],
                 'lcs_1/action': ['lcs_1/reward', 'step_record', 'performance']},
     'monitor': {'step_record': []},
 }
-PATTERNS = {'ring': RING, 'skeleton': SKELETON}
+PATTERNS = {'ring': ring(HOPS), 'skeleton': SKELETON}
 RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step record
 
 
@@ -234,12 +244,16 @@ def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=Non
         for topic in topics:
             pubs[topic].publish(messages[topic])
 
+    got = set()
     for topic, outs in rules.items():
         qos = RECORD_QOS if topic == 'step_record' else STEP_QOS
-        if on_count is not None:
-            def callback(msg, outs=outs):
-                if on_count():
-                    publish(outs)
+        if on_count is not None:  # the driver: a step is done when every input came
+            def callback(msg, outs=outs, topic=topic):
+                got.add(topic)
+                if len(got) == len(rules):
+                    got.clear()
+                    if on_count():
+                        publish(outs)
         else:
             def callback(msg, outs=outs):
                 publish(outs)
@@ -330,7 +344,8 @@ def bench_pattern(pattern: str, steps: int, processes: bool, timeout: float):
     try:
         env = isolated_env(domain)
         namespace = f'/{pattern}_{os.getpid()}_{domain}'
-        common = ['--pattern', pattern, '--namespace', namespace, '--domain', str(domain)]
+        common = ['--pattern', pattern, '--namespace', namespace, '--domain', str(domain),
+                  '--hops', str(HOPS)]
         others = []
         if processes:
             for name in names[1:]:
@@ -413,6 +428,9 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
     parser.add_argument('--quick', action='store_true', help='smoke run: 1 run of 500 steps')
+    parser.add_argument('--hops', type=int, default=HOPS,
+                        help=f'hops of the ceiling ring (default {HOPS}: world -> lcs_c -> lcs_x '
+                        '-> trainer -> world, the world waiting for the step record)')
     parser.add_argument('--supervisor-args', default='',
                         help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
     parser.add_argument('--json', metavar='PATH')
@@ -424,6 +442,9 @@ def main(argv=None):
     parser.add_argument('--namespace', help=argparse.SUPPRESS)
     parser.add_argument('--domain', type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    global HOPS
+    HOPS = args.hops
+    PATTERNS['ring'] = ring(HOPS)
     if args.pattern_node:
         return pattern_node(args.pattern, args.pattern_node, args.namespace, args.domain)
     if args.pattern_driver:
@@ -494,12 +515,15 @@ def main(argv=None):
           + ('HOLDS' if holds else 'DOES NOT HOLD'))
     print(f'(ii) / skeleton = {ratios["in_process_vs_skeleton"]:.2f}   (iii) / skeleton = '
           f'{ratios["processes_vs_skeleton"]:.2f}')
-    print(f'Ceiling: one ring round trip = one step = {HOPS} hops, the critical path of a step '
-          '(world -> lcs_c -> lcs_x -> world).')
-    print(f'Skeleton: the {sum(len(o) for n in SKELETON.values() for o in n.values())} '
+    print(f'Ceiling: one ring round trip = one step = {HOPS} hops'
+          + (', the critical path of a step (world -> lcs_c -> lcs_x -> trainer -> world: the '
+             'world waits for the step record as well as the move).' if HOPS == 4 else '.'))
+    publishes = sum(len({t for outs in rules.values() for t in outs})
+                    for rules in SKELETON.values())
+    print(f'Skeleton: the {publishes} '
           'publishes of a step (observation to lcs_c and trainer, state, 2 actions, the '
           'forward, the move, 2 rewards, record, performance) as std_msgs/String, '
-          f'{skeleton} nodes.')
+          f'{skeleton} nodes; the world waits for the move and the record, as the real one.')
     print()
     print('Peak memory (VmHWM, MiB, median of the runs)')
     for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',
