@@ -19,6 +19,7 @@ import time
 from typing import Optional
 
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rmlgs_ros.core.protocol import parse_episode, parse_performance, performance_text
@@ -308,7 +309,10 @@ def run_experiment(args, log=print) -> int:
         monitor.live = LiveView(world_params.get('world.width', defaults.width),
                                 world_params.get('world.height', defaults.height),
                                 every=args.live)
-    executor = make_executor(context)
+    # Its own node alone is not on the step loop's path: the plain executor is enough for it
+    # (with the EventsExecutor it now and then missed every record of a run).
+    executor = make_executor(context) if args.in_process \
+        else SingleThreadedExecutor(context=context)
     executor.add_node(monitor)
     children, nodes = Children(env, report.path('logs')), []
     status, failure, started = 1, None, time.monotonic()

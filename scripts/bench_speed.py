@@ -419,6 +419,7 @@ def median_peaks(peaks: list) -> dict:
 
 
 def main(argv=None):
+    global HOPS
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--steps', type=int, default=5000, help='steps per run (default 5000)')
     parser.add_argument('--pure-steps', type=int, default=20000,
@@ -442,7 +443,6 @@ def main(argv=None):
     parser.add_argument('--namespace', help=argparse.SUPPRESS)
     parser.add_argument('--domain', type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    global HOPS
     HOPS = args.hops
     PATTERNS['ring'] = ring(HOPS)
     if args.pattern_node:

@@ -18,13 +18,14 @@ NAMES = ('fig6_cumulative.png', 'fig7_last50.png', 'world_initial.png', 'world_f
          'rules.png')
 
 
-def write_report(folder, env_type, steps, seed):
+def write_report(folder, env_type, steps, seed, parameters_yaml=None, **world):
     """
     Run the pure core and write its report folder as the supervisor does.
 
-    Return the step records.
+    ``parameters_yaml`` is written as the folder's ``parameters.yaml`` (the run's parameter
+    file, as the supervisor keeps it); ``world`` are WorldConfig values. Return the records.
     """
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    experiment = Experiment(WorldConfig(env_type=env_type, **world), seed=seed)
     with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
         parameters = f.read()
     report = RunReport(str(folder), {'env_type': env_type, 'steps': steps, 'seed': seed,
@@ -41,6 +42,9 @@ def write_report(folder, env_type, steps, seed):
             end = record['step']
     for name, lcs in experiment.lcs.items():
         lcs.system.save(report.path('rules', name + '.json'))
+    if parameters_yaml is not None:
+        with open(report.path('parameters.yaml'), 'w') as f:
+            f.write(parameters_yaml)
     report.finish(experiment.program.summary())
     return records
 
@@ -201,3 +205,40 @@ def test_a_report_that_starts_late_with_extra_columns(run, tmp_path):
     path = figures.episode_path(report, *spans[-1])
     assert path.light[0] == tuple(records[spans[-1][0]]['light'])
     assert len(figures.make_figures(str(copy))) == len(NAMES)
+
+
+SMALL_WORLD = """/**:
+  ros__parameters:
+    seed: 0
+/**/world:
+  ros__parameters:
+    world.env_type: 3
+    world.width: 12
+    world.height: 8
+    world.goal:
+    - 3
+    - 4
+    world.emergency_distance: 2
+    world.robot_starts: [0, 0, 11, 0, 0, 7]
+/**/trainer:
+  ros__parameters:
+    trainer.block: 50
+"""
+
+
+def test_the_grid_comes_from_the_runs_parameter_file(tmp_path):
+    """A 12 x 8 grid with the goal at (3, 4): every path stays on it, the goal is its own."""
+    folder = tmp_path / 'small'
+    records = write_report(folder, 3, 600, 1, SMALL_WORLD, width=12, height=8, goal=(3, 4),
+                           emergency_distance=2, robot_starts=((0, 0), (11, 0), (0, 7)))
+    report = figures.load_report(str(folder))
+    assert (report.width, report.height, report.goal, report.emergency_distance) == \
+        (12, 8, (3, 4), 2)
+    for span in figures.episode_spans(report):
+        path = figures.episode_path(report, *span)
+        cells = path.light + [c for robot in path.robots for c in robot]
+        assert all(0 <= x < 12 and 0 <= y < 8 for x, y in cells)
+        if span[2] == 'goal':
+            assert path.light[-1] == (3, 4)
+    assert any(r.get('outcome') == 'goal' for r in records)
+    assert len(figures.make_figures(str(folder))) == len(NAMES)

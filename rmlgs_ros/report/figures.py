@@ -28,7 +28,7 @@ from matplotlib.patches import Rectangle
 import numpy as np
 from rmlgs_ros.core.hierarchy import SPECS
 from rmlgs_ros.core.world import ENV_TYPES, move_of
-from rmlgs_ros.report.live import grid_size
+from rmlgs_ros.report.live import file_parameters, grid_size
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
          'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
@@ -78,17 +78,6 @@ def _read_json(path: str, required: bool):
         return None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
-
-
-def _param(text: str, name: str, default: int) -> int:
-    for line in (text or '').splitlines():
-        key, _, value = line.partition(':')
-        if key.strip() == name:
-            try:
-                return int(value.split('#', 1)[0].strip())
-            except ValueError:
-                return default
-    return default
 
 
 def read_steps(path: str) -> Dict[str, np.ndarray]:
@@ -150,6 +139,35 @@ def read_episodes(path: str, first: int, last: int) -> List[dict]:
     return episodes
 
 
+def parameters_text(folder: str, config: dict) -> str:
+    """Return the run's parameter file: ``parameters.yaml`` of the folder, else config.json's."""
+    try:
+        with open(os.path.join(folder, 'parameters.yaml')) as f:
+            return f.read()
+    except (OSError, UnicodeDecodeError):
+        text = config.get('parameters')
+        return text if isinstance(text, str) else ''
+
+
+def run_geometry(folder: str, config: dict):
+    """Return the run's grid width, height, goal, emergency distance and block size."""
+    text = parameters_text(folder, config)
+    width, height, goal = grid_size(text)
+    values = file_parameters(text)
+    world = config.get('world') if isinstance(config.get('world'), dict) else {}
+    try:
+        width, height = int(world.get('width', width)), int(world.get('height', height))
+        goal = tuple(int(v) for v in world.get('goal', goal))[:2]
+        emergency = int(world.get('emergency_distance',
+                                  values.get('world.emergency_distance', 4)))
+        block = int(values.get('trainer.block', 50))
+    except (TypeError, ValueError) as e:
+        raise ReportError(f'the world parameters are invalid: {e}') from None
+    if width < 1 or height < 1 or len(goal) != 2 or block < 1:
+        raise ReportError('the world parameters are invalid')
+    return width, height, goal, emergency, block
+
+
 def load_report(folder: str) -> Report:
     """Read a report folder; raise ``ReportError`` if it is not one."""
     if not os.path.isdir(folder):
@@ -166,14 +184,7 @@ def load_report(folder: str) -> Report:
         data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
         if isinstance(data, dict) and isinstance(data.get('rules'), list):
             rules[name] = data
-    text = config.get('parameters') if isinstance(config.get('parameters'), str) else ''
-    world = config.get('world') if isinstance(config.get('world'), dict) else {}
-    width, height, goal = grid_size(text)
-    width, height = int(world.get('width', width)), int(world.get('height', height))
-    goal = tuple(int(v) for v in world.get('goal', goal))
-    emergency = int(world.get('emergency_distance',
-                              _param(text, 'world.emergency_distance', 4)))
-    block = _param(text, 'trainer.block', 50)
+    width, height, goal, emergency, block = run_geometry(folder, config)
     return Report(folder, config, steps, episodes, summary, rules, width, height, goal,
                   emergency, block)
 
@@ -371,9 +382,13 @@ def draw_blocks(report: Report, curves: Dict[str, Curve], out: str) -> str:
 def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
                name: str) -> str:
     """Figure 8 or 9: the grid, the goal, and the light's and robots' paths of one episode."""
-    fig = _figure(9.6, 8.0)
-    ax = fig.add_axes((0.07, 0.07, 0.6, 0.82))
     w, h, goal = report.width, report.height, report.goal
+    # The grid's own shape: cells are square, the grid at most 5.8 in wide and 6.6 in high.
+    cell = min(5.8 / w, 6.6 / h)
+    grid_w, grid_h = cell * w, cell * h
+    fig_h = max(grid_h, 4.2) + 1.5
+    fig = _figure(9.6, fig_h)
+    ax = fig.add_axes((0.7 / 9.6, 0.6 / fig_h, grid_w / 9.6, grid_h / fig_h))
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(-0.5, h - 0.5)
     ax.set_aspect('equal')
@@ -434,8 +449,9 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
     ending = {'caught': 'the light was caught', 'goal': 'the light reached the goal',
               None: 'the run stopped before the episode ended'}[path.outcome]
     counts = {lcs: sum(1 for m in path.moves if m[1] == lcs) for lcs in MOVE_STYLE}
-    fig.text(0.69, 0.1, f'steps {path.first_step} to {path.last_step} ({steps} steps)\n'
-             f'{ending}\nrobot moves: {counts["lcs_1"]} by LCS-1, {counts["lcs_2"]} by LCS-2',
+    fig.text((0.9 + grid_w) / 9.6, 0.6 / fig_h,
+             f'steps {path.first_step} to {path.last_step} ({steps} steps)\n{ending}\n'
+             f'robot moves: {counts["lcs_1"]} by LCS-1, {counts["lcs_2"]} by LCS-2',
              fontsize=9, va='bottom')
     fig.suptitle(f'{figure}: the {which} state of the world\n{_run_title(report)}',
                  fontsize=11)

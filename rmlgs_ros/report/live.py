@@ -19,24 +19,56 @@ LEGEND = 'G goal  L light  R/1-3 robot (* active)  + light moved  _ LCS-1 move  
 DEFAULT_GRID = (20, 20, (10, 10))
 
 
+def file_parameters(text: Optional[str]) -> dict:
+    """
+    Return ``{name: value}`` of every node's parameters in the text of a ROS 2 parameter file.
+
+    Later sections win (``/**`` first, then ``world:`` or ``/**/world:`` ...). Without PyYAML, or
+    for a file it cannot read, the ``name: value`` lines with a number or a flow list
+    ``[x, y]`` are read instead.
+    """
+    values = {}
+    try:
+        import yaml
+    except ImportError:  # pragma: no cover - PyYAML comes with ROS 2
+        yaml = None
+    if yaml is not None:
+        try:
+            data = yaml.safe_load(text or '')
+        except yaml.YAMLError:
+            data = None
+        if isinstance(data, dict):
+            for section in data.values():
+                params = section.get('ros__parameters') if isinstance(section, dict) else None
+                if isinstance(params, dict):
+                    values.update(params)
+            if values:
+                return values
+    for match in re.finditer(r'^\s*([\w.]+):\s*(\[[\d\s,]*\]|-?\d+(?:\.\d*)?)\s*(?:#.*)?$',
+                             text or '', re.M):
+        value = match[2]
+        values[match[1]] = [int(v) for v in value.strip('[]').split(',') if v.strip()] \
+            if value.startswith('[') else (float(value) if '.' in value else int(value))
+    return values
+
+
 def grid_size(parameters: Optional[str]) -> Tuple[int, int, Tuple[int, int]]:
     """
     Return ``(width, height, goal)`` from the text of a parameter file.
 
-    The ``world.width``, ``world.height`` and ``world.goal`` lines of the file (as the supervisor
-    stores it in ``config.json``); a value that is missing keeps the default (20, 20, (10, 10)).
+    Its ``world.width``, ``world.height`` and ``world.goal`` (the report folder's
+    ``parameters.yaml``); a value that is missing or invalid keeps the default
+    (20, 20, (10, 10)).
     """
+    values = file_parameters(parameters)
     width, height, goal = DEFAULT_GRID
-    text = parameters or ''
-    match = re.search(r'^\s*world\.width:\s*(\d+)', text, re.M)
-    if match:
-        width = int(match[1])
-    match = re.search(r'^\s*world\.height:\s*(\d+)', text, re.M)
-    if match:
-        height = int(match[1])
-    match = re.search(r'^\s*world\.goal:\s*\[\s*(\d+)\s*,\s*(\d+)\s*\]', text, re.M)
-    if match:
-        goal = (int(match[1]), int(match[2]))
+    if isinstance(values.get('world.width'), int) and values['world.width'] > 0:
+        width = values['world.width']
+    if isinstance(values.get('world.height'), int) and values['world.height'] > 0:
+        height = values['world.height']
+    cell = values.get('world.goal')
+    if isinstance(cell, list) and len(cell) == 2 and all(isinstance(v, int) for v in cell):
+        goal = (cell[0], cell[1])
     return width, height, goal
 
 
