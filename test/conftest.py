@@ -1,5 +1,6 @@
 """Shared fixtures: a private rclpy context in a ROS domain of its own; a spin helper."""
 
+import math
 import os
 import time
 
@@ -28,3 +29,20 @@ def spin_until(executor, done, timeout):
     while not done() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     return done()
+
+
+def matches(condition, message):
+    """Whether a ternary condition matches a message (written out, independent of the code)."""
+    return all(c == '#' or c == m for c, m in zip(condition, message))
+
+
+def best_rule(cs, message):
+    """Return the matching rule with the highest deterministic bid (first on a tie), or None."""
+    p = cs.params
+    best, best_bid = None, -math.inf
+    for rule in cs.rules():
+        if matches(rule.condition, message):
+            bid = p.c_bid * (p.bid1 + p.bid2 * rule.specificity) * rule.strength
+            if bid > best_bid:
+                best, best_bid = rule, bid
+    return best

@@ -11,6 +11,7 @@ import math
 import os
 import re
 
+from conftest import best_rule, matches
 import numpy as np
 import pytest
 from rmlgs_ros.core.classifier import (ClassifierSystem, Cycle, MessageList, NoPendingActionError,
@@ -43,23 +44,6 @@ def system(condition_bits=4, action_bits=4, seed=0, **values):
 def strengths(cs):
     """Return the strengths of the store, in store order."""
     return [r.strength for r in cs.rules()]
-
-
-def matches(condition, message):
-    """Whether a ternary condition matches a message (written out, independent of the code)."""
-    return all(c == '#' or c == m for c, m in zip(condition, message))
-
-
-def best_rule(cs, message):
-    """Return the matching rule with the highest deterministic bid (first on a tie), or None."""
-    p = cs.params
-    best, best_bid = None, -math.inf
-    for rule in cs.rules():
-        if matches(rule.condition, message):
-            bid = p.c_bid * (p.bid1 + p.bid2 * rule.specificity) * rule.strength
-            if bid > best_bid:
-                best, best_bid = rule, bid
-    return best
 
 
 def random_message(gen, bits):

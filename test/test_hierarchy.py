@@ -7,10 +7,10 @@ The learning tests run LCS-C, LCS-1 and LCS-2 with the default Params on each en
 
 import collections
 import functools
-import math
 import re
 import zlib
 
+from conftest import best_rule
 import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.hierarchy import (Experiment, make_record, Responder, route, SPECS,
@@ -31,23 +31,6 @@ def world_config(env_type):
     return WorldConfig(env_type=env_type, width=20, height=20, goal=(10, 10),
                        light_move_probability=0.5, emergency_distance=4,
                        robot_starts=((0, 0), (19, 0), (0, 19)))
-
-
-def matches(condition, message):
-    """Whether a ternary condition matches a message."""
-    return all(c == '#' or c == m for c, m in zip(condition, message))
-
-
-def best_rule(system, message):
-    """Return the matching rule with the highest deterministic bid (first on a tie), or None."""
-    p = system.params
-    best, best_bid = None, -math.inf
-    for rule in system.rules():
-        if matches(rule.condition, message):
-            bid = p.c_bid * (p.bid1 + p.bid2 * rule.specificity) * rule.strength
-            if bid > best_bid:
-                best, best_bid = rule, bid
-    return best
 
 
 # --- the pieces ------------------------------------------------------------------------------

@@ -2,8 +2,7 @@
 
 import json
 
-from conftest import spin_until
-import numpy as np
+from conftest import best_rule, spin_until
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
@@ -78,12 +77,6 @@ def core_records(env_type, steps, seed):
     for record in records:
         record.pop('outcome', None)
     return records
-
-
-def best_rule(system, message):
-    """Return the matching rule with the highest deterministic bid."""
-    matched = system.match(message)
-    return system.rules()[int(matched[np.argmax(system.bids(matched))])]
 
 
 @pytest.mark.parametrize('env_type', [1, 2, 3, 4])
