@@ -1,4 +1,4 @@
-"""Atomic JSON files: a checkpoint is either the old one or the new one, never half of each."""
+"""Checkpoint files: atomic JSON files, and journals of JSON lines written every step."""
 
 import json
 import os
@@ -7,17 +7,71 @@ import tempfile
 
 def write_json(path, data, fsync: bool = True, indent=None) -> None:
     """
-    Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+    Write ``data`` to ``path`` as JSON through a temporary file in the same folder and a rename.
 
     ``fsync`` also survives a machine crash; without it a killed process still leaves a whole file.
     """
-    path = os.fspath(path)
-    folder = os.path.dirname(path) or '.'
+    write_text(path, json.dumps(data, indent=indent), fsync)
+
+
+class Journal:
+    """
+    A checkpoint written every step: an append-only file of JSON lines, the last whole line wins.
+
+    One ``write`` per step (no temporary file, no rename); a process killed mid-line leaves the
+    lines before it whole. Every ``rotate`` lines the file is rewritten (atomically) with only the
+    latest line, so it stays small.
+    """
+
+    def __init__(self, path, rotate: int = 1000):
+        self.path = os.fspath(path)
+        self.rotate = rotate
+        self._file = None
+        self._lines = 0
+
+    def append(self, data) -> None:
+        """Add one state."""
+        line = json.dumps(data) + '\n'
+        if self._file is None or self._lines >= self.rotate:
+            self.close()
+            write_text(self.path, line)
+            self._file = open(self.path, 'a')
+            self._lines = 1
+            return
+        self._file.write(line)
+        self._file.flush()
+        self._lines += 1
+
+    def close(self) -> None:
+        """Close the file (what is written stays)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def read_journal(path):
+    """Return the last whole state of a journal; raise ``ValueError`` if there is none."""
+    try:
+        with open(path) as f:
+            lines = f.read().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f'{path}: cannot be read: {e}') from None
+    for line in reversed(lines):
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut short by a kill
+    raise ValueError(f'{path}: no whole state in it')
+
+
+def write_text(path, text: str, fsync: bool = False) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, then a rename."""
+    folder = os.path.dirname(os.fspath(path)) or '.'
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=folder)
     try:
         with os.fdopen(fd, 'w') as f:
-            json.dump(data, f, indent=indent)
+            f.write(text)
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())
@@ -25,12 +79,3 @@ def write_json(path, data, fsync: bool = True, indent=None) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
-
-
-def read_json(path):
-    """Return the data in ``path``; raise ``ValueError`` if it cannot be read or parsed."""
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f'{path}: cannot be read: {e}') from None

@@ -15,7 +15,7 @@ import os
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rmlgs_ros.core.files import read_json, write_json
+from rmlgs_ros.core.files import Journal, read_journal
 from rmlgs_ros.core.hierarchy import make_record, route, SPECS
 from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text, reward_text
 from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
@@ -44,7 +44,7 @@ class TrainerNode(RmlgsNode):
             self.declare_parameter('performance_period', 1, ParameterDescriptor(
                 description='steps between performance messages'))
             self.declare_parameter('checkpoint.path', '', ParameterDescriptor(
-                description='file the counters are saved to after each step (empty: none)',
+                description='journal the counters are saved to after each step (empty: none)',
                 read_only=True))
             self.declare_parameter('checkpoint.resume', False, ParameterDescriptor(
                 description='start from the checkpoint if there is one (after a crash)',
@@ -56,11 +56,11 @@ class TrainerNode(RmlgsNode):
             raise ConfigError(f'{self.get_name()}: {e}') from None
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
-        self.checkpoint_path = self.get_parameter('checkpoint.path').value
+        path = self.get_parameter('checkpoint.path').value
+        self.journal = Journal(path) if path else None
         self.recent = []          # the last records, kept in the checkpoint
-        if self.get_parameter('checkpoint.resume').value and self.checkpoint_path \
-                and os.path.exists(self.checkpoint_path):
-            self._resume()
+        if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
+            self._resume(path)
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
                             for n in LCS_NAMES}
         self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
@@ -171,20 +171,25 @@ class TrainerNode(RmlgsNode):
             del self.steps[old]
 
     def _save(self) -> None:
-        if self.checkpoint_path:
-            write_json(self.checkpoint_path, {'recorded': self.recorded, 'recent': self.recent,
-                                              'program': self.program.snapshot()}, fsync=False)
+        if self.journal:
+            self.journal.append({'recorded': self.recorded, 'recent': self.recent,
+                                 'program': self.program.snapshot()})
 
-    def _resume(self) -> None:
+    def close(self) -> None:
+        """Close the checkpoint journal."""
+        if self.journal:
+            self.journal.close()
+
+    def _resume(self, path: str) -> None:
         try:
-            data = read_json(self.checkpoint_path)
+            data = read_journal(path)
             self.program.restore(data['program'])
             self.recorded = int(data['recorded'])
             self.recent = [str(r) for r in data['recent']]
         except (ValueError, KeyError, TypeError) as e:
             self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
             return
-        self.get_logger().info(f'resumed from {self.checkpoint_path} after step {self.recorded}')
+        self.get_logger().info(f'resumed from {path} after step {self.recorded}')
 
 
 def main(args=None):

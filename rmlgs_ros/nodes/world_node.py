@@ -17,7 +17,7 @@ import time
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rmlgs_ros.core.files import read_json, write_json
+from rmlgs_ros.core.files import Journal, read_journal
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
 from rmlgs_ros.core.world import World, WorldConfig
@@ -41,7 +41,7 @@ NODE_DOCS = {
     'steps': 'steps to run (0: no limit)',
     'resend_timeout': 'seconds without an answer before the pending step is re-sent',
     'recorders': 'subscribers of step_record to wait for before step 0 (the supervisor: 1)',
-    'checkpoint.path': 'file the world is saved to after each step (empty: none)',
+    'checkpoint.path': 'journal the world is saved to after each step (empty: none)',
     'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
 }
 TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for v in cell]}
@@ -82,13 +82,12 @@ class WorldNode(RmlgsNode):
         except (ValueError, TypeError, ParameterException) as e:
             raise ConfigError(f'{self.get_name()}: {e}') from None
         self.world = World(config, stream_seed(self.get_parameter('seed').value, 'world'))
-        self.checkpoint_path = self.get_parameter('checkpoint.path').value
-        if self.get_parameter('checkpoint.resume').value and self.checkpoint_path \
-                and os.path.exists(self.checkpoint_path):
+        path = self.get_parameter('checkpoint.path').value
+        self.journal = Journal(path) if path else None
+        if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
             try:
-                self.world.restore(read_json(self.checkpoint_path))
-                self.get_logger().info(f'resumed from {self.checkpoint_path} at step '
-                                       f'{self.world.step}')
+                self.world.restore(read_journal(path))
+                self.get_logger().info(f'resumed from {path} at step {self.world.step}')
             except ValueError as e:
                 self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
         self.max_cells = max(spec.cells for spec in SPECS.values())
@@ -173,13 +172,18 @@ class WorldNode(RmlgsNode):
                               f'the pending step is {self.world.step}')
         episode = self.world.episode
         result = self.world.apply(move, cells)
-        if self.checkpoint_path:
-            write_json(self.checkpoint_path, self.world.snapshot(), fsync=False)
+        if self.journal:
+            self.journal.append(self.world.snapshot())
         if result.outcome:
             self.episode_pub.publish(String(data=episode_text(
                 episode, result.outcome, result.episode_steps, step)))
         self._awaiting = 'record'
         self._advance()
+
+    def close(self) -> None:
+        """Close the checkpoint journal."""
+        if self.journal:
+            self.journal.close()
 
 
 def main(args=None):
