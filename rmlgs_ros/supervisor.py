@@ -115,6 +115,8 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error('--steps must be at least 1')
+    if args.live:
+        args.progress = 0  # the live view shows the progress; lines would scroll it away
     args.nodes = [n for n in args.nodes.split(',') if n]
     unknown = sorted(set(args.nodes) - set(NODES))
     if unknown:
