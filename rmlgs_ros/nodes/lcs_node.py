@@ -177,7 +177,8 @@ class LcsNode(RmlgsNode):
             return False
         seen = self._observed.get(step)
         if seen is None:
-            if self._observed and step <= max(self._observed):
+            latest = max(self._observed, default=None)
+            if latest is not None and not latest < step <= latest + 1:
                 self._drop(f'input for step {step} dropped: no such observation')
             elif len(self._held) < WINDOW or step in self._held:
                 candidates = self._held.setdefault(step, set())  # the observation may be late
