@@ -26,8 +26,9 @@ from rmlgs_ros.core.protocol import parse_episode, parse_performance, performanc
 from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
-from rmlgs_ros.nodes.common import (EPISODE, EVENT_QOS, LCS_NAMES, make_executor, PERFORMANCE,
-                                    RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS, STEP_RECORD)
+from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, make_executor,
+                                    PERFORMANCE, RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS,
+                                    STEP_RECORD)
 from rmlgs_ros.report.writer import run_name, RunReport
 from std_msgs.msg import String
 import yaml
@@ -270,8 +271,7 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
     for name in MEASURES:
         p = summary['performance'][name]
         first = summary['first_perfect_block'][name]
-        fmt = ('{:7.3f}'.format, '{:7.3f}'.format)
-        print(f'  {name:7} {fmt[0](p["cumulative"] or 0)} {fmt[1](p["last_block"] or 0)} '
+        print(f'  {name:7} {p["cumulative"] or 0:7.3f} {p["last_block"] or 0:7.3f} '
               f'{p["responses"]:>10} {"-" if first is None else first:>20}', file=out)
     rate = summary['catch_rate']
     print(f'  episodes {summary["episodes"]}, caught {summary["caught"]}'
@@ -298,6 +298,7 @@ def run_experiment(args, log=print) -> int:
         params_file, world_params = run_parameters(args, params_file, report)
     except (OSError, ValueError, yaml.YAMLError) as e:
         print(f'error: {e}', file=sys.stderr)
+        report.finish({'failure': str(e)})
         lock.release()
         return 2
     # A namespace of its own too: even a run that ignores the domain lock cannot mix in.
@@ -342,6 +343,8 @@ def run_experiment(args, log=print) -> int:
         status = 0 if failure is None else 1
     except KeyboardInterrupt:
         failure, status = 'interrupted', 130
+    except ConfigError as e:  # an invalid parameter of an in-process node
+        failure, status = str(e), 2
     finally:
         elapsed = time.monotonic() - started
         for node in nodes:
