@@ -1,5 +1,6 @@
 """Checkpoint files: atomic JSON files, and journals of JSON lines written every step."""
 
+import collections
 import json
 import os
 import tempfile
@@ -20,23 +21,25 @@ class Journal:
 
     One ``write`` per step (no temporary file, no rename); a process killed mid-line leaves the
     lines before it whole. Every ``rotate`` lines the file is rewritten (atomically) with only the
-    latest line, so it stays small.
+    latest ``keep`` lines, so it stays small.
     """
 
-    def __init__(self, path, rotate: int = 1000):
+    def __init__(self, path, rotate: int = 1000, keep: int = 1):
         self.path = os.fspath(path)
-        self.rotate = rotate
+        self.rotate = max(rotate, keep)
+        self._last = collections.deque(maxlen=keep)
         self._file = None
         self._lines = 0
 
     def append(self, data) -> None:
         """Add one state."""
         line = json.dumps(data) + '\n'
+        self._last.append(line)
         if self._file is None or self._lines >= self.rotate:
             self.close()
-            write_text(self.path, line)
+            write_text(self.path, ''.join(self._last))
             self._file = open(self.path, 'a')
-            self._lines = 1
+            self._lines = len(self._last)
             return
         self._file.write(line)
         self._file.flush()
@@ -49,19 +52,24 @@ class Journal:
             self._file = None
 
 
-def read_journal(path):
-    """Return the last whole state of a journal; raise ``ValueError`` if there is none."""
+def read_journal(path, last: int = 1) -> list:
+    """Return the last ``last`` whole states of a journal, oldest first; ``ValueError`` if none."""
     try:
         with open(path) as f:
             lines = f.read().splitlines()
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f'{path}: cannot be read: {e}') from None
+    states = []
     for line in reversed(lines):
         try:
-            return json.loads(line)
+            states.append(json.loads(line))
         except json.JSONDecodeError:
             continue  # a line cut short by a kill
-    raise ValueError(f'{path}: no whole state in it')
+        if len(states) == last:
+            break
+    if not states:
+        raise ValueError(f'{path}: no whole state in it')
+    return states[::-1]
 
 
 def write_text(path, text: str, fsync: bool = False) -> None:

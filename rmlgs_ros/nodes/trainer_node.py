@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+from typing import Optional
 
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
@@ -57,8 +58,8 @@ class TrainerNode(RmlgsNode):
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
         path = self.get_parameter('checkpoint.path').value
-        self.journal = Journal(path) if path else None
-        self.recent = []          # the last records, kept in the checkpoint
+        self.journal = Journal(path, keep=WINDOW) if path else None
+        self.recent = []          # the last records, re-sent after a restart
         if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
             self._resume(path)
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
@@ -160,19 +161,19 @@ class TrainerNode(RmlgsNode):
         record = make_record(step, entry['state'], entry['observation'], decision, lcs,
                              entry['actions'][lcs], (rewards['lcs_c'], rewards[lcs]),
                              (ok['lcs_c'], ok[lcs]))
-        self.recent.append(json.dumps(record))
-        del self.recent[:-WINDOW]
-        self._save()  # before it is published: a record that went out is in the checkpoint
-        self.record_pub.publish(String(data=self.recent[-1]))
+        text = json.dumps(record)
+        self._save(text)  # before it is published: a record that went out is in the checkpoint
+        self.record_pub.publish(String(data=text))
         if (step + 1) % self.period == 0:
             self.performance_pub.publish(
                 String(data=performance_text(step, self.program.summary())))
         for old in [s for s in self.steps if s <= step - WINDOW]:
             del self.steps[old]
 
-    def _save(self) -> None:
+    def _save(self, record: Optional[str] = None) -> None:
+        """Journal the counters, and the record of the step (the last lines are the recent)."""
         if self.journal:
-            self.journal.append({'recorded': self.recorded, 'recent': self.recent,
+            self.journal.append({'recorded': self.recorded, 'record': record,
                                  'program': self.program.snapshot()})
 
     def close(self) -> None:
@@ -182,10 +183,10 @@ class TrainerNode(RmlgsNode):
 
     def _resume(self, path: str) -> None:
         try:
-            data = read_journal(path)
-            self.program.restore(data['program'])
-            self.recorded = int(data['recorded'])
-            self.recent = [str(r) for r in data['recent']]
+            states = read_journal(path, WINDOW)
+            self.program.restore(states[-1]['program'])
+            self.recorded = int(states[-1]['recorded'])
+            self.recent = [str(s['record']) for s in states if s.get('record')]
         except (ValueError, KeyError, TypeError) as e:
             self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
             return

@@ -86,7 +86,7 @@ class WorldNode(RmlgsNode):
         self.journal = Journal(path) if path else None
         if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
             try:
-                self.world.restore(read_journal(path))
+                self.world.restore(read_journal(path)[-1])
                 self.get_logger().info(f'resumed from {path} at step {self.world.step}')
             except ValueError as e:
                 self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
