@@ -1,0 +1,77 @@
+"""
+The wire contract of RMLGS: every topic's name, message type and QoS, in one place.
+
+Nodes, the supervisor, the recorder, tests and benchmarks import these names; nothing else spells
+a topic. Names are relative, so namespaces and remapping work. The layouts of the generic arrays
+(which element is what) are defined, with their conversions, in ``rmlgs_ros.conversions``.
+
+Step loop (one step, ``k``)::
+
+    world   --observation (k, 5 bits)---------> lcs_c, lcs_1, lcs_2, trainer
+    world   --world_state (PoseArray @ k)-----> trainer
+    lcs_c   --lcs_1/input | lcs_2/input (k, 4 bits)--> lcs_1 | lcs_2
+    lcs_*   --<lcs>/action (k, bits)----------> trainer
+    lcs_1/2 --<lcs>/cmd_move (TwistStamped @ k)--> world
+    trainer --<lcs>/reward (k, reward)--------> lcs_*
+    trainer --step_done (k)-------------------> world     (k is recorded: the world goes on)
+    trainer --step_record (JSON, for reports)-> supervisor
+    world   --episode (episode, outcome, ...)-> trainer, supervisor
+    trainer --performance (a line for people), performance_data (labelled numbers)
+"""
+
+from __future__ import annotations
+
+from geometry_msgs.msg import PoseArray, TwistStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
+
+LCS_NAMES = ('lcs_c', 'lcs_1', 'lcs_2')
+
+# Topics of the world and the trainer.
+OBSERVATION = 'observation'
+WORLD_STATE = 'world_state'
+EPISODE = 'episode'
+STEP_DONE = 'step_done'
+STEP_RECORD = 'step_record'
+PERFORMANCE = 'performance'
+PERFORMANCE_DATA = 'performance_data'
+
+
+def lcs_topic(lcs: str, what: str) -> str:
+    """Return one LCS's topic: ``input``, ``action``, ``reward`` or ``cmd_move``."""
+    return f'{lcs}/{what}'
+
+
+# QoS profiles, named here once.
+STEP_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+# Records are kept for a late subscriber: one that matched after step 0 still gets every step.
+RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                        history=HistoryPolicy.KEEP_LAST)
+# Episode events too: a restarted trainer still counts an episode that ended while it was down.
+EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                       history=HistoryPolicy.KEEP_LAST)
+STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
+
+def topics() -> dict:
+    """Return every topic of a hierarchical run: ``{name: (message type, QoS)}``."""
+    table = {
+        OBSERVATION: (UInt32MultiArray, STEP_QOS),
+        WORLD_STATE: (PoseArray, STEP_QOS),
+        EPISODE: (UInt32MultiArray, EVENT_QOS),
+        STEP_DONE: (UInt32MultiArray, RECORD_QOS),
+        STEP_RECORD: (String, RECORD_QOS),
+        PERFORMANCE: (String, STATUS_QOS),
+        PERFORMANCE_DATA: (Float64MultiArray, STATUS_QOS),
+    }
+    for lcs in LCS_NAMES:
+        table[lcs_topic(lcs, 'action')] = (UInt32MultiArray, STEP_QOS)
+        table[lcs_topic(lcs, 'reward')] = (Float64MultiArray, STEP_QOS)
+        if lcs != 'lcs_c':
+            table[lcs_topic(lcs, 'input')] = (UInt32MultiArray, STEP_QOS)
+            table[lcs_topic(lcs, 'cmd_move')] = (TwistStamped, STEP_QOS)
+    return table
