@@ -1,21 +1,37 @@
 #!/usr/bin/env python3
 """
-Learning benchmark: how fast RMLGS learns, on every environment type, against two baselines.
+Learning benchmark: RMLGS against other learners, on every environment type, same world seeds.
 
-The pure core (``rmlgs_ros.core.hierarchy.Experiment``: the same worlds, engines and trainer as
-the ROS 2 nodes, which give records identical to it) runs ``--seeds`` seeds of each environment
-type for ``--steps`` steps. On the same worlds (the same world seeds) two baseline controllers
-run as long: a random one (LCS-C answers a random bit, the move is 4 random bits) and the
-hand-written optimal one (switch = the emergency bit, move = the sensed direction).
+Every learner runs in the same pure-core loop (``rmlgs_ros.core.hierarchy.Experiment``: the same
+world, routing, reinforcement program and +3 / -20 as the ROS 2 nodes, which give records
+identical to it); only the three responders (LCS-C, LCS-1, LCS-2) are swapped:
 
-  scripts/bench_learning.py [--quick] [--seeds 10] [--steps 20000] [--workers 2] [--json PATH]
+- ``rmlgs``: the project's classifier systems with default parameters (or an ablation variant);
+- ``table``: a greedy lookup table per LCS: the sample average of the rewards each (input,
+  action) has earned; an untried action counts 0, so untried actions come before punished ones;
+  ties are broken at random;
+- ``xcs``: XCS through the ``xcsf`` package (``requirements/bench.txt``; skipped with a line
+  saying so when it is not importable); parameters in ``XCS_PARAMS``; the reward is mapped
+  linearly from [-20, +3] to [0, 1000] (correct 1000, wrong 0), one-step (gamma 0), greedy
+  action selection (p_explore 0) with learning and the EA on every step;
+- ``random`` (a random bit, 4 random bits) and ``optimal`` (the emergency bit, the sensed
+  direction).
 
-Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_learning.py``.
+Figures per run and LCS: mistakes (wrong responses), the first perfect block (a block of 50
+responses of that LCS all correct), the step at which all three have had one, forgetting (a
+mistake, after that LCS's first perfect block, on an input it had answered correctly before),
+P (correct / responses) at 1k / 5k / 20k steps, the catch rate. Tables give the median and
+interquartile range over seeds. ``--ablation`` runs the default against each mechanism switched
+off instead.
+
+  scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
+                            [--learners rmlgs table xcs random optimal] [--json PATH]
+
+Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
 
 import argparse
 import json
-import multiprocessing
 import os
 import platform
 import statistics
@@ -23,261 +39,304 @@ import sys
 import time
 
 import numpy as np
-from rmlgs_ros.core.hierarchy import Experiment, route, SPECS, stream_seed
-from rmlgs_ros.core.reinforcement import move_correct, ReinforcementProgram, switch_correct
-from rmlgs_ros.core.world import ENV_TYPES, move_of, World, WorldConfig
+from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.hierarchy import Experiment, SPECS, stream_seed
+from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
+
+try:
+    import xcsf
+except ImportError:  # an optional benchmark dependency
+    xcsf = None
 
 LCS = ('lcs_c', 'lcs_1', 'lcs_2')
 LABEL = {'lcs_c': 'LCS-C', 'lcs_1': 'LCS-1', 'lcs_2': 'LCS-2', 'system': 'system'}
 BLOCK = 50
-STAY = 0.98          # every later block at least this (49 of 50)
-TARGET_STEPS = 2000  # "learns within 2,000 steps"
-TARGET_SEEDS = 0.9   # "in at least 9 of 10 seeds"
 CHECKPOINTS = (1000, 5000, 20000)
-DEFINITION = (
-    f'learned step of an LCS: the run step at which that LCS completes a block of {BLOCK} of its '
-    f'own responses that is all correct (a perfect last-fifty block) such that every later '
-    f'completed block of it in the run is >= {STAY:.0%} correct; "never" if there is none. '
-    f'An LCS "learns within {TARGET_STEPS} steps" when its learned step is < {TARGET_STEPS}. '
-    'P@n: correct / responses of that LCS over the first n steps of the run. Catch rate: '
-    'caught / ended episodes over the whole run; "late": over its last quarter.')
+LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
+# Before this round (README, commit cdf613b): mean catch rate per env type over 10 seeds.
+CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
+FORGETTING_TARGET = 20
+LCS_C_TARGET = 4
+XCS_PARAMS = {
+    'pop_size': 400, 'beta': 0.2, 'alpha': 0.1, 'nu': 5, 'e0': 10.0, 'delta': 0.1,
+    'theta_del': 20, 'init_fitness': 0.01, 'init_error': 0.0, 'theta_sub': 20,
+    'set_subsumption': False, 'pop_init': False, 'loss_func': 'mae', 'p_explore': 0.0,
+    'gamma': 0.0,
+    'condition': {'type': 'ternary', 'args': {'bits': 1, 'p_dontcare': 0.33}},
+    'action': {'type': 'integer'}, 'prediction': {'type': 'constant'},
+    'ea': {'select_type': 'roulette', 'theta_ea': 25, 'lambda': 2, 'p_crossover': 0.8,
+           'err_reduc': 1.0, 'fit_reduc': 0.1, 'pred_reset': False, 'subsumption': True},
+}
+# --ablation: each mechanism switched off (the other parameters at their defaults).
+ABLATIONS = {
+    'default': {},
+    'no GA': {'ga_period': 0},
+    'no covering of every action (one random rule when nothing matches)':
+        {'cover_all_actions': False},
+    'no specificity in the bid (bid2 0)': {'bid2': 0.0},
+    'no bid noise (sigma_bid 0)': {'sigma_bid': 0.0},
+    'winner alone reinforced (no action set)': {'action_set': False},
+    'no punishment for the others': {'others_punishment': 0.0},
+    'punished rules removed at once': {'punish_removes': True},
+    'no protection of proven rules': {'protect_proven': False},
+    'GA keeps copies': {'ga_drop_copies': False},
+    'no initial random rules': {'initial_size': 0},
+    'no life tax': {'tax_life': 0.0},
+    'no bid tax': {'tax_bid': 0.0},
+}
 
 
-def learned_step(blocks):
-    """Return the step of the first perfect block after which no block is below ``STAY``."""
-    learned = None
-    for end_step, value in reversed(blocks):
-        if value < STAY:
-            break
-        if value == 1.0:
-            learned = end_step
-    return learned
+class Table:
+    """Greedy lookup table: sample-average reward per (input, action); untried counts 0."""
+
+    def __init__(self, action_bits, seed):
+        self.actions = 1 << action_bits
+        self.bits = action_bits
+        self.sums, self.counts = {}, {}
+        self.rng = np.random.default_rng(seed)
+        self.last = None
+
+    def respond(self, message):
+        sums = self.sums.setdefault(message, np.zeros(self.actions))
+        counts = self.counts.setdefault(message, np.zeros(self.actions))
+        value = np.divide(sums, counts, out=np.zeros(self.actions), where=counts > 0)
+        best = np.flatnonzero(value == value.max())
+        action = int(best[self.rng.integers(best.size)])
+        self.last = message, action
+        return format(action, f'0{self.bits}b')
+
+    def reward(self, reward):
+        message, action = self.last
+        self.sums[message][action] += reward
+        self.counts[message][action] += 1
+        return True
 
 
-class Tally:
-    """Per-LCS responses, blocks and the cumulative proportion at the checkpoints."""
+class Xcs:
+    """XCS (``xcsf``): ternary conditions, integer actions, one-step, greedy, always learning."""
 
-    def __init__(self, checkpoints):
-        self.checkpoints = list(checkpoints)
-        self.total = dict.fromkeys((*LCS, 'system'), 0)
-        self.correct = dict.fromkeys((*LCS, 'system'), 0)
-        self.block = dict.fromkeys(LCS, 0)
-        self.blocks = {name: [] for name in LCS}
-        self.at = {}
-        self.episodes = []  # (end step, caught)
+    def __init__(self, condition_bits, action_bits, seed):
+        self.bits = action_bits
+        self.xcs = xcsf.XCS(x_dim=condition_bits, y_dim=1, n_actions=1 << action_bits,
+                            omp_num_threads=1, random_state=int(seed[1] ^ seed[0]) % 2 ** 31,
+                            max_trials=1, perf_trials=1000, **XCS_PARAMS)
 
-    def add(self, step, name, ok):
-        self.total[name] += 1
-        self.correct[name] += ok
-        if name in self.block:
-            self.block[name] += ok
-            if self.total[name] % BLOCK == 0:
-                self.blocks[name].append((step, self.block[name] / BLOCK))
-                self.block[name] = 0
+    def respond(self, message):
+        self.xcs.init_trial()
+        self.xcs.init_step()
+        action = self.xcs.decision(np.array([float(c) for c in message]), True)
+        return format(int(action), f'0{self.bits}b')
 
-    def end_step(self, step):
-        if step + 1 in self.checkpoints:
-            self.at[step + 1] = {n: (self.correct[n] / self.total[n] if self.total[n] else None)
-                                 for n in self.total}
-
-    def result(self, steps):
-        late = [caught for end, caught in self.episodes if end >= steps * 3 // 4]
-        return {
-            'P': {n: (self.correct[n] / self.total[n] if self.total[n] else None)
-                  for n in self.total},
-            'responses': dict(self.total),
-            'P_at': {str(k): v for k, v in self.at.items()},
-            'learned_step': {n: learned_step(self.blocks[n]) for n in LCS},
-            'first_perfect_block': {n: next((s for s, v in self.blocks[n] if v == 1.0), None)
-                                    for n in LCS},
-            'blocks_below_after_first_perfect': {
-                n: sum(v < STAY for s, v in self.blocks[n]
-                       if s > next((s for s, v in self.blocks[n] if v == 1.0), steps))
-                for n in LCS},
-            'blocks': {n: len(self.blocks[n]) for n in LCS},
-            'episodes': len(self.episodes),
-            'catch_rate': (sum(c for _, c in self.episodes) / len(self.episodes)
-                           if self.episodes else None),
-            'late_catch_rate': sum(late) / len(late) if late else None,
-        }
+    def reward(self, reward):
+        self.xcs.update((reward + 20.0) / 23.0 * 1000.0, True)
+        self.xcs.end_step()
+        self.xcs.end_trial()
+        return True
 
 
-def run_rmlgs(env_type, seed, steps, checkpoints):
-    """Run the learning system; return its tally."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
-    tally = Tally(checkpoints)
+class Fixed:
+    """A controller that does not learn: ``random`` or ``optimal``."""
+
+    def __init__(self, name, kind, seed):
+        self.name, self.kind = name, kind
+        self.rng = np.random.default_rng(seed)
+        self.bits = SPECS[name].action_bits
+
+    def respond(self, message):
+        if self.kind == 'optimal':
+            return message[0] if self.name == 'lcs_c' else message
+        return format(int(self.rng.integers(1 << self.bits)), f'0{self.bits}b')
+
+    def reward(self, reward):
+        return True
+
+
+def make_experiment(env_type, seed, learner, overrides):
+    """Return an Experiment on this world seed whose responders are those of ``learner``."""
+    params = Params(**overrides)
+    experiment = Experiment(WorldConfig(env_type=env_type),
+                            params={name: params for name in LCS}, seed=seed)
+    for name, spec in SPECS.items():
+        own = stream_seed(seed, f'{learner}_{name}')
+        if learner == 'table':
+            experiment.lcs[name] = Table(spec.action_bits, own)
+        elif learner == 'xcs':
+            experiment.lcs[name] = Xcs(spec.condition_bits, spec.action_bits, own)
+        elif learner in ('random', 'optimal'):
+            experiment.lcs[name] = Fixed(name, learner, own)
+    return experiment
+
+
+def one_run(env_type, seed, steps, learner, overrides=None):
+    """Run one learner on one (environment type, seed); return its figures."""
+    experiment = make_experiment(env_type, seed, learner, overrides or {})
+    mistakes = dict.fromkeys(LCS, 0)
+    forgetting = dict.fromkeys(LCS, 0)
+    responses = dict.fromkeys((*LCS, 'system'), 0)
+    correct = dict.fromkeys((*LCS, 'system'), 0)
+    block = dict.fromkeys(LCS, 0)
+    first_perfect = dict.fromkeys(LCS)
+    known = {name: set() for name in LCS}
+    p_at, episodes, caught = {}, 0, 0
+    start = time.perf_counter()
     for _ in range(steps):
         r = experiment.step()
-        tally.add(r['step'], 'lcs_c', r['lcs_c_correct'])
-        tally.add(r['step'], r['lcs'], r['lcs_correct'])
-        tally.add(r['step'], 'system', r['lcs_c_correct'] and r['lcs_correct'])
+        observation = r['observation']
+        for name, ok, message in (('lcs_c', r['lcs_c_correct'], observation),
+                                  (r['lcs'], r['lcs_correct'], observation[1:])):
+            responses[name] += 1
+            correct[name] += ok
+            block[name] += ok
+            if ok:
+                known[name].add(message)
+            else:
+                mistakes[name] += 1
+                if first_perfect[name] is not None and message in known[name]:
+                    forgetting[name] += 1
+            if responses[name] % BLOCK == 0:
+                if block[name] == BLOCK and first_perfect[name] is None:
+                    first_perfect[name] = r['step']
+                block[name] = 0
+        responses['system'] += 1
+        correct['system'] += r['lcs_c_correct'] and r['lcs_correct']
         if 'outcome' in r:
-            tally.episodes.append((r['step'], r['outcome'] == 'caught'))
-        tally.end_step(r['step'])
-    return tally.result(steps)
-
-
-def run_controller(env_type, seed, steps, checkpoints, kind):
-    """Run a fixed controller (``random`` or ``optimal``) on the same world seed."""
-    world = World(WorldConfig(env_type=env_type), stream_seed(seed, 'world'))
-    program = ReinforcementProgram()
-    rng = np.random.default_rng(stream_seed(seed, 'random_controller'))
-    tally = Tally(checkpoints)
-    for step in range(steps):
-        observation = world.observation()
-        if kind == 'optimal':
-            decision, action = observation[0], observation[1:]
-        else:
-            decision = str(int(rng.integers(2)))
-            action = format(int(rng.integers(16)), '04b')
-        lcs = route(decision)
-        ok_c = switch_correct(observation, decision)
-        ok_x = move_correct(observation[1:], action)
-        program.score(ok_c, lcs, ok_x)
-        tally.add(step, 'lcs_c', ok_c)
-        tally.add(step, lcs, ok_x)
-        tally.add(step, 'system', ok_c and ok_x)
-        result = world.apply(move_of(action), SPECS[lcs].cells)
-        if result.outcome:
-            tally.episodes.append((step, result.outcome == 'caught'))
-        tally.end_step(step)
-    return tally.result(steps)
-
-
-def one_run(job):
-    """Run RMLGS and both baselines on one (environment type, seed)."""
-    env_type, seed, steps, checkpoints = job
-    start = time.perf_counter()
-    rmlgs = run_rmlgs(env_type, seed, steps, checkpoints)
+            episodes += 1
+            caught += r['outcome'] == 'caught'
+        if r['step'] + 1 in CHECKPOINTS:
+            p_at[r['step'] + 1] = {n: correct[n] / responses[n] if responses[n] else None
+                                   for n in responses}
     elapsed = time.perf_counter() - start
-    return {'env_type': env_type, 'seed': seed, 'steps': steps, 'rmlgs': rmlgs,
-            'rmlgs_steps_per_second': steps / elapsed,
-            'random': run_controller(env_type, seed, steps, checkpoints, 'random'),
-            'optimal': run_controller(env_type, seed, steps, checkpoints, 'optimal')}
+    firsts = list(first_perfect.values())
+    return {'env_type': env_type, 'seed': seed, 'steps': steps, 'learner': learner,
+            'overrides': overrides or {}, 'mistakes': mistakes, 'forgetting': forgetting,
+            'first_perfect_block': first_perfect,
+            'all_three_perfect': None if None in firsts else max(firsts),
+            'P_at': {str(k): v for k, v in p_at.items()},
+            'P': {n: correct[n] / responses[n] if responses[n] else None for n in responses},
+            'episodes': episodes, 'catch_rate': caught / episodes if episodes else None,
+            'steps_per_second': steps / elapsed}
 
 
-def fmt(value, spec='.3f'):
-    return '-' if value is None else format(value, spec)
+def median_iqr(values):
+    """Return 'median [q1-q3]' of the values (None counts as never: 'never' if the median is)."""
+    got = sorted(v for v in values if v is not None)
+    if len(got) * 2 <= len(values):
+        return 'never'
+    q1, med, q3 = np.percentile(got + [np.inf] * (len(values) - len(got)), [25, 50, 75])
+    text = (lambda v: 'never' if not np.isfinite(v) else f'{v:g}')
+    return f'{text(med)} [{text(q1)}-{text(q3)}]'
 
 
-def _mean(values):
-    values = [v for v in values if v is not None]
-    return statistics.mean(values) if values else None
+def median(values):
+    values = [np.inf if v is None else v for v in values]
+    return float(np.median(values)) if values else None
 
 
-def summarise(runs, env_types, seeds, steps, checkpoints):
-    """Return the printed tables (a list of lines), whether the target holds, and per env."""
+def table_lines(runs, rows, env_types):
+    """Return the figures table: one line per (env type, row label), medians [IQR] over seeds."""
+    lines = [f'{"env":>3} {"learner":<34}| {"mistakes LCS-C":<16}| {"LCS-1":<17}| '
+             f'{"LCS-2":<17}| {"all 3 perfect at":<19}| {"forgetting":<11}| {"LCS-C forget":<12}'
+             f'| catch | P system @1k/5k/20k']
+    lines.append('-' * len(lines[0]))
+    for e in env_types:
+        for label in rows:
+            rs = [r for r in runs if r['env_type'] == e and r['row'] == label]
+            if not rs:
+                continue
+            forget = sum(sum(r['forgetting'].values()) for r in rs)
+            forget_c = sum(r['forgetting']['lcs_c'] for r in rs)
+            p = ' / '.join(
+                f'{median(r["P_at"].get(str(c), {}).get("system") for r in rs):.3f}'
+                for c in CHECKPOINTS if c <= rs[0]['steps'])
+            lines.append(
+                f'{e:>3} {label[:33]:<34}| '
+                + ''.join(f'{median_iqr([r["mistakes"][n] for r in rs]):<{16 if n == "lcs_c" else 17}}| '
+                          for n in LCS)
+                + f'{median_iqr([r["all_three_perfect"] for r in rs]):<19}| {forget:<11}| '
+                + f'{forget_c:<12}| {median([r["catch_rate"] for r in rs]):.3f} | {p}')
+    return lines
+
+
+def targets(runs, env_types, row='rmlgs'):
+    """Return the lines of the issue's targets for ``row`` against the table (same seeds)."""
+    ours = [r for r in runs if r['row'] == row]
+    table = [r for r in runs if r['row'] == 'table']
+    if not ours or not table:
+        return ['targets: need both the rmlgs and the table rows']
     lines = []
-    by_env = {e: [r for r in runs if r['env_type'] == e] for e in env_types}
-    lines.append(f'Learned step per LCS over {len(seeds)} seeds: median [min-max] of the seeds '
-                 f'that learned, n = seeds that learned within {TARGET_STEPS} steps')
-    head = f'{"env":>3} ' + ''.join(f'| {LABEL[n]:<25} ' for n in LCS) + \
-        f'| all 3 within {TARGET_STEPS}'
-    lines += [head, '-' * len(head)]
-    verdict, misses = {}, []
-    for e, rs in by_env.items():
-        row = f'{e:>3} '
+    forget = sum(sum(r['forgetting'].values()) for r in ours)
+    lines.append(f'forgetting <= {FORGETTING_TARGET} over all {len(ours)} runs: {forget} -> '
+                 + ('holds' if forget <= FORGETTING_TARGET else 'MISSED'))
+    for e in env_types:
+        o = [r for r in ours if r['env_type'] == e]
+        t = [r for r in table if r['env_type'] == e]
+        parts = []
         for n in LCS:
-            values = [r['rmlgs']['learned_step'][n] for r in rs]
-            got = [v for v in values if v is not None]
-            within = sum(v is not None and v < TARGET_STEPS for v in values)
-            span = f'{int(statistics.median(got))} [{min(got)}-{max(got)}]' if got else 'never'
-            row += f'| {span:<19} n={within:<3} '
-            misses += [f'env {e} seed {r["seed"]} {LABEL[n]}: {fmt(v, "d")}'
-                       for r, v in zip(rs, values) if v is None or v >= TARGET_STEPS]
-        verdict[e] = sum(all(r['rmlgs']['learned_step'][n] is not None
-                             and r['rmlgs']['learned_step'][n] < TARGET_STEPS for n in LCS)
-                         for r in rs)
-        lines.append(row + f'| {verdict[e]}/{len(rs)}')
-    if 0 < len(misses) <= 12:
-        lines.append('  beyond the target: ' + '; '.join(misses))
-    elif misses:
-        lines.append(f'  {len(misses)} (run, LCS) pairs beyond the target (--json lists them)')
-    lines.append('')
-    lines.append(f'First perfect block (median step over seeds; never = count of seeds with '
-                 f'none) and blocks below {STAY:.0%} after it (mean per run, of the blocks)')
-    head = f'{"env":>3} ' + ''.join(f'| {LABEL[n]:<26} ' for n in LCS)
-    lines += [head, '-' * len(head)]
-    for e, rs in by_env.items():
-        row = f'{e:>3} '
-        for n in LCS:
-            first = [r['rmlgs']['first_perfect_block'][n] for r in rs]
-            got = [v for v in first if v is not None]
-            below = _mean(r['rmlgs']['blocks_below_after_first_perfect'][n] for r in rs)
-            blocks = _mean(r['rmlgs']['blocks'][n] for r in rs)
-            text = f'{int(statistics.median(got)) if got else "never":>5}' + \
-                (f' (never {len(first) - len(got)})' if len(got) < len(first) else '') + \
-                f', {below:.1f} of {blocks:.0f}'
-            row += f'| {text:<26} '
-        lines.append(row)
-    lines.append('')
-    points = [c for c in checkpoints if c <= steps]
-    names = (*LCS, 'system')
-    lines.append('Cumulative P (mean over seeds) at ' + ', '.join(str(c) for c in points)
-                 + ' steps; catch rate (mean; late = last quarter of the run); the baselines '
-                 'run on the same world seeds')
-    width = 7 * len(points) - 1
-    sub = ' '.join(f'{"@" + str(c // 1000) + "k":>6}' for c in points)
-    head = f'{"env":>3} {"controller":<10} ' + ''.join(
-        f'| {LABEL[n]:^{width}} ' for n in names) + '| catch   late'
-    lines += [head, f'{"":>3} {"":<10} ' + ''.join(f'| {sub} ' for _ in names) + '|',
-              '-' * len(head)]
-    for e, rs in by_env.items():
-        for kind in ('rmlgs', 'random', 'optimal'):
-            row = f'{e:>3} {kind:<10} '
-            for n in names:
-                row += '| ' + ' '.join(
-                    f'{fmt(_mean(r[kind]["P_at"].get(str(c), {}).get(n) for r in rs)):>6}'
-                    for c in points) + ' '
-            row += f'| {fmt(_mean(r[kind]["catch_rate"] for r in rs)):>5} ' \
-                   f'{fmt(_mean(r[kind]["late_catch_rate"] for r in rs)):>6}'
-            lines.append(row)
-    need = int(np.ceil(TARGET_SEEDS * len(seeds)))
-    holds = all(v >= need for v in verdict.values())
-    lines.append('')
-    lines.append(f'Target "every LCS learns within {TARGET_STEPS} steps on every environment '
-                 f'type in at least {need} of {len(seeds)} seeds": '
-                 + ('HOLDS' if holds else 'DOES NOT HOLD') + ' ('
-                 + ', '.join(f'env {e}: {v}/{len(seeds)}' for e, v in verdict.items()) + ')')
-    return lines, holds, verdict
+            mo, mt = median([r['mistakes'][n] for r in o]), median([r['mistakes'][n] for r in t])
+            parts.append(f'{LABEL[n]} {mo:g} vs {mt:g} ' + ('ok' if mo <= mt else 'MISSED'))
+        ao = median([r['all_three_perfect'] for r in o])
+        at = median([r['all_three_perfect'] for r in t])
+        parts.append(f'all 3 perfect {ao:g} vs {at:g} ' + ('ok' if ao <= at else 'MISSED'))
+        mc = median([r['mistakes']['lcs_c'] for r in o])
+        parts.append(f'LCS-C <= {LCS_C_TARGET}: {mc:g} ' + ('ok' if mc <= LCS_C_TARGET
+                                                            else 'MISSED'))
+        catch = statistics.mean(r['catch_rate'] for r in o)
+        parts.append(f'catch (mean) {catch:.3f} vs before {CATCH_BEFORE[e]:.3f} '
+                     + ('ok' if round(catch, 3) >= CATCH_BEFORE[e] else 'MISSED'))
+        lines.append(f'env {e} (median vs table): ' + '; '.join(parts))
+    return lines
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seeds', type=int, default=10, help='seeds per environment type')
     parser.add_argument('--steps', type=int, default=20000, help='steps per run')
-    parser.add_argument('--env-types', type=int, nargs='+', default=sorted(ENV_TYPES))
-    parser.add_argument('--workers', type=int, default=2, help='processes (default 2)')
-    parser.add_argument('--quick', action='store_true', help='smoke run: 2 seeds, 3000 steps')
+    parser.add_argument('--envs', type=int, nargs='+', default=sorted(ENV_TYPES),
+                        help='environment types')
+    parser.add_argument('--learners', nargs='+', default=list(LEARNERS), choices=LEARNERS)
+    parser.add_argument('--ablation', action='store_true',
+                        help='the default against each mechanism switched off (and the table)')
     parser.add_argument('--json', metavar='PATH', help='write every result here as JSON')
     args = parser.parse_args(argv)
-    if args.quick:
-        args.seeds, args.steps = 2, 3000
     seeds = list(range(args.seeds))
-    jobs = [(e, s, args.steps, CHECKPOINTS) for e in args.env_types for s in seeds]
-    print(f'bench_learning: {len(args.env_types)} env types x {len(seeds)} seeds x '
-          f'{args.steps} steps, pure core, {args.workers} workers '
-          f'(python {platform.python_version()}, {os.cpu_count()} CPUs)', flush=True)
-    start = time.perf_counter()
-    if args.workers > 1:
-        with multiprocessing.Pool(args.workers) as pool:
-            runs = pool.map(one_run, jobs, chunksize=1)
+    if args.ablation:
+        jobs = [(label, 'rmlgs', o) for label, o in ABLATIONS.items()] + [('table', 'table', {})]
     else:
-        runs = [one_run(job) for job in jobs]
+        jobs = [(learner, learner, {}) for learner in args.learners]
+    if xcsf is None and any(j[1] == 'xcs' for j in jobs):
+        print('xcs: skipped, the xcsf package is not importable '
+              '(pip install -r requirements/bench.txt)')
+        jobs = [j for j in jobs if j[1] != 'xcs']
+    print(f'bench_learning: {len(args.envs)} env types x {len(seeds)} seeds x {args.steps} '
+          f'steps, pure core, one process (python {platform.python_version()}, '
+          f'{os.cpu_count()} CPUs)', flush=True)
+    start = time.perf_counter()
+    runs = []
+    for label, learner, overrides in jobs:
+        t = time.perf_counter()
+        for e in args.envs:
+            for s in seeds:
+                run = one_run(e, s, args.steps, learner, overrides)
+                run['row'] = label
+                runs.append(run)
+        print(f'  {label}: {time.perf_counter() - t:.0f} s', flush=True)
     wall = time.perf_counter() - start
-    lines, holds, verdict = summarise(runs, args.env_types, seeds, args.steps, CHECKPOINTS)
-    print('Definitions: ' + DEFINITION)
+    rows = [j[0] for j in jobs]
     print()
-    print('\n'.join(lines))
-    rate = statistics.median(r['rmlgs_steps_per_second'] for r in runs)
-    print(f'\n{len(runs)} runs in {wall:.0f} s wall; pure core median {rate:.0f} steps/s per '
-          'run (baselines included in the wall time)')
+    print('Median [interquartile range] over seeds; forgetting: sum over the seeds of the env '
+          'type (all three LCS; LCS-C alone); catch: median catch rate; P: median')
+    print('\n'.join(table_lines(runs, rows, args.envs)))
+    print()
+    print('Targets (rmlgs, default parameters):' if not args.ablation else
+          'Targets (default row):')
+    print('\n'.join(targets(runs, args.envs, 'default' if args.ablation else 'rmlgs')))
+    rate = median([r['steps_per_second'] for r in runs if r['learner'] == 'rmlgs'])
+    print(f'\n{len(runs)} runs in {wall:.0f} s; rmlgs median {rate:.0f} steps/s per run')
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'definition': DEFINITION, 'steps': args.steps, 'seeds': seeds,
-                       'env_types': args.env_types, 'target_holds': holds,
-                       'seeds_all_learned_within_target': verdict, 'wall_s': wall,
-                       'runs': runs}, f, indent=1)
+            json.dump({'steps': args.steps, 'seeds': seeds, 'env_types': args.envs,
+                       'ablation': args.ablation, 'xcs_params': XCS_PARAMS,
+                       'wall_s': wall, 'runs': runs}, f, indent=1)
         print(f'results: {args.json}')
     return 0
 

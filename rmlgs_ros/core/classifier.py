@@ -55,6 +55,8 @@ class Rule(NamedTuple):
     action: str
     strength: float
     specificity: int
+    rewarded: int = 0   # times it was in a rewarded action set
+    punished: int = 0   # times it was punished (in a punished action set, or as another action)
 
 
 def _is_number(value) -> bool:
@@ -106,6 +108,24 @@ class Params:
     crowding_subpop: int = 3
     message_list_size: int = 16
     learning: bool = True
+    action_set: bool = dataclasses.field(default=True, metadata={'doc': (
+        "reinforce the winner classifiers: every matching rule that advocates the winner's "
+        'action pays its bid and gets the reward (false: the winner alone)')})
+    others_punishment: float = dataclasses.field(default=20.0, metadata={'doc': (
+        'when the winner is rewarded, every matching rule that advocates another action pays '
+        'its bid and loses this much (0: off; the paper: punishment for the others)')})
+    cover_all_actions: bool = dataclasses.field(default=True, metadata={'doc': (
+        'covering makes a specific rule for every action that no specific matching rule '
+        'advocates, so untried actions outbid punished ones (false: one rule with a random '
+        'action when nothing matches; actions wider than 8 bits always so)')})
+    punish_removes: bool = dataclasses.field(default=False, metadata={'doc': (
+        'a rule that a punishment takes below strength_floor is removed at once, and the GA '
+        'removes every rule below it (false: removal is left to replacement)')})
+    protect_proven: bool = dataclasses.field(default=True, metadata={'doc': (
+        'replacement (GA offspring, covering into a full store) spares proven rules: rewarded '
+        'and never punished')})
+    ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
+        'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
 
     def __post_init__(self):
         """Check every value; raise ``ValueError`` naming the first bad one."""
@@ -142,6 +162,7 @@ class Params:
             'crowding_factor': self.crowding_factor >= 1,
             'crowding_subpop': self.crowding_subpop >= 1,
             'message_list_size': self.message_list_size >= 1,
+            'others_punishment': self.others_punishment >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -294,9 +315,9 @@ class ClassifierSystem:
             self._ga()
         n = self._n
         matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
-        if matched.size == 0 and p.covering:
-            matched = np.array([self._cover(message)])
+        if p.covering and self._cover_missing(message, matched):
             n = self._n
+            matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
         self.counters['cycles'] += 1
         if matched.size == 0:
             self.counters['no_match'] += 1
@@ -310,11 +331,17 @@ class ClassifierSystem:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
         k = int(np.argmax(effective))
         winner = int(matched[k])
+        same = self._action[matched] == self._action[winner]
+        if not p.action_set:
+            same = np.zeros(matched.size, bool)
+            same[k] = True
         if p.learning:
             self._strength[:n] -= p.tax_life * self._strength[:n]
             self._strength[matched] -= p.tax_bid * strength
-            self._strength[winner] -= bid[k]
+            self._strength[matched[same]] -= bid[same]
         self._pending = winner
+        self._pending_set = matched[same]
+        self._pending_others = matched[self._action[matched] != self._action[winner]]
         return self._action_string(self._action[winner])
 
     def reinforce(self, reward: float) -> None:
@@ -323,12 +350,24 @@ class ClassifierSystem:
             raise ValueError(f'reward {reward!r}: expected a finite number')
         if self._pending is None:
             raise NoPendingActionError('reward refused: no action is waiting for a reward')
-        i, self._pending = self._pending, None
+        p = self.params
+        self._pending = None
         self.counters['rewards' if reward > 0 else 'punishments'] += 1
-        if self.params.learning:
-            self._strength[i] += reward
-            if self._strength[i] < self.params.strength_floor:
-                self._remove(i)
+        if not p.learning:
+            return
+        winners, others = self._pending_set, self._pending_others
+        self._strength[winners] += reward
+        if reward > 0:
+            self._rewarded[winners] += 1
+            if p.others_punishment > 0 and others.size:
+                self._strength[others] -= self.bids(others) + p.others_punishment
+                self._punished[others] += 1
+        elif reward < 0:
+            self._punished[winners] += 1
+        if p.punish_removes:
+            for i in sorted(winners.tolist(), reverse=True):
+                if self._strength[i] < p.strength_floor:
+                    self._remove(i)
 
     def post(self, messages: Iterable[str], tag=None) -> None:
         """Queue messages on the message list (all or none), each with ``tag``."""
@@ -350,9 +389,12 @@ class ClassifierSystem:
             'params': self.params.to_dict(),
             'counters': dict(self.counters),
             'pending': self._pending,
+            'pending_set': self._pending_set.tolist(),
+            'pending_others': self._pending_others.tolist(),
             'messages': [list(item) for item in self.messages],
             'rng': self._rng.bit_generator.state,
-            'rules': [[r.condition, r.action, r.strength] for r in self.rules()],
+            'rules': [[r.condition, r.action, r.strength, r.rewarded, r.punished]
+                      for r in self.rules()],
         }
 
     def save(self, path, extra: Optional[dict] = None, fsync: bool = True) -> None:
@@ -394,15 +436,20 @@ class ClassifierSystem:
         need(isinstance(rules, list), 'rules missing')
         need(len(rules) <= self.params.max_size,
              f'{len(rules)} rules exceed max_size {self.params.max_size}')
-        care, value, action, strength = [], [], [], []
+        care, value, action, strength, record = [], [], [], [], []
         for i, rule in enumerate(rules):
-            need(isinstance(rule, list) and len(rule) == 3, f'rule {i} is not [cond, action, S]')
+            need(isinstance(rule, list) and len(rule) in (3, 5),
+                 f'rule {i} is not [cond, action, S] or [cond, action, S, rewarded, punished]')
             try:
                 check_bits(rule[0], self.condition_bits, _TERNARY, 'condition')
                 check_bits(rule[1], self.action_bits, what='action')
             except ValueError as e:
                 raise ValueError(f'invalid rule store: rule {i}: {e}') from None
             need(_is_number(rule[2]), f'rule {i}: strength {rule[2]!r}')
+            counts = rule[3:] or [0, 0]
+            need(all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts),
+                 f'rule {i}: rewarded / punished counts {counts!r}')
+            record.append(counts)
             c, v = self._encode_condition(rule[0])
             care.append(c)
             value.append(v)
@@ -416,6 +463,14 @@ class ClassifierSystem:
         need(pending is None or (isinstance(pending, int) and not isinstance(pending, bool)
                                  and 0 <= pending < len(rules)),
              'pending')
+        sets = []
+        for key, default in (('pending_set', [] if pending is None else [pending]),
+                             ('pending_others', [])):
+            members = data.get(key, default)
+            need(isinstance(members, list) and all(
+                isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
+                for j in members), key)
+            sets.append(np.array(members, dtype=np.int64))
         messages = MessageList(self.params.message_list_size, self.condition_bits)
         try:
             for message, tag in data.get('messages', []):
@@ -432,9 +487,12 @@ class ClassifierSystem:
         self._action[:n] = np.array(action, dtype=np.uint64)
         self._strength[:n] = strength
         self._spec[:n] = _popcount(self._care[:n])
+        if n:
+            self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
         self.counters = dict(counters)
         self._pending = pending
+        self._pending_set, self._pending_others = sets
         self.messages = messages
         self._rng = rng
 
@@ -462,6 +520,10 @@ class ClassifierSystem:
         self._action = np.zeros(capacity, np.uint64)
         self._strength = np.zeros(capacity, np.float64)
         self._spec = np.zeros(capacity, np.int64)
+        self._rewarded = np.zeros(capacity, np.int64)
+        self._punished = np.zeros(capacity, np.int64)
+        self._pending_set = np.zeros(0, np.int64)
+        self._pending_others = np.zeros(0, np.int64)
         self._n = 0
 
     def _rule(self, i: int) -> Rule:
@@ -470,7 +532,8 @@ class ClassifierSystem:
             ('1' if value >> s & 1 else '0') if care >> s & 1 else '#'
             for s in range(self.condition_bits - 1, -1, -1))
         return Rule(condition, self._action_string(self._action[i]),
-                    float(self._strength[i]), int(self._spec[i]))
+                    float(self._strength[i]), int(self._spec[i]), int(self._rewarded[i]),
+                    int(self._punished[i]))
 
     def _action_string(self, action) -> str:
         return format(int(action), f'0{self.action_bits}b')
@@ -514,6 +577,8 @@ class ClassifierSystem:
         self._action[n:n + k] = action
         self._strength[n:n + k] = strength
         self._spec[n:n + k] = _popcount(np.asarray(care, dtype=np.uint64))
+        self._rewarded[n:n + k] = 0
+        self._punished[n:n + k] = 0
         self._n = n + k
 
     def _put(self, i, care, value, action, strength) -> None:
@@ -522,12 +587,15 @@ class ClassifierSystem:
         self._action[i] = action
         self._strength[i] = strength
         self._spec[i] = _popcount(np.asarray(care, dtype=np.uint64))
+        self._rewarded[i] = 0
+        self._punished[i] = 0
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
             self._append([care], [value], [action], [strength])
             return self._n - 1
-        i = int(np.argmin(self._strength[:self._n]))
+        key = self._replace_key(self._n)
+        i = int(np.argmin(key if np.isfinite(key).any() else self._strength[:self._n]))
         self._put([i], [care], [value], [action], [strength])
         self.counters['removed'] += 1
         return i
@@ -535,15 +603,43 @@ class ClassifierSystem:
     def _remove(self, i: int) -> None:
         """Remove rule ``i``: the last rule takes its place."""
         last = self._n - 1
-        for array in (self._care, self._value, self._action, self._strength, self._spec):
+        for array in self._arrays():
             array[i] = array[last]
         self._n = last
         self.counters['removed'] += 1
 
-    def _cover(self, message: str) -> int:
+    def _arrays(self):
+        return (self._care, self._value, self._action, self._strength, self._spec,
+                self._rewarded, self._punished)
+
+    def _replace_key(self, n: int) -> np.ndarray:
+        """Strength of the first ``n`` rules for replacement; proven rules are spared (inf)."""
+        key = self._strength[:n].copy()
+        if self.params.protect_proven:
+            key[(self._rewarded[:n] > 0) & (self._punished[:n] == 0)] = np.inf
+        return key
+
+    def _cover_missing(self, message: str, matched: np.ndarray) -> int:
+        """Covering: return the number of rules made for ``message`` (see ``cover_all_actions``)."""
+        if not (self.params.cover_all_actions and self.action_bits <= 8):
+            if matched.size:
+                return 0
+            self._cover(message)
+            return 1
+        specific = matched[self._spec[matched] == self.condition_bits]
+        have = np.unique(self._action[specific])
+        if have.size == 1 << self.action_bits:
+            return 0
+        missing = np.setdiff1d(np.arange(1 << self.action_bits, dtype=np.uint64), have)
+        for a in self._rng.permutation(missing):
+            self._cover(message, self._action_string(a))
+        return missing.size
+
+    def _cover(self, message: str, action: Optional[str] = None) -> int:
         cond = ''.join('#' if self._rng.random() < self.params.cover_p_hash else c
                        for c in message)
-        action = ''.join('01'[b] for b in self._rng.integers(0, 2, self.action_bits))
+        if action is None:
+            action = ''.join('01'[b] for b in self._rng.integers(0, 2, self.action_bits))
         self.counters['covered'] += 1
         return self.add_rule(cond, action)
 
@@ -572,9 +668,19 @@ class ClassifierSystem:
         cond[cmask] = (cond[cmask] + shift[cmask]) % 3
         amask = mutate[:, self.condition_bits:]
         children[:, self.condition_bits:][amask] ^= 1
-        parent_strength = self._strength[parents].reshape(-1, 2).mean(axis=1).repeat(2) \
-            * p.offspring_strength
+        parent_strength = np.minimum(
+            self._strength[parents].reshape(-1, 2).mean(axis=1).repeat(2),
+            p.initial_strength) * p.offspring_strength
         care, value, action = self._encode(children)
+        if p.ga_drop_copies:
+            new = self._keys(care, value, action)
+            _, first = np.unique(new, return_index=True)
+            fresh = np.zeros(count, bool)
+            fresh[first] = True
+            fresh &= ~np.isin(new, self._keys(self._care[:n], self._value[:n], self._action[:n]))
+            care, value, action = care[fresh], value[fresh], action[fresh]
+            parent_strength = parent_strength[fresh]
+            count = int(fresh.sum())
 
         room = min(len(self._care) - n, count)
         self._append(care[:room], value[:room], action[:room], parent_strength[:room])
@@ -583,23 +689,31 @@ class ClassifierSystem:
             victims = self._victims(care[rest], value[rest], n)  # old rules only
             victims, first = np.unique(victims, return_index=True)
             chosen = np.arange(room, count)[first]
+            spared = ~np.isfinite(self._replace_key(n)[victims])
+            victims, chosen = victims[~spared], chosen[~spared]
             self._put(victims, care[chosen], value[chosen], action[chosen],
                       parent_strength[chosen])
             self.counters['removed'] += len(victims)
             count = room + len(victims)
         self.counters['offspring'] += count
         keep = self._strength[:self._n] >= p.strength_floor
-        if not keep.all():
+        if p.punish_removes and not keep.all():
             n = int(keep.sum())
-            for array in (self._care, self._value, self._action, self._strength, self._spec):
+            for array in self._arrays():
                 array[:n] = array[:self._n][keep]
             self.counters['removed'] += self._n - n
             self._n = n
 
+    @staticmethod
+    def _keys(care, value, action) -> np.ndarray:
+        """One comparable key per rule (its condition and action)."""
+        rows = np.ascontiguousarray(np.stack([care, value, action], axis=1).astype(np.uint64))
+        return rows.view(np.dtype((np.void, 24))).ravel()
+
     def _victims(self, care, value, n: int) -> np.ndarray:
         """Choose one of the first ``n`` rules to replace for each child (crowding or weakest)."""
         p, k = self.params, len(care)
-        strength = self._strength[:n]
+        strength = self._replace_key(n)
         if p.replacement == 'weakest':
             return np.argpartition(strength, k - 1)[:k] if k < n else np.arange(n)
         pools = self._rng.integers(0, n, (k, p.crowding_factor, p.crowding_subpop))
