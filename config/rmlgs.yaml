@@ -9,15 +9,15 @@
     # The classifier-system engine: LCS-C, LCS-1 and LCS-2 share these (other nodes ignore them).
     lcs.c_bid: 0.1
     lcs.bid1: 1.0
-    lcs.bid2: 0.0
+    lcs.bid2: 0.25
     lcs.sigma_bid: 0.075
-    lcs.tax_life: 0.0005
+    lcs.tax_life: 0.0001
     lcs.tax_bid: 0.01
     lcs.initial_strength: 10.0
     lcs.initial_size: 50
     lcs.max_size: 400
     lcs.strength_floor: 0.0
-    lcs.p_hash: 0.33
+    lcs.p_hash: 0.8
     lcs.covering: true
     lcs.cover_p_hash: 0.0
     lcs.ga_period: 100
@@ -30,6 +30,13 @@
     lcs.crowding_subpop: 3
     lcs.message_list_size: 16
     lcs.learning: true
+    lcs.action_set: true
+    lcs.others_punishment: 20.0
+    lcs.cover_all_actions: true
+    lcs.punish_removes: false
+    lcs.protect_experienced: true
+    lcs.pay_specificity: false
+    lcs.ga_drop_copies: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)

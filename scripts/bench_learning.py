@@ -42,6 +42,7 @@ import numpy as np
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.hierarchy import Experiment, SPECS, stream_seed
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
+import yaml
 
 try:
     import xcsf
@@ -78,7 +79,7 @@ ABLATIONS = {
     'winner alone reinforced (no action set)': {'action_set': False},
     'no punishment for the others': {'others_punishment': 0.0},
     'punished rules removed at once': {'punish_removes': True},
-    'no protection of proven rules': {'protect_proven': False},
+    'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
     'no initial random rules': {'initial_size': 0},
     'no life tax': {'tax_life': 0.0},
@@ -153,7 +154,7 @@ class Fixed:
 
 def make_experiment(env_type, seed, learner, overrides):
     """Return an Experiment on this world seed whose responders are those of ``learner``."""
-    params = Params(**overrides)
+    params = Params.from_dict(overrides)
     experiment = Experiment(WorldConfig(env_type=env_type),
                             params={name: params for name in LCS}, seed=seed)
     for name, spec in SPECS.items():
@@ -222,7 +223,9 @@ def median_iqr(values):
     got = sorted(v for v in values if v is not None)
     if len(got) * 2 <= len(values):
         return 'never'
-    q1, med, q3 = np.percentile(got + [np.inf] * (len(values) - len(got)), [25, 50, 75])
+    padded = got + [np.inf] * (len(values) - len(got))
+    q1, med, q3 = (padded[min(len(padded) - 1, int(np.floor(q * (len(padded) - 1) + 0.5)))]
+                   for q in (0.25, 0.5, 0.75))
     text = (lambda v: 'never' if not np.isfinite(v) else f'{v:g}')
     return f'{text(med)} [{text(q1)}-{text(q3)}]'
 
@@ -296,13 +299,20 @@ def main(argv=None):
     parser.add_argument('--learners', nargs='+', default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument('--ablation', action='store_true',
                         help='the default against each mechanism switched off (and the table)')
+    parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE',
+                        help='classifier-system parameters other than the defaults (YAML values)')
     parser.add_argument('--json', metavar='PATH', help='write every result here as JSON')
     args = parser.parse_args(argv)
     seeds = list(range(args.seeds))
+    base = {}
+    for item in args.set:
+        name, _, value = item.partition('=')
+        base[name] = yaml.safe_load(value)
     if args.ablation:
-        jobs = [(label, 'rmlgs', o) for label, o in ABLATIONS.items()] + [('table', 'table', {})]
+        jobs = [(label, 'rmlgs', {**base, **o}) for label, o in ABLATIONS.items()] \
+            + [('table', 'table', {})]
     else:
-        jobs = [(learner, learner, {}) for learner in args.learners]
+        jobs = [(learner, learner, base) for learner in args.learners]
     if xcsf is None and any(j[1] == 'xcs' for j in jobs):
         print('xcs: skipped, the xcsf package is not importable '
               '(pip install -r requirements/bench.txt)')

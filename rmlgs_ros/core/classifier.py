@@ -87,15 +87,15 @@ class Params:
 
     c_bid: float = 0.1
     bid1: float = 1.0
-    bid2: float = 0.0
+    bid2: float = 0.25
     sigma_bid: float = 0.075
-    tax_life: float = 0.0005
+    tax_life: float = 0.0001
     tax_bid: float = 0.01
     initial_strength: float = 10.0
     initial_size: int = 50
     max_size: int = 400
     strength_floor: float = 0.0
-    p_hash: float = 0.33
+    p_hash: float = 0.8
     covering: bool = True
     cover_p_hash: float = 0.0
     ga_period: int = 100
@@ -121,9 +121,12 @@ class Params:
     punish_removes: bool = dataclasses.field(default=False, metadata={'doc': (
         'a rule that a punishment takes below strength_floor is removed at once, and the GA '
         'removes every rule below it (false: removal is left to replacement)')})
-    protect_proven: bool = dataclasses.field(default=True, metadata={'doc': (
-        'replacement (GA offspring, covering into a full store) spares proven rules: rewarded '
-        'and never punished')})
+    protect_experienced: bool = dataclasses.field(default=True, metadata={'doc': (
+        'replacement (GA offspring, covering into a full store) spares tried rules that were '
+        'never punished and tried specific rules (the record of what was tried)')})
+    pay_specificity: bool = dataclasses.field(default=False, metadata={'doc': (
+        'winners pay the whole bid c_bid * (bid1 + bid2 * specificity) * S (false: they pay '
+        "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
     ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
         'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
 
@@ -338,7 +341,8 @@ class ClassifierSystem:
         if p.learning:
             self._strength[:n] -= p.tax_life * self._strength[:n]
             self._strength[matched] -= p.tax_bid * strength
-            self._strength[matched[same]] -= bid[same]
+            pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
+            self._strength[matched[same]] -= pay
         self._pending = winner
         self._pending_set = matched[same]
         self._pending_others = matched[self._action[matched] != self._action[winner]]
@@ -360,7 +364,9 @@ class ClassifierSystem:
         if reward > 0:
             self._rewarded[winners] += 1
             if p.others_punishment > 0 and others.size:
-                self._strength[others] -= self.bids(others) + p.others_punishment
+                pay = self.bids(others) if p.pay_specificity \
+                    else p.c_bid * p.bid1 * self._strength[others]
+                self._strength[others] -= pay + p.others_punishment
                 self._punished[others] += 1
         elif reward < 0:
             self._punished[winners] += 1
@@ -613,10 +619,13 @@ class ClassifierSystem:
                 self._rewarded, self._punished)
 
     def _replace_key(self, n: int) -> np.ndarray:
-        """Strength of the first ``n`` rules for replacement; proven rules are spared (inf)."""
+        """Strength of the first ``n`` rules for replacement; spared rules are inf."""
         key = self._strength[:n].copy()
-        if self.params.protect_proven:
-            key[(self._rewarded[:n] > 0) & (self._punished[:n] == 0)] = np.inf
+        if self.params.protect_experienced:
+            tried = (self._rewarded[:n] > 0) | (self._punished[:n] > 0)
+            spared = tried & ((self._punished[:n] == 0)
+                              | (self._spec[:n] == self.condition_bits))
+            key[spared] = np.inf
         return key
 
     def _cover_missing(self, message: str, matched: np.ndarray) -> int:
@@ -626,11 +635,12 @@ class ClassifierSystem:
                 return 0
             self._cover(message)
             return 1
-        specific = matched[self._spec[matched] == self.condition_bits]
-        have = np.unique(self._action[specific])
-        if have.size == 1 << self.action_bits:
+        actions = 1 << self.action_bits
+        specific = self._action[matched[self._spec[matched] == self.condition_bits]]
+        have = np.bincount(specific.astype(np.intp), minlength=actions)
+        if have.all():
             return 0
-        missing = np.setdiff1d(np.arange(1 << self.action_bits, dtype=np.uint64), have)
+        missing = np.flatnonzero(have == 0)
         for a in self._rng.permutation(missing):
             self._cover(message, self._action_string(a))
         return missing.size

@@ -11,6 +11,7 @@ the answer (so resends change nothing); anything malformed or stale is dropped w
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Optional
 
@@ -47,6 +48,7 @@ PARAM_DOCS = {
     'crowding_subpop': 'crowding: rules per subpopulation',
     'message_list_size': 'capacity of the message list',
     'learning': 'learn (false: a trained controller, highest bid wins, nothing changes)',
+    **{f.name: f.metadata['doc'] for f in dataclasses.fields(Params) if 'doc' in f.metadata},
 }
 NODE_DOCS = {
     'condition_bits': 'message length', 'action_bits': 'action length',
