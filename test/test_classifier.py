@@ -22,16 +22,23 @@ REL = 1e-12
 DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
 
 
+BASE = {'action_set': False, 'others_punishment': 0.0, 'cover_all_actions': False,
+        'punish_removes': True, 'protect_experienced': False, 'pay_specificity': True,
+        'ga_drop_copies': False}
+
+
 def quiet(**values):
     """
     Return Params for a hand-built store: no random rules, no bid noise, no GA, no covering.
 
     The values the hand computations use are all given here, so a change of a default
-    does not change these tests.
+    does not change these tests. The mechanisms added for issue 8 are off (``BASE``: the winner
+    alone pays the whole bid and is reinforced, punished rules are removed, covering makes one
+    rule when nothing matches); ``learning()`` turns them on for their own tests.
     """
     base = {'initial_size': 0, 'sigma_bid': 0.0, 'ga_period': 0, 'covering': False,
             'c_bid': 0.1, 'bid1': 1.0, 'bid2': 0.0, 'tax_life': 0.005, 'tax_bid': 0.01,
-            'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0}
+            'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0, **BASE}
     base.update(values)
     return Params(**base)
 
@@ -538,7 +545,8 @@ def test_crowding_replaces_only_weak_candidates():
         assert after[:8] == before[:8]      # strong rules are never candidates here
         assert after[9] == before[9]        # the dissimilar weak rule is spared
         assert after[8] != before[8]        # the similar weak rule is replaced
-        assert 25.0 <= after[8].strength <= 50.0   # 0.5 * mean of two parents' strengths
+        # 0.5 * min(mean of the parents' strengths (100), initial_strength (10)): an untried rule
+        assert after[8].strength == pytest.approx(5.0, rel=REL)
         assert cs.counters['offspring'] == 1 and cs.counters['removed'] == 1
 
 
