@@ -53,6 +53,7 @@ LCS = ('lcs_c', 'lcs_1', 'lcs_2')
 LABEL = {'lcs_c': 'LCS-C', 'lcs_1': 'LCS-1', 'lcs_2': 'LCS-2', 'system': 'system'}
 BLOCK = 50
 CHECKPOINTS = (1000, 5000, 20000)
+WIDTH = {'lcs_c': 16, 'lcs_1': 17, 'lcs_2': 17}
 LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
 # Before this round (README, commit cdf613b): mean catch rate per env type over 10 seeds.
 CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
@@ -253,7 +254,7 @@ def table_lines(runs, rows, env_types):
                 for c in CHECKPOINTS if c <= rs[0]['steps'])
             lines.append(
                 f'{e:>3} {label[:33]:<34}| '
-                + ''.join(f'{median_iqr([r["mistakes"][n] for r in rs]):<{16 if n == "lcs_c" else 17}}| '
+                + ''.join(f'{median_iqr([r["mistakes"][n] for r in rs]):<{WIDTH[n]}}| '
                           for n in LCS)
                 + f'{median_iqr([r["all_three_perfect"] for r in rs]):<19}| {forget:<11}| '
                 + f'{forget_c:<12}| {median([r["catch_rate"] for r in rs]):.3f} | {p}')

@@ -859,3 +859,164 @@ def test_counters_after_learning_are_consistent(learned):
         assert c['unrewarded'] == 0 and c['no_match'] == 0
         assert cs.size == 50 + c['covered'] + c['offspring'] - c['removed'] <= cs.params.max_size
         assert collections.Counter(len(r.condition) for r in cs.rules()) == {4: cs.size}
+
+
+# --- the learning mechanisms of issue 8 (exact numbers on hand-built stores) -------------------
+
+def learning(**values):
+    """Return a hand-built system with the issue-8 mechanisms on (their defaults)."""
+    on = {name: getattr(Params(), name) for name in BASE}
+    return system(**{**on, **values})
+
+
+def test_bid_noise_can_make_a_lower_bid_win_exactly():
+    """EB = B + N(0, sigma_bid): the highest effective bid wins; noise is drawn per bidder."""
+    sigma, wins = 0.075, collections.Counter()
+    for seed in range(200):
+        cs = system(sigma_bid=sigma, seed=seed)
+        cs.add_rule('1###', '0001', 10.0)   # B = 1.0
+        cs.add_rule('#0##', '0010', 9.5)    # B = 0.95
+        noise = np.random.default_rng(seed).normal(0.0, sigma, 2)
+        expected = '0001' if 1.0 + noise[0] >= 0.95 + noise[1] else '0010'
+        action = cs.act('1000')
+        assert action == expected
+        wins[action] += 1
+    # P(the lower bid wins) = P(N(0, 2 sigma^2) > 0.05) = 0.32: both must win sometimes.
+    assert 40 <= wins['0010'] <= 90, wins
+    for seed in range(20):              # without noise the higher bid always wins
+        cs = system(sigma_bid=0.0, seed=seed)
+        cs.add_rule('1###', '0001', 10.0)
+        cs.add_rule('#0##', '0010', 9.5)
+        assert cs.act('1000') == '0001'
+
+
+def test_specificity_ranks_but_equation_1_is_paid():
+    """pay_specificity off: the auction ranks c_bid (bid1 + bid2 spec) S, winners pay c_bid S."""
+    cs = learning(bid2=0.5, tax_life=0.0, tax_bid=0.0, others_punishment=0.0)
+    cs.add_rule('1###', '0001', 12.0)   # ranks 0.1 * 1.5 * 12 = 1.8
+    cs.add_rule('1000', '0010', 7.0)    # ranks 0.1 * 3.0 * 7 = 2.1: wins
+    assert cs.act('1000') == '0010'
+    assert strengths(cs) == pytest.approx([12.0, 7.0 - 0.7], rel=REL)
+
+
+def test_action_set_pays_and_shares_the_reward():
+    """Every matching rule with the winner's action pays its bid and gets the reward."""
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=0.0)
+    cs.add_rule('1###', '0001', 10.0)   # wins (ranks 0.1 * 1.25 * 10 = 1.25)
+    cs.add_rule('10##', '0001', 4.0)    # same action: in the action set
+    cs.add_rule('1#0#', '0010', 6.0)    # another action: untouched (others_punishment 0)
+    cs.add_rule('0###', '0001', 50.0)   # does not match
+    assert cs.act('1000') == '0001'
+    assert strengths(cs) == pytest.approx([9.0, 3.6, 6.0, 50.0], rel=REL)
+    cs.reinforce(3.0)
+    assert strengths(cs) == pytest.approx([12.0, 6.6, 6.0, 50.0], rel=REL)
+    assert [(r.rewarded, r.punished) for r in cs.rules()] == [(1, 0), (1, 0), (0, 0), (0, 0)]
+    assert cs.act('1000') == '0001'
+    cs.reinforce(-20.0)                 # a punishment goes to the whole action set too
+    assert strengths(cs) == pytest.approx([12.0 - 1.2 - 20.0, 6.6 - 0.66 - 20.0, 6.0, 50.0],
+                                          rel=REL)
+    assert [(r.rewarded, r.punished) for r in cs.rules()][:2] == [(1, 1), (1, 1)]
+    assert cs.size == 4                 # punished, not removed (punish_removes off)
+    alone = learning(tax_life=0.0, tax_bid=0.0, action_set=False)
+    alone.add_rule('1###', '0001', 10.0)
+    alone.add_rule('10##', '0001', 4.0)
+    alone.act('1000')
+    alone.reinforce(3.0)
+    assert strengths(alone) == pytest.approx([12.0, 4.0], rel=REL)
+
+
+def test_the_others_are_punished_when_the_winner_is_rewarded():
+    """A reward for the winner classifiers and punishment (pay the bid, lose 20) for the others."""
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=20.0)
+    cs.add_rule('1###', '0001', 10.0)   # wins
+    cs.add_rule('1#0#', '0010', 6.0)    # another action
+    assert cs.act('1000') == '0001'
+    cs.reinforce(3.0)
+    assert strengths(cs) == pytest.approx([12.0, 6.0 - 0.6 - 20.0], rel=REL)
+    assert cs.rules()[1].punished == 1
+    cs.act('1000')                      # rule 0 wins again and is punished: others untouched
+    cs.reinforce(-20.0)
+    assert strengths(cs) == pytest.approx([12.0 - 1.2 - 20.0, -14.6], rel=REL)
+    assert cs.counters['punishments'] == 1
+
+
+def test_covering_makes_every_missing_action_specific():
+    """Covering adds a specific rule for each action no specific matching rule advocates."""
+    cs = learning(covering=True, condition_bits=3, action_bits=2, initial_strength=10.0)
+    cs.add_rule('###', '01', 30.0)      # general: does not count as covering action 01
+    cs.add_rule('110', '10', -5.0)      # specific and punished: action 10 is not missing
+    cs.act('110')
+    made = sorted((r.condition, r.action) for r in cs.rules()[2:])
+    assert made == [('110', '00'), ('110', '01'), ('110', '11')]
+    assert all(r.strength < 10.0 for r in cs.rules()[2:])   # they bid (bid tax) and one won
+    assert cs.counters['covered'] == 3
+    cs.act('110')
+    assert cs.counters['covered'] == 3 and cs.size == 5
+
+
+def test_an_untried_action_outbids_a_punished_one():
+    """After a punishment the next try on that message is a different, untried action."""
+    cs = learning(covering=True, condition_bits=2, action_bits=2, sigma_bid=0.075, seed=4)
+    tried = []
+    for _ in range(4):
+        tried.append(cs.act('10'))
+        cs.reinforce(-20.0)
+    assert sorted(tried) == ['00', '01', '10', '11']
+
+
+def test_replacement_spares_experienced_rules():
+    """Covering into a full store replaces the weakest untried rule or punished general one."""
+    cs = learning(covering=True, max_size=4, tax_life=0.0, tax_bid=0.0, action_bits=1,
+                  others_punishment=0.0)
+    cs.add_rule('0000', '0', 10.0)
+    cs.act('0000')                      # rule 1 ('0000' -> 1) covered; one of them wins
+    cs.reinforce(-20.0)                 # the winner: tried, specific, punished: spared
+    cs.add_rule('11##', '1', -3.0)      # untried general, weakest: replaced first
+    cs.add_rule('1###', '0', 2.0)
+    assert cs.size == 4
+    cs.act('0101')                      # covers 0101 -> 0 and 0101 -> 1 into a full store
+    conditions = sorted(r.condition for r in cs.rules())
+    assert conditions == ['0000', '0000', '0101', '0101']
+    assert cs.counters['removed'] == 2
+
+
+def test_ga_spares_proven_rules_and_drops_copies():
+    """Offspring never replace a rewarded, never punished rule, and copies of rules are dropped."""
+    cs = learning(ga_period=1, ga_fraction=1.0, p_mutation=0.0, p_crossover=0.0, max_size=2,
+                  replacement='weakest', tax_life=0.0, tax_bid=0.0)
+    cs.add_rule('1111', '0001', 10.0)
+    cs.add_rule('0000', '0010', 10.0)
+    cs.act('1111')
+    cs.reinforce(3.0)
+    before = cs.rules()
+    cs.act('1111')                      # GA: both offspring copy a parent: dropped
+    assert cs.counters['ga_runs'] == 1 and cs.counters['offspring'] == 0
+    assert [r[:2] for r in cs.rules()] == [r[:2] for r in before]
+    mutant = learning(ga_period=1, ga_fraction=1.0, p_mutation=1.0, p_crossover=0.0,
+                      max_size=2, replacement='weakest', tax_life=0.0, tax_bid=0.0)
+    mutant.add_rule('1111', '0001', 10.0)
+    mutant.add_rule('0000', '0010', 10.0)
+    mutant.act('1111')
+    mutant.reinforce(3.0)               # rule 0 is proven
+    mutant.act('1111')                  # GA: 2 new offspring, only rule 1 can be replaced
+    rules = mutant.rules()
+    assert rules[0][:2] == ('1111', '0001') and rules[0].rewarded == 1
+    assert rules[1][:2] != ('0000', '0010')
+    assert mutant.counters['offspring'] == 1
+
+
+def test_experience_round_trips_through_save(tmp_path):
+    """The rewarded / punished counts and the pending action set survive save and load."""
+    cs = learning(covering=True)
+    cs.act('1010')
+    cs.reinforce(3.0)
+    cs.act('1010')
+    path = tmp_path / 'store.json'
+    cs.save(path)
+    copy = ClassifierSystem(4, 4, cs.params, seed=99)
+    copy.load(path)
+    assert copy.rules() == cs.rules()
+    assert copy.state() == cs.state()
+    cs.reinforce(-20.0)
+    copy.reinforce(-20.0)
+    assert copy.rules() == cs.rules()

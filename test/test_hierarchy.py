@@ -222,3 +222,60 @@ def test_strongest_rules_give_the_right_answers(env_type):
             good += not wrong and len(judged) >= MIN_LEARNED[env_type][name]
             report.append((seed, len(judged), wrong))
         assert good >= 9, (name, report)
+
+
+# --- issue 8: no forgetting, and LCS-C's generalisation ------------------------------------
+
+GENERAL_SEEDS = range(6)
+GENERAL_STEPS = 3000
+MOVES = DIRECTIONS[1:]  # the 8 directions the detectors report while the light is not caught
+
+
+@functools.lru_cache(maxsize=None)
+def general_runs():
+    """Env 1 (fixed start: several messages never come), seeds 0-5, 3,000 steps each."""
+    runs = []
+    for seed in GENERAL_SEEDS:
+        experiment = Experiment(world_config(1), TRAINER, seed=seed)
+        right = {name: set() for name in SPECS}
+        first_perfect, forgetting = {}, 0
+        for step in range(GENERAL_STEPS):
+            record = experiment.step()
+            for name, ok, message in (
+                    ('lcs_c', record['lcs_c_correct'], record['observation']),
+                    (record['lcs'], record['lcs_correct'], record['observation'][1:])):
+                if ok:
+                    right[name].add(message)
+                elif name in first_perfect and message in right[name]:
+                    forgetting += 1
+                if name not in first_perfect and \
+                        experiment.program.performance[name].last_block == 1.0:
+                    first_perfect[name] = step
+        runs.append((right, forgetting, experiment.lcs['lcs_c'].system))
+    return runs
+
+
+def test_no_forgetting_after_the_first_perfect_block():
+    """No LCS answers wrongly, after its first perfect block, an input it had answered right."""
+    assert [forgetting for _, forgetting, _ in general_runs()] == [0] * len(GENERAL_SEEDS)
+
+
+def test_lcs_c_generalises_to_messages_it_never_saw():
+    """
+    LCS-C's highest-bid rule answers every message it saw right, and most it never saw.
+
+    The 16 messages the detectors can send (emergency bit x 8 directions): a table knows nothing
+    of an unseen one (half right by chance); the general rules (``1#### -> 1``, ``0#### -> 0``
+    and their more specific consistent kin) answer them. Over the 6 seeds at least 3 in 4
+    unseen messages must be answered right.
+    """
+    unseen = good = 0
+    for right, _, system in general_runs():
+        for message in (e + d for e in '01' for d in MOVES):
+            ok = best_rule(system, message).action == message[0]
+            if message in right['lcs_c']:
+                assert ok, message
+            else:
+                unseen += 1
+                good += ok
+    assert unseen >= len(GENERAL_SEEDS) * 2 and good >= 0.75 * unseen, (good, unseen)

@@ -3,12 +3,18 @@ A Holland / Goldberg style learning classifier system (the paper's section 3).
 
 Rules have a ternary condition over ``{0, 1, #}``, a binary action and a strength. Every cycle the
 rules that match the message bid in an auction, ``B = c_bid * (bid1 + bid2 * specificity) * S``
-(Goldberg's SCS form; the paper's equation 1 is ``bid2 = 0``), with effective bid
-``EB = B + N(0, sigma_bid)``. The highest effective bid wins and only the winner pays its bid.
-A reward (``R > 0``) or punishment (``R < 0``) for the winner arrives before the next cycle:
-``S(t + 1) = S(t) - B(t) + R(t) - T(t)`` where ``T`` is the life tax (every rule, every cycle) plus
-the bid tax (every bidder). A genetic algorithm replaces part of the store every ``ga_period``
-cycles; covering creates a rule when nothing matches.
+(the prose's "function of strength and specificity"; equation 1 is ``bid2 = 0``), with effective
+bid ``EB = B + N(0, sigma_bid)``. The highest effective bid wins. The winner classifiers (every
+matching rule with the winner's action, ``action_set``) pay equation 1's bid ``c_bid * bid1 * S``
+(``pay_specificity``: the whole ``B``) and share the reward (``R > 0``) or punishment
+(``R < 0``) that arrives before the next cycle: ``S(t + 1) = S(t) - B(t) + R(t) - T(t)`` where
+``T`` is the life tax (every rule, every cycle) plus the bid tax (every bidder). When the winner is
+rewarded, the other matching rules pay their bid and lose ``others_punishment``. Covering makes a
+specific rule for every action no specific matching rule advocates (``cover_all_actions``), so an
+untried action outbids a punished one. A genetic algorithm breeds part of the store every
+``ga_period`` cycles; offspring are untried rules (at most ``offspring_strength`` x
+``initial_strength``), copies are dropped, and replacement spares experienced rules
+(``protect_experienced``). Each rule counts the times it was rewarded and punished.
 
 The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
 their values), so matching and taxation are vectorised over the whole store.
@@ -71,14 +77,17 @@ class Params:
     Bidding: ``c_bid``, ``bid1``, ``bid2`` (per non-``#`` position), ``sigma_bid`` (noise).
     Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions
     of strength. Store: ``initial_size`` random rules of ``initial_strength``, at most
-    ``max_size``; a rule is removed as soon as a punishment takes it below ``strength_floor``
-    (and any rule below it when the GA runs). ``p_hash`` is the chance of a ``#`` in a random
+    ``max_size``; with ``punish_removes`` a rule is removed as soon as a punishment takes it below
+    ``strength_floor`` (and any rule below it when the GA runs). The mechanisms of issue 8
+    (``action_set`` ... ``ga_drop_copies``) are described on their fields. ``p_hash`` is the
+    chance of a ``#`` in a random
     initial condition; ``covering`` makes a rule of ``initial_strength`` with a random action
     when nothing matches, each position ``#`` with probability ``cover_p_hash``.
     GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by
     roulette-wheel selection, single-point crossover (``p_crossover``) and mutation
-    (``p_mutation`` per position); offspring get ``offspring_strength`` times their parents'
-    mean strength and are added while the store has room, then replace weak rules by
+    (``p_mutation`` per position); offspring get ``offspring_strength`` times the lower of
+    their parents' mean strength and ``initial_strength`` and are added while the store has
+    room, then replace weak rules by
     ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
     weakest-of-``crowding_subpop`` candidates) or ``'weakest'``. ``message_list_size`` bounds
     the message list. With ``learning`` off the winner is the highest bid without noise and no
@@ -629,7 +638,7 @@ class ClassifierSystem:
         return key
 
     def _cover_missing(self, message: str, matched: np.ndarray) -> int:
-        """Covering: return the number of rules made for ``message`` (see ``cover_all_actions``)."""
+        """Covering: return how many rules were made for ``message`` (``cover_all_actions``)."""
         if not (self.params.cover_all_actions and self.action_bits <= 8):
             if matched.size:
                 return 0

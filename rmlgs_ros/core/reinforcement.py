@@ -3,8 +3,9 @@ The reinforcement program (the trainer) and the performance measure of RMLGS (se
 
 LCS-C's response is correct exactly when it chose LCS-2 (action ``1``) under emergency and LCS-1
 (action ``0``) otherwise. LCS-1's and LCS-2's response is correct exactly when its move is the
-light's sensed direction, the move that most reduces the distance to the light. Correct earns the
-reward, wrong the punishment. ``P = correct / all responses``, for each LCS on its own, from the
+sensed direction of the light (the detectors' 4 flags; under the Chebyshev distance several moves
+often bring the robot as near, but only this one is correct). Correct earns the reward, wrong the
+punishment. ``P = correct / all responses``, for each LCS on its own, from the
 start and per block of ``block`` (50) responses; the system's step is correct when every LCS that
 responded in it was.
 """

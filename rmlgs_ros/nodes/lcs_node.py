@@ -34,7 +34,7 @@ PARAM_DOCS = {
     'tax_bid': 'bid tax: fraction of strength taken from every bidder',
     'initial_strength': 'strength of initial and covering rules',
     'initial_size': 'number of random rules at start', 'max_size': 'largest rule store',
-    'strength_floor': 'a rule weaker than this is removed',
+    'strength_floor': 'with punish_removes: a rule a punishment takes below this is removed',
     'p_hash': 'probability of # in an initial random condition',
     'covering': 'create a rule when no rule matches',
     'cover_p_hash': 'probability of # in a covering condition',
@@ -42,7 +42,8 @@ PARAM_DOCS = {
     'ga_fraction': 'fraction of the store bred per GA run',
     'p_crossover': 'probability of single-point crossover per pair',
     'p_mutation': 'probability of mutation per position',
-    'offspring_strength': "offspring strength as a fraction of the parents' mean",
+    'offspring_strength': ("offspring strength: this fraction of the parents' mean strength, "
+                           'at most of initial_strength (an untried rule)'),
     'replacement': "which rules offspring replace: 'crowding' or 'weakest'",
     'crowding_factor': 'crowding: candidate subpopulations per offspring',
     'crowding_subpop': 'crowding: rules per subpopulation',
