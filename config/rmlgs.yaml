@@ -35,6 +35,7 @@
     lcs.cover_all_actions: true
     lcs.punish_removes: false
     lcs.protect_experienced: true
+    lcs.remove_punished_general: true
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
     rules_file: ''                # start from a saved rule store

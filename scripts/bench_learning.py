@@ -80,6 +80,7 @@ ABLATIONS = {
     'winner alone reinforced (no action set)': {'action_set': False},
     'no punishment for the others': {'others_punishment': 0.0},
     'punished rules removed at once': {'punish_removes': True},
+    'punished general rules kept': {'remove_punished_general': False},
     'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
     'no initial random rules': {'initial_size': 0},

@@ -24,7 +24,7 @@ DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1
 
 BASE = {'action_set': False, 'others_punishment': 0.0, 'cover_all_actions': False,
         'punish_removes': True, 'protect_experienced': False, 'pay_specificity': True,
-        'ga_drop_copies': False}
+        'ga_drop_copies': False, 'remove_punished_general': False}
 
 
 def quiet(**values):

@@ -133,6 +133,10 @@ class Params:
     protect_experienced: bool = dataclasses.field(default=True, metadata={'doc': (
         'replacement (GA offspring, covering into a full store) spares tried rules that were '
         'never punished and tried specific rules (the record of what was tried)')})
+    remove_punished_general: bool = dataclasses.field(default=True, metadata={'doc': (
+        'a general rule (one with a #) is removed when it is punished: in a deterministic task a '
+        'rule wrong on a message it matches is overgeneral (specific rules stay, as the record '
+        'of what was tried)')})
     pay_specificity: bool = dataclasses.field(default=False, metadata={'doc': (
         'winners pay the whole bid c_bid * (bid1 + bid2 * specificity) * S (false: they pay '
         "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
@@ -379,10 +383,15 @@ class ClassifierSystem:
                 self._punished[others] += 1
         elif reward < 0:
             self._punished[winners] += 1
+        doomed = set()
         if p.punish_removes:
-            for i in sorted(winners.tolist(), reverse=True):
-                if self._strength[i] < p.strength_floor:
-                    self._remove(i)
+            doomed.update(i for i in winners.tolist() if self._strength[i] < p.strength_floor)
+        if p.remove_punished_general:
+            punished = winners if reward < 0 else (others if p.others_punishment > 0
+                                                   and reward > 0 else winners[:0])
+            doomed.update(i for i in punished.tolist() if self._spec[i] < self.condition_bits)
+        for i in sorted(doomed, reverse=True):
+            self._remove(i)
 
     def post(self, messages: Iterable[str], tag=None) -> None:
         """Queue messages on the message list (all or none), each with ``tag``."""
