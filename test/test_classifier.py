@@ -901,7 +901,8 @@ def test_specificity_ranks_but_equation_1_is_paid():
 
 def test_action_set_pays_and_shares_the_reward():
     """Every matching rule with the winner's action pays its bid and gets the reward."""
-    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=0.0)
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=0.0,
+                  remove_punished_general=False)
     cs.add_rule('1###', '0001', 10.0)   # wins (ranks 0.1 * 1.25 * 10 = 1.25)
     cs.add_rule('10##', '0001', 4.0)    # same action: in the action set
     cs.add_rule('1#0#', '0010', 6.0)    # another action: untouched (others_punishment 0)
@@ -927,7 +928,8 @@ def test_action_set_pays_and_shares_the_reward():
 
 def test_the_others_are_punished_when_the_winner_is_rewarded():
     """A reward for the winner classifiers and punishment (pay the bid, lose 20) for the others."""
-    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=20.0)
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=20.0,
+                  remove_punished_general=False)
     cs.add_rule('1###', '0001', 10.0)   # wins
     cs.add_rule('1#0#', '0010', 6.0)    # another action
     assert cs.act('1000') == '0001'
@@ -1020,3 +1022,21 @@ def test_experience_round_trips_through_save(tmp_path):
     cs.reinforce(-20.0)
     copy.reinforce(-20.0)
     assert copy.rules() == cs.rules()
+
+
+def test_a_punished_general_rule_is_removed_a_specific_one_stays():
+    """remove_punished_general: a general rule punished (as winner or other) goes; specific stay."""
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=20.0)
+    cs.add_rule('1###', '0001', 10.0)   # general, wins
+    cs.add_rule('1000', '0001', 9.0)    # specific, same action
+    cs.add_rule('10##', '0010', 8.0)    # general, another action
+    cs.add_rule('1000', '0100', 7.0)    # specific, another action
+    assert cs.act('1000') == '0001'
+    cs.reinforce(3.0)                   # the others are punished: the general one is removed
+    assert [(r.condition, r.action) for r in cs.rules()] == [
+        ('1###', '0001'), ('1000', '0001'), ('1000', '0100')]
+    assert strengths(cs) == pytest.approx([12.0, 11.1, 7.0 - 0.7 - 20.0], rel=REL)
+    assert cs.act('1000') == '0001'
+    cs.reinforce(-20.0)                 # the winners are punished: the general one is removed
+    assert [(r.condition, r.action) for r in cs.rules()] == [('1000', '0100'), ('1000', '0001')]
+    assert cs.counters['removed'] == 2
