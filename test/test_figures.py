@@ -149,7 +149,7 @@ def test_strongest_rules_are_sorted(run):
         assert len(top) == min(12, len(data['rules']))
         strengths = [s for _, _, s in top]
         assert strengths == sorted(strengths, reverse=True)
-        assert strengths[0] == max(s for _, _, s in data['rules'])
+        assert strengths[0] == max(r[2] for r in data['rules'])
     assert figures.rule_meaning('lcs_c', '1') == 'to LCS-2'
     assert figures.rule_meaning('lcs_1', '1100') == 'NE'
     assert figures.rule_meaning('lcs_2', '1010') == 'stay'

@@ -471,7 +471,7 @@ def rule_meaning(lcs: str, action: str) -> str:
 
 def strongest_rules(data: dict, k: int = TOP_RULES) -> List[Tuple[str, str, float]]:
     """Return the ``k`` strongest ``(condition, action, strength)`` of a saved rule store."""
-    rules = [(str(c), str(a), float(s)) for c, a, s in data['rules']]
+    rules = [(str(c), str(a), float(s)) for c, a, s, *_ in data['rules']]
     return sorted(rules, key=lambda r: -r[2])[:k]
 
 
