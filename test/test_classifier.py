@@ -1025,7 +1025,7 @@ def test_experience_round_trips_through_save(tmp_path):
 
 
 def test_a_punished_general_rule_is_removed_a_specific_one_stays():
-    """remove_punished_general: a general rule punished (as winner or other) goes; specific stay."""
+    """remove_punished_general: a punished general rule (winner or other) goes; specific stay."""
     cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=20.0)
     cs.add_rule('1###', '0001', 10.0)   # general, wins
     cs.add_rule('1000', '0001', 9.0)    # specific, same action

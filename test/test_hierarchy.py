@@ -257,8 +257,7 @@ def general_runs():
 
 def test_no_forgetting_after_the_first_perfect_block():
     """
-    Hardly ever does an LCS answer wrongly, after its first perfect block, an input it had
-    answered right.
+    An LCS hardly ever errs, after its first perfect block, on an input it had answered right.
 
     The target is at most 20 such mistakes in 40 runs of 20,000 steps (scripts/bench_learning.py
     measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 1; the engine before
