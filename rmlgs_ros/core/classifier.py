@@ -233,6 +233,7 @@ class ClassifierSystem:
         self._ashift = np.arange(action_bits - 1, -1, -1, dtype=np.uint64)
         self._allocate(self.params.max_size)
         self._pending: Optional[int] = None
+        self._last_bid: Optional[float] = None
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.messages = MessageList(self.params.message_list_size, condition_bits)
         self._add_random(self.params.initial_size)
@@ -248,6 +249,11 @@ class ClassifierSystem:
     def pending(self) -> bool:
         """Whether an action is waiting for its reward."""
         return self._pending is not None
+
+    @property
+    def last_bid(self) -> Optional[float]:
+        """Return the bid ``B`` of the last winner (learning off: the bid it made, not paid)."""
+        return self._last_bid
 
     def rules(self) -> list:
         """Return every rule, in store order."""
@@ -315,6 +321,7 @@ class ClassifierSystem:
             self._strength[matched] -= p.tax_bid * strength
             self._strength[winner] -= bid[k]
         self._pending = winner
+        self._last_bid = float(bid[k])
         return self._action_string(self._action[winner])
 
     def reinforce(self, reward: float) -> None:

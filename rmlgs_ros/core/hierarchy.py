@@ -6,17 +6,30 @@ to LCS-1 (chase: one cell toward the light), ``1`` to LCS-2 (approach: two cells
 emergency). LCS-1 and LCS-2 answer a 4-flag move. The ROS 2 nodes run exactly these steps, one
 node each; ``Experiment`` runs them in one loop with no ROS at all (the reference the distributed
 run is checked against, and the pure-core benchmark).
+
+``Experiment`` also runs the instruments of the paper's claims (none of them in the nodes yet):
+
+- ``architecture='flat'``: one classifier system ``flat`` reads the 5-bit message and answers
+  5 bits, the 4 move flags and a speed bit (``1``: two cells, ``0``: one), judged by
+  ``reinforcement.flat_correct``; same engine, parameters, world streams and rewards.
+- ``schedule='modular'`` (Dorigo and Colombetti's shaping): for the first ``pretrain_steps``
+  steps LCS-C does not respond, the message goes to the right LCS (LCS-2 exactly under
+  emergency) and LCS-1 and LCS-2 learn; from then on they are frozen (learning and covering off:
+  their stores never change) and LCS-C learns with them.
+- ``credit='bucket_brigade'``: see ``Experiment.step``.
+- Every ``population_period`` cycles of each LCS, a row of its population (``population_row``)
+  is appended to ``Experiment.population``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Optional, Tuple
 import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
-                                          TrainerConfig)
+from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, flat_correct, MEASURES, move_correct,
+                                          ReinforcementProgram, switch_correct, TrainerConfig)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
 
 
@@ -30,6 +43,40 @@ class LcsSpec:
 
 
 SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
+# The flat architecture's one LCS: the cells it moves come from its action's speed bit.
+FLAT = 'flat'
+FLAT_SPECS = {FLAT: LcsSpec(5, 5, 0)}
+ARCHITECTURES = ('hierarchy', 'flat')
+SCHEDULES = ('holistic', 'modular')
+CREDITS = ('immediate', 'bucket_brigade')
+POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
+                     'offspring', 'removed')
+
+
+def move_and_cells(lcs: str, action: str) -> Tuple[Tuple[int, int], int]:
+    """Return the unit move and the cells of an acting LCS's action (flat: 4 flags + speed)."""
+    if lcs == FLAT:
+        return move_of(action[:4]), 2 if action[4] == '1' else 1
+    return move_of(action), SPECS[lcs].cells
+
+
+def population_row(name: str, system: ClassifierSystem, step: int) -> dict:
+    """
+    Return one sample of an LCS's population.
+
+    ``size`` rules in the store, ``distinct`` different (condition, action) pairs among them,
+    ``mean_specificity`` the mean fraction of non-``#`` condition positions, and the engine's
+    counters so far (cumulative): ``covered`` rules made by covering, ``offspring`` GA children
+    added, ``removed`` rules removed (punished below the floor, replaced or weak at a GA run).
+    """
+    rules = system.rules()
+    spec = sum(r.specificity for r in rules) / (len(rules) * system.condition_bits) \
+        if rules else 0.0
+    c = system.counters
+    return {'lcs': name, 'cycle': c['cycles'], 'step': step, 'size': len(rules),
+            'distinct': len({(r.condition, r.action) for r in rules}),
+            'mean_specificity': round(spec, 6), 'covered': c['covered'],
+            'offspring': c['offspring'], 'removed': c['removed']}
 
 
 def route(decision: str) -> str:
@@ -76,29 +123,108 @@ class Experiment:
 
     def __init__(self, world: WorldConfig = WorldConfig(),
                  trainer: TrainerConfig = TrainerConfig(),
-                 params: Optional[Dict[str, Params]] = None, seed: int = 0):
+                 params: Optional[Dict[str, Params]] = None, seed: int = 0,
+                 architecture: str = 'hierarchy', schedule: str = 'holistic',
+                 credit: str = 'immediate', pretrain_steps: int = 1000,
+                 population_period: int = 100):
+        check_options(architecture, schedule, credit, pretrain_steps, population_period)
         params = params or {}
+        self.architecture, self.schedule, self.credit = architecture, schedule, credit
+        self.pretrain_steps = pretrain_steps if schedule == 'modular' else 0
+        self.population_period = population_period
+        self.population: list = []
+        self._sampled: Dict[str, int] = {}
         self.world = World(world, stream_seed(seed, 'world'))
-        self.program = ReinforcementProgram(trainer)
+        flat = architecture == 'flat'
+        self.program = ReinforcementProgram(trainer, FLAT_MEASURES if flat else MEASURES)
+        self.specs = FLAT_SPECS if flat else SPECS
         self.lcs = {name: Responder(ClassifierSystem(spec.condition_bits, spec.action_bits,
                                                      params.get(name, Params()),
                                                      stream_seed(seed, name)))
-                    for name, spec in SPECS.items()}
+                    for name, spec in self.specs.items()}
+
+    def freeze(self, names=('lcs_1', 'lcs_2')) -> None:
+        """Turn learning and covering off for ``names``: from now on their stores never change."""
+        for name in names:
+            system = self.lcs[name].system
+            system.params = dataclasses.replace(system.params, learning=False, covering=False)
 
     def step(self) -> dict:
-        """Run one step; return its record (and ``'outcome'`` when an episode ended)."""
+        """
+        Run one step; return its record (and ``'outcome'`` when an episode ended).
+
+        Credit, ``immediate`` (the paper's one-step update): the trainer pays LCS-C's winner
+        ``reward`` or ``punishment`` for its switch, and the winner of LCS-1 or LCS-2 for its move
+        (the sensed direction). ``bucket_brigade``: in the same step, right after LCS-1's or
+        LCS-2's auction, that LCS's winner pays its bid ``B`` (the one its engine charged,
+        ``ClassifierSystem.last_bid``) to the LCS-C winner that routed the message to it, and the
+        trainer rewards only the LCS that acted on the world: ``reward`` when its move is the
+        sensed direction and it is the right one (two cells exactly under emergency), else
+        ``punishment``. The record's ``lcs_c_reward`` is then the payment. The performance
+        measures do not change with the credit: LCS-C is judged by its switch, LCS-1 and LCS-2
+        by their direction.
+        """
+        if self.architecture == 'flat':
+            record = self._flat_step()
+        else:
+            record = self._hierarchy_step()
+        for name, lcs in self.lcs.items():
+            cycles = lcs.system.counters['cycles']
+            if cycles and cycles % self.population_period == 0 \
+                    and self._sampled.get(name) != cycles:
+                self._sampled[name] = cycles
+                self.population.append(population_row(name, lcs.system, record['step']))
+        return record
+
+    def _hierarchy_step(self) -> dict:
         world, program = self.world, self.program
         step, state, observation = world.step, world.state(), world.observation()
-        decision = self.lcs['lcs_c'].respond(observation)
-        lcs = route(decision)
-        action = self.lcs[lcs].respond(observation[1:])
-        correct = switch_correct(observation, decision), move_correct(observation[1:], action)
-        rewards = tuple(program.reward_for(ok) for ok in correct)
-        self.lcs['lcs_c'].reward(rewards[0])
-        self.lcs[lcs].reward(rewards[1])
-        program.score(correct[0], lcs, correct[1])
-        record = make_record(step, state, observation, decision, lcs, action, rewards, correct)
+        pretraining = step < self.pretrain_steps
+        if self.schedule == 'modular' and step == self.pretrain_steps:
+            self.freeze()
+        if pretraining:  # LCS-C does not respond; the message goes to the right LCS
+            decision, ok_switch = '', None
+            lcs = route(observation[0])
+        else:
+            decision = self.lcs['lcs_c'].respond(observation)
+            ok_switch = switch_correct(observation, decision)
+            lcs = route(decision)
+        acting = self.lcs[lcs]
+        action = acting.respond(observation[1:])
+        ok_move = move_correct(observation[1:], action)
+        if self.credit == 'bucket_brigade':
+            payment = acting.system.last_bid if acting.system.pending else 0.0
+            if not pretraining:
+                self.lcs['lcs_c'].reward(payment)
+            rewards = (0.0 if pretraining else payment,
+                       program.reward_for(ok_switch is not False and ok_move))
+        else:
+            rewards = (0.0 if pretraining else program.reward_for(ok_switch),
+                       program.reward_for(ok_move))
+            if not pretraining:
+                self.lcs['lcs_c'].reward(rewards[0])
+        acting.reward(rewards[1])
+        program.score(ok_switch, lcs, ok_move)
+        record = make_record(step, state, observation, decision, lcs, action, rewards,
+                             (ok_switch is not False, ok_move))
         result = world.apply(move_of(action), SPECS[lcs].cells)
+        if result.outcome:
+            program.episode_end(result.outcome)
+            record['outcome'] = result.outcome
+        return record
+
+    def _flat_step(self) -> dict:
+        world, program = self.world, self.program
+        step, state, observation = world.step, world.state(), world.observation()
+        flat = self.lcs[FLAT]
+        action = flat.respond(observation)
+        ok = flat_correct(observation, action)
+        reward = program.reward_for(ok)
+        flat.reward(reward)
+        program.score_flat(ok)
+        record = make_record(step, state, observation, action[4], FLAT, action, (0.0, reward),
+                             (switch_correct(observation, action[4]), ok))
+        result = world.apply(*move_and_cells(FLAT, action))
         if result.outcome:
             program.episode_end(result.outcome)
             record['outcome'] = result.outcome
@@ -111,3 +237,22 @@ class Experiment:
             if on_record:
                 on_record(record)
         return self.program.summary()
+
+
+def check_options(architecture: str, schedule: str, credit: str, pretrain_steps: int = 1000,
+                  population_period: int = 100) -> None:
+    """Raise ``ValueError`` naming the option when a combination is invalid or meaningless."""
+    for name, value, allowed in (('architecture', architecture, ARCHITECTURES),
+                                 ('schedule', schedule, SCHEDULES), ('credit', credit, CREDITS)):
+        if value not in allowed:
+            raise ValueError(f'{name} {value!r}: expected one of {", ".join(allowed)}')
+    for name, value in (('pretrain_steps', pretrain_steps),
+                        ('population_period', population_period)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f'{name} {value!r}: expected an integer >= 1')
+    if architecture == 'flat' and (schedule, credit) != ('holistic', 'immediate'):
+        raise ValueError('the flat architecture has one LCS: only schedule holistic and credit '
+                         'immediate apply to it')
+    if schedule == 'modular' and credit == 'bucket_brigade':
+        raise ValueError('schedule modular with credit bucket_brigade: LCS-C would learn only '
+                         'from the bids of frozen LCSs, which do not depend on its choice')

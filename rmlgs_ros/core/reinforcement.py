@@ -7,6 +7,10 @@ light's sensed direction, the move that most reduces the distance to the light. 
 reward, wrong the punishment. ``P = correct / all responses``, for each LCS on its own, from the
 start and per block of ``block`` (50) responses; the system's step is correct when every LCS that
 responded in it was.
+
+The flat architecture (one classifier system, 5 bits -> 5 bits: the 4 move flags, then a speed
+bit, ``1`` = two cells) is judged by ``flat_correct``: the move is the sensed direction and the
+speed is two cells exactly under emergency. Its measures are ``FLAT_MEASURES``.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import Optional
 from rmlgs_ros.core.world import move_of
 
 MEASURES = ('lcs_c', 'lcs_1', 'lcs_2', 'system')
+FLAT_MEASURES = ('flat', 'system')
 
 
 def switch_correct(observation: str, decision: str) -> bool:
@@ -28,6 +33,16 @@ def switch_correct(observation: str, decision: str) -> bool:
 def move_correct(direction: str, action: str) -> bool:
     """LCS-1 / LCS-2: the move equals the light's sensed direction (``direction``, 4 flags)."""
     return move_of(action) == move_of(direction)
+
+
+def flat_correct(observation: str, action: str) -> bool:
+    """
+    The flat LCS: ``action`` = 4 move flags + a speed bit (``1``: two cells, ``0``: one).
+
+    Correct exactly when the move is the light's sensed direction (the observation's last 4
+    bits) and the speed bit equals the emergency bit (two cells exactly under emergency).
+    """
+    return move_correct(observation[1:], action[:4]) and switch_correct(observation, action[4])
 
 
 class Performance:
@@ -84,9 +99,9 @@ class TrainerConfig:
 class ReinforcementProgram:
     """Judges responses, keeps the performance measures and the episode counts."""
 
-    def __init__(self, config: TrainerConfig = TrainerConfig()):
+    def __init__(self, config: TrainerConfig = TrainerConfig(), measures=MEASURES):
         self.config = config
-        self.performance = {name: Performance(config.block) for name in MEASURES}
+        self.performance = {name: Performance(config.block) for name in measures}
         self.episodes = 0
         self.caught = 0
 
@@ -94,11 +109,22 @@ class ReinforcementProgram:
         """Return the reinforcement for a correct or wrong response."""
         return self.config.reward if ok else self.config.punishment
 
-    def score(self, ok_switch: bool, lcs: str, ok_move: bool) -> None:
-        """Count one step: LCS-C's response and the response of ``lcs`` (lcs_1 or lcs_2)."""
-        self.performance['lcs_c'].add(ok_switch)
+    def score(self, ok_switch: Optional[bool], lcs: str, ok_move: bool) -> None:
+        """
+        Count one step: LCS-C's response and the response of ``lcs`` (lcs_1 or lcs_2).
+
+        ``ok_switch`` None: LCS-C did not respond in this step (the modular schedule's first
+        phase); the system's step is then judged by the one response there was.
+        """
+        if ok_switch is not None:
+            self.performance['lcs_c'].add(ok_switch)
         self.performance[lcs].add(ok_move)
-        self.performance['system'].add(ok_switch and ok_move)
+        self.performance['system'].add(ok_switch is not False and ok_move)
+
+    def score_flat(self, ok: bool) -> None:
+        """Count one step of the flat architecture (its one LCS is the whole system)."""
+        self.performance['flat'].add(ok)
+        self.performance['system'].add(ok)
 
     def episode_end(self, outcome: str) -> None:
         """Count an ended episode (``'caught'`` or ``'goal'``)."""
@@ -117,7 +143,7 @@ class ReinforcementProgram:
             episodes, caught = int(snapshot['episodes']), int(snapshot['caught'])
             values = {k: [int(v[0]), int(v[1]), None if v[2] is None else float(v[2]),
                           int(v[3])] for k, v in snapshot['performance'].items()}
-            if set(values) != set(MEASURES):
+            if set(values) != set(self.performance):
                 raise ValueError(f'measures {sorted(values)}')
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise ValueError(f'invalid trainer snapshot: {e}') from None
