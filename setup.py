@@ -18,6 +18,7 @@ CONSOLE_SCRIPTS = {
     'supervisor': 'rmlgs_ros.supervisor:main',
     'demo': 'rmlgs_ros.demo:main',
     'figures': 'rmlgs_ros.report.figures:main',
+    'sweep': 'rmlgs_ros.sweep:main',
 }
 
 setup(

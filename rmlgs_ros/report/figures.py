@@ -10,13 +10,21 @@ matplotlib's Agg canvas (no display, no pyplot, no ROS):
 - ``world_initial.png`` / ``world_final.png``: the grid, the goal, the light's path and the
   robots' paths in the first episode and in the last complete one (the paper's Figure 9 for
   one robot, Figure 8 for three);
-- ``rules.png``: the strongest rules of each LCS.
+- ``rules.png``: the strongest rules of each LCS;
+- ``population.png`` (when the folder has ``population.csv``): each LCS's store size, distinct
+  rules, mean specificity, and covering, GA offspring and removals per sample.
 
-``figures REPORT_FOLDER [--out DIR]`` does the same from the command line.
+A flat run (one LCS, ``flat``) has the measures ``flat`` and ``system`` instead of LCS-C, LCS-1
+and LCS-2. ``make_over_seeds(folders)`` draws Figures 6 and 7 over many runs: the median over
+the seeds with the interquartile band, one panel per LCS, one line per variant.
+
+``figures REPORT_FOLDER [--out DIR]`` does the same from the command line; with several folders
+(or a sweep folder, which holds report folders) it draws the over-seeds figures.
 """
 
 import argparse
 import csv
+import itertools
 import json
 import os
 import sys
@@ -26,13 +34,17 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 import numpy as np
-from rmlgs_ros.core.hierarchy import SPECS
+from rmlgs_ros.core.hierarchy import FLAT, move_and_cells, SPECS
 from rmlgs_ros.core.world import ENV_TYPES, move_of
 from rmlgs_ros.report.live import file_parameters, grid_size
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
-         'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
-COLOURS = {'lcs_c': '#2ca02c', 'lcs_1': '#1f77b4', 'lcs_2': '#d62728', 'system': '#7f7f7f'}
+         'lcs_2': 'LCS-2 (approach, 2 cells)', 'flat': 'flat LCS (5 bits -> move + speed)',
+         'system': 'system (every LCS of the step)'}
+COLOURS = {'lcs_c': '#2ca02c', 'lcs_1': '#1f77b4', 'lcs_2': '#d62728', 'flat': '#9467bd',
+           'system': '#7f7f7f'}
+CURVE_NAMES = ('lcs_c', 'lcs_1', 'lcs_2', 'flat', 'system')
+LCS_NAMES = (*SPECS, FLAT)
 ROBOT_COLOURS = ('#1f77b4', '#9467bd', '#8c564b')
 LIGHT_COLOUR = '#ff7f0e'
 MOVE_STYLE = {'lcs_1': ('-', 1.6), 'lcs_2': ('--', 2.6)}
@@ -180,7 +192,7 @@ def load_report(folder: str) -> Report:
                              int(steps['step'][-1]))
     summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
     rules = {}
-    for name in SPECS:
+    for name in LCS_NAMES:
         data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
         if isinstance(data, dict) and isinstance(data.get('rules'), list):
             rules[name] = data
@@ -205,15 +217,21 @@ def performance_curves(steps: Dict[str, np.ndarray], block: int = 50) -> Dict[st
     """
     Return the curves of LCS-C, LCS-1, LCS-2 and the system from the step columns.
 
-    LCS-C responds every step; LCS-1 and LCS-2 only at the steps LCS-C sent them the message;
-    the system's response of a step is correct when both responses of the step were.
+    LCS-C responds every step (but not in the modular schedule's first phase, where its action
+    is empty); LCS-1 and LCS-2 only at the steps LCS-C sent them the message; the system's
+    response of a step is correct when every response of the step was. A flat run (``lcs`` is
+    ``flat``) has the curves ``flat`` and ``system``, both its one LCS's verdicts.
     """
     step = steps['step']
     ok_c, ok_x = steps['lcs_c_correct'] != 0, steps['lcs_correct'] != 0
-    chosen = {'lcs_c': (np.ones(len(step), bool), ok_c),
-              'lcs_1': (steps['lcs'] == 'lcs_1', ok_x),
-              'lcs_2': (steps['lcs'] == 'lcs_2', ok_x),
-              'system': (np.ones(len(step), bool), ok_c & ok_x)}
+    every = np.ones(len(step), bool)
+    if np.any(steps['lcs'] == FLAT):
+        chosen = {FLAT: (every, ok_x), 'system': (every, ok_x)}
+    else:
+        chosen = {'lcs_c': (steps['lcs_c_action'] != '', ok_c),
+                  'lcs_1': (steps['lcs'] == 'lcs_1', ok_x),
+                  'lcs_2': (steps['lcs'] == 'lcs_2', ok_x),
+                  'system': (every, ok_c & ok_x)}
     curves = {}
     for name, (mask, ok) in chosen.items():
         correct = ok[mask].astype(np.int64)
@@ -272,8 +290,8 @@ def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) 
               for k in range(s['robots'].shape[1])]
     # Where the last step ended (the next row is already the next episode's start).
     active = int(s['active'][rows[-1]])
-    lcs = str(s['lcs'][rows[-1]])
-    end = walk(robots[active][-1], str(s['action'][rows[-1]]), SPECS[lcs].cells, light[-1],
+    lcs, action = str(s['lcs'][rows[-1]]), str(s['action'][rows[-1]])
+    end = walk(robots[active][-1], action[:4], move_and_cells(lcs, action)[1], light[-1],
                report.width, report.height)
     for k, path in enumerate(robots):
         path.append(end if k == active else path[-1])
@@ -285,7 +303,10 @@ def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) 
     for j, i in enumerate(rows):
         k = int(s['active'][i])
         if j + 1 < len(robots[k]) and robots[k][j] != robots[k][j + 1]:
-            moves.append((k, str(s['lcs'][i]), robots[k][j], robots[k][j + 1]))
+            lcs = str(s['lcs'][i])
+            if lcs == FLAT:  # drawn as the hierarchy's move of as many cells
+                lcs = 'lcs_2' if move_and_cells(lcs, str(s['action'][i]))[1] == 2 else 'lcs_1'
+            moves.append((k, lcs, robots[k][j], robots[k][j + 1]))
     return Path(first, last, outcome, light, robots, moves)
 
 
@@ -324,7 +345,7 @@ def draw_cumulative(report: Report, curves: Dict[str, Curve], out: str) -> str:
     axes = fig.subplots(1, 2, width_ratios=(2, 1)) if zoom else [fig.add_subplot()]
     for j, ax in enumerate(axes):
         end = ZOOM if j else steps
-        for name in ('lcs_c', 'lcs_1', 'lcs_2', 'system'):
+        for name in (n for n in CURVE_NAMES if n in curves):
             c = curves[name]
             keep = c.step < end
             if not keep.any():
@@ -351,8 +372,8 @@ def draw_cumulative(report: Report, curves: Dict[str, Curve], out: str) -> str:
 def draw_blocks(report: Report, curves: Dict[str, Curve], out: str) -> str:
     """Figure 7: proportion correct in each block of 50 responses, for each LCS."""
     fig = _figure(10, 7.2)
-    names = ('lcs_c', 'lcs_1', 'lcs_2')
-    axes = fig.subplots(len(names), 1, sharex=True)
+    names = [n for n in CURVE_NAMES[:-1] if n in curves]
+    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
     for ax, name in zip(axes, names):
         c = curves[name]
         if len(c.block):
@@ -466,6 +487,8 @@ def rule_meaning(lcs: str, action: str) -> str:
     """Return what an action does: LCS-C's route, or LCS-1's / LCS-2's compass move."""
     if lcs == 'lcs_c':
         return 'to LCS-2' if action == '1' else 'to LCS-1'
+    if lcs == FLAT:
+        return DIRECTION_NAMES[move_of(action[:4])] + (' x2' if action[4] == '1' else ' x1')
     return DIRECTION_NAMES[move_of(action)]
 
 
@@ -478,9 +501,10 @@ def strongest_rules(data: dict, k: int = TOP_RULES) -> List[Tuple[str, str, floa
 def draw_rules(report: Report, out: str) -> str:
     """Draw the strongest rules of each LCS as tables."""
     fig = _figure(14, 4.9)
-    names = list(SPECS)
-    axes = fig.subplots(1, len(names))
-    headers = {'lcs_c': 'E N E S W', 'lcs_1': 'N E S W', 'lcs_2': 'N E S W'}
+    names = [FLAT] if FLAT in report.rules else list(SPECS)
+    axes = np.atleast_1d(fig.subplots(1, len(names)))
+    headers = {'lcs_c': 'E N E S W', 'lcs_1': 'N E S W', 'lcs_2': 'N E S W',
+               FLAT: 'E N E S W'}
     for ax, name in zip(axes, names):
         ax.axis('off')
         data = report.rules.get(name)
@@ -493,7 +517,8 @@ def draw_rules(report: Report, out: str) -> str:
                  for i, (c, a, s) in enumerate(top)]
         table = ax.table(cellText=cells or [['', '', '', '', '']],
                          colLabels=['#', f'condition\n{headers[name]}',
-                                    f'action\n{"to" if name == "lcs_c" else "N E S W"}',
+                                    'action\n' + {'lcs_c': 'to', FLAT: 'N E S W V'}.get(
+                                        name, 'N E S W'),
                                     'meaning', 'strength'],
                          loc='upper center', cellLoc='center',
                          colWidths=[0.08, 0.32, 0.22, 0.2, 0.18])
@@ -511,6 +536,209 @@ def draw_rules(report: Report, out: str) -> str:
                  '(# = any bit; E = emergency)\n' + _run_title(report), fontsize=11)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.8, bottom=0.02, wspace=0.12)
     return _save(fig, out, 'rules.png')
+
+
+# --- population ----------------------------------------------------------------------------------
+
+POPULATION_PANELS = (('size', 'rules in the store', False),
+                     ('distinct', 'distinct rules (condition, action)', False),
+                     ('mean_specificity', 'mean specificity\n(non-# positions / bits)', False),
+                     ('covered', 'rules made by covering\n(per sample interval)', True),
+                     ('offspring', 'GA offspring added\n(per sample interval)', True),
+                     ('removed', 'rules removed\n(per sample interval)', True))
+
+
+def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
+    """Read ``population.csv``: lcs -> column -> array ({} when there is no file)."""
+    try:
+        with open(path, newline='') as f:
+            rows = list(csv.DictReader(f))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise ReportError(f'population.csv is unreadable: {e}') from None
+    result: Dict[str, Dict[str, list]] = {}
+    try:
+        for row in rows:
+            columns = result.setdefault(row['lcs'], {})
+            for key, _, _ in (('cycle', 0, 0), ('step', 0, 0), *POPULATION_PANELS):
+                columns.setdefault(key, []).append(float(row[key]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReportError(f'population.csv has a malformed row: {e}') from None
+    return {lcs: {k: np.array(v) for k, v in columns.items()} for lcs, columns in result.items()}
+
+
+def draw_population(report: Report, population, out: str) -> str:
+    """Each LCS's population every 100 of its cycles, against the run's step."""
+    fig = _figure(13, 7)
+    axes = fig.subplots(2, 3, sharex=True).ravel()
+    for ax, (key, label, increments) in zip(axes, POPULATION_PANELS):
+        for lcs in (n for n in LCS_NAMES if n in population):
+            data = population[lcs]
+            values = np.diff(data[key], prepend=0.0) if increments else data[key]
+            ax.plot(data['step'], values, color=COLOURS[lcs], linewidth=1.3,
+                    label=NAMES[lcs].split(' (')[0])
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[3:]:
+        ax.set_xlabel("the run's step")
+    axes[0].legend(fontsize=9)
+    fig.suptitle('The populations: a sample every 100 cycles of each LCS\n' + _run_title(report),
+                 fontsize=11)
+    fig.tight_layout()
+    return _save(fig, out, 'population.png')
+
+
+# --- over seeds ----------------------------------------------------------------------------------
+
+class Band(NamedTuple):
+    """A measure over runs at each step: the median and the interquartile range."""
+
+    step: np.ndarray
+    median: np.ndarray
+    q25: np.ndarray
+    q75: np.ndarray
+    runs: int
+
+
+def step_series(at: np.ndarray, values: np.ndarray, length: int) -> np.ndarray:
+    """Return the value in force at each step 0..length-1: the latest at or before it (NaN first)."""
+    series = np.full(length, np.nan)
+    index = np.searchsorted(at, np.arange(length), side='right') - 1
+    known = index >= 0
+    series[known] = values[index[known]]
+    return series
+
+
+def run_series(curve: Curve, length: int, kind: str) -> np.ndarray:
+    """Return a curve as a value per step: ``fig6`` its proportion from the start, ``fig7``
+    its last completed block."""
+    if kind == 'fig6':
+        return step_series(curve.step, curve.cumulative, length)
+    return step_series(curve.block_step, curve.block, length)
+
+
+def band(series: List[np.ndarray]) -> Band:
+    """Return the median and quartiles over runs, at each step (NaN where no run has a value)."""
+    stack = np.vstack(series)
+    median, q25, q75 = (np.full(stack.shape[1], np.nan) for _ in range(3))
+    known = ~np.all(np.isnan(stack), axis=0)
+    if known.any():
+        q25[known], median[known], q75[known] = np.nanpercentile(stack[:, known], (25, 50, 75),
+                                                                 axis=0)
+    return Band(np.arange(stack.shape[1]), median, q25, q75, len(series))
+
+
+def variant_label(config: dict) -> str:
+    """Return a run's variant: its architecture, schedule, credit and parameter set."""
+    if config.get('architecture', 'hierarchy') == 'flat':
+        label = 'flat (one LCS)'
+    else:
+        label = 'hierarchy'
+        if config.get('schedule', 'holistic') != 'holistic':
+            label += f', {config["schedule"]} ({config.get("pretrain_steps", "?")} pre-training)'
+        if config.get('credit', 'immediate') != 'immediate':
+            label += ', ' + str(config['credit']).replace('_', ' ')
+    if config.get('params') not in (None, 'defaults'):
+        label += f', {config["params"]}'
+    return label
+
+
+def over_seeds_bands(reports: List[Report]) -> Dict[int, Dict[str, Dict[str, Dict[str, Band]]]]:
+    """
+    Return env type -> variant -> kind (fig6 / fig7) -> measure -> Band over its runs.
+
+    Every run of an env type is cut to the shortest run of that env type.
+    """
+    result = {}
+    by_env: Dict[int, List[Report]] = {}
+    for report in reports:
+        by_env.setdefault(report.config.get('env_type'), []).append(report)
+    for env, group in by_env.items():
+        length = min(len(r.steps['step']) for r in group)
+        curves: Dict[str, List[Dict[str, Curve]]] = {}
+        for report in group:
+            curves.setdefault(variant_label(report.config), []).append(
+                performance_curves(report.steps, report.block))
+        result[env] = {
+            variant: {kind: {name: band([run_series(c[name], length, kind) for c in runs])
+                             for name in CURVE_NAMES if all(name in c for c in runs)}
+                      for kind in ('fig6', 'fig7')}
+            for variant, runs in curves.items()}
+    return result
+
+
+VARIANT_COLOURS = ('#1f77b4', '#9467bd', '#2ca02c', '#d62728', '#ff7f0e', '#8c564b', '#e377c2',
+                   '#7f7f7f')
+
+
+def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: str,
+                    out: str, block: int = 50) -> str:
+    """Figure 6 or 7 over seeds for one env type: one panel per LCS, one line per variant."""
+    names = [n for n in CURVE_NAMES if any(n in v[kind] for v in variants.values())]
+    cols = min(3, len(names))
+    rows = -(-len(names) // cols)
+    fig = _figure(4.6 * cols, 3.6 * rows + 1.0)
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharey=True, squeeze=False)).ravel()
+    colours = dict(zip(variants, itertools.cycle(VARIANT_COLOURS)))
+    for ax, name in zip(axes, names):
+        for variant, kinds in variants.items():
+            b = kinds[kind].get(name)
+            if b is None:
+                continue
+            ax.fill_between(b.step, b.q25, b.q75, color=colours[variant], alpha=0.22,
+                            linewidth=0)
+            last = b.median[np.isfinite(b.median)]
+            ax.plot(b.step, b.median, color=colours[variant], linewidth=1.5,
+                    label=f'{variant}, {b.runs} runs: {last[-1]:.3f}' if len(last)
+                    else variant)
+        ax.set_title(NAMES[name], fontsize=10)
+        ax.set_ylim(0, 1.02)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='lower right', fontsize=7)
+        ax.set_xlabel("the run's step")
+    for ax in axes[len(names):]:
+        ax.axis('off')
+    what = ('proportion correct from the start' if kind == 'fig6'
+            else f'proportion correct in the last completed block of {block}')
+    steps = max(len(b.step) for v in variants.values() for b in v[kind].values())
+    fig.suptitle(f'Figure {6 if kind == "fig6" else 7} over seeds: {what}, median (line) and '
+                 f'interquartile range (band)\nenv type {env} ({ENV_NAMES.get(env, "?")}), '
+                 f'{steps} steps', fontsize=11)
+    fig.tight_layout()
+    return _save(fig, out, f'over_seeds_env{env}_{kind}.png')
+
+
+def report_folders(paths: List[str]) -> List[str]:
+    """Return the report folders among ``paths``; a folder without config.json gives its
+    subfolders that have one (a sweep folder)."""
+    folders = []
+    for path in paths:
+        if os.path.isfile(os.path.join(path, 'config.json')) or not os.path.isdir(path):
+            folders.append(path)
+            continue
+        folders += sorted(os.path.join(path, d) for d in os.listdir(path)
+                          if os.path.isfile(os.path.join(path, d, 'config.json')))
+    return folders
+
+
+def make_over_seeds(folders: List[str], out: str) -> List[str]:
+    """Draw Figures 6 and 7 over the runs of ``folders``, per env type; return the PNG paths."""
+    reports = []
+    for folder in folders:
+        try:
+            reports.append(load_report(folder))
+        except ReportError as e:
+            raise ReportError(f'{folder}: {e}') from None
+    if not reports:
+        raise ReportError('no report folders')
+    os.makedirs(out, exist_ok=True)
+    paths = []
+    for env, variants in sorted(over_seeds_bands(reports).items(), key=lambda kv: str(kv[0])):
+        for kind in ('fig6', 'fig7'):
+            paths.append(draw_over_seeds(env, variants, kind, out, reports[0].block))
+    return paths
+
 
 
 def make_figures(folder: str, out: Optional[str] = None) -> List[str]:
@@ -536,23 +764,38 @@ def make_figures(folder: str, out: Optional[str] = None) -> List[str]:
                             'final (last complete episode)' if complete
                             else 'final (no episode completed)', out, 'world_final.png'))
     paths.append(draw_rules(report, out))
+    population = read_population(os.path.join(folder, 'population.csv'))
+    if population:
+        paths.append(draw_population(report, population, out))
     return paths
 
 
 def main(argv=None) -> int:
-    """Draw the figures of a report folder (``figures REPORT_FOLDER [--out DIR]``)."""
+    """Draw the figures of a report folder, or over many (``figures FOLDER... [--out DIR]``)."""
     parser = argparse.ArgumentParser(
-        prog='figures', description="Draw a run's figures (the paper's Figures 6 to 9 and the "
-        'strongest rules) from its report folder, as PNG files.')
-    parser.add_argument('folder', metavar='REPORT_FOLDER',
-                        help='a report folder written by the supervisor')
+        prog='figures', description="Draw a run's figures (the paper's Figures 6 to 9, the "
+        'strongest rules and the populations) from its report folder, as PNG files. With '
+        'several folders, or a sweep folder, draw Figures 6 and 7 over the runs instead: the '
+        'median over seeds and the interquartile band, per env type and variant.')
+    parser.add_argument('folders', metavar='REPORT_FOLDER', nargs='+',
+                        help='report folders written by the supervisor or the sweep, or a '
+                        'sweep folder')
     parser.add_argument('--out', metavar='DIR',
-                        help='where the PNGs go (default REPORT_FOLDER/figures)')
+                        help='where the PNGs go (default REPORT_FOLDER/figures; over many: '
+                        'the first folder\'s parent, figures/)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    folders = report_folders(args.folders)
     try:
-        paths = make_figures(args.folder, args.out)
+        if len(folders) == 1 and folders[0] == args.folders[0]:
+            paths = make_figures(folders[0], args.out)
+        else:
+            base = args.folders[0] if len(args.folders) == 1 else os.path.dirname(
+                os.path.abspath(args.folders[0]))
+            paths = make_over_seeds(folders, args.out or os.path.join(base, 'figures'))
     except ReportError as e:
-        print(f'figures: error: {args.folder} is not a report folder: {e}', file=sys.stderr)
+        where = args.folders[0] + ' is not a report folder' if len(folders) == 1 \
+            else 'a folder is not a report folder'
+        print(f'figures: error: {where}: {e}', file=sys.stderr)
         return 2
     except OSError as e:
         print(f'figures: error: cannot write the figures: {e}', file=sys.stderr)

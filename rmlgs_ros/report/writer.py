@@ -3,6 +3,7 @@ The report folder of one run, written as the run goes (so a long run does not gr
 
 ``config.json`` (the configuration and versions), ``steps.csv`` (one row a step),
 ``episodes.csv`` (one row an episode), ``events.csv`` (nodes that died, restarts),
+``population.csv`` (each LCS's population every 100 of its cycles, when the run samples it),
 ``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final rule store in the
 engine's save format), ``state/`` (the world's and trainer's checkpoints) and ``logs/``.
 """
@@ -17,11 +18,13 @@ import time
 import numpy as np
 
 import rmlgs_ros
+from rmlgs_ros.core.hierarchy import POPULATION_FIELDS
 
 STEP_COLUMNS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
                 'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
 EPISODE_COLUMNS = ('episode', 'outcome', 'steps', 'end_step')
 EVENT_COLUMNS = ('time_s', 'step', 'node', 'event', 'detail')
+POPULATION_COLUMNS = POPULATION_FIELDS
 
 
 def versions() -> dict:
@@ -70,6 +73,7 @@ class RunReport:
         self._episode_csv.writerow(EPISODE_COLUMNS)
         self._event_csv.writerow(EVENT_COLUMNS)
         self._started = time.monotonic()
+        self._population = None  # population.csv, opened at its first row
 
     def path(self, *parts) -> str:
         """Return a path inside the report folder."""
@@ -89,9 +93,18 @@ class RunReport:
                                   detail])
         self._events.flush()
 
+    def population(self, row: dict) -> None:
+        """Append one population sample of an LCS (the columns of ``POPULATION_COLUMNS``)."""
+        if self._population is None:
+            self._population = open(self.path('population.csv'), 'w', newline='')
+            self._population_csv = csv.writer(self._population)
+            self._population_csv.writerow(POPULATION_COLUMNS)
+        self._population_csv.writerow([row[k] for k in POPULATION_COLUMNS])
+
     def finish(self, summary: dict) -> None:
         """Write the summary and close the logs."""
-        for f in (self._steps, self._episodes, self._events):
-            f.close()
+        for f in (self._steps, self._episodes, self._events, self._population):
+            if f is not None:
+                f.close()
         with open(self.path('summary.json'), 'w') as f:
             json.dump(summary, f, indent=1)
