@@ -282,7 +282,7 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(
         prog='sweep', description='Run the pure core over environment types x seeds x variants '
         '(architecture, schedule, credit, parameter sets), one report folder per run and one '
-        'CSV table (sweep.csv) of every run\'s figures.')
+        "CSV table (sweep.csv) of every run's figures.")
     parser.add_argument('--env-types', type=int, nargs='+', default=sorted(ENV_TYPES),
                         choices=sorted(ENV_TYPES), metavar='E', help='environment types (1-4)')
     parser.add_argument('--seeds', type=int, default=10, help='seeds 0..N-1 (default 10)')
@@ -300,7 +300,7 @@ def parse_args(argv):
     parser.add_argument('--params-sets', metavar='FILE',
                         help='named parameter sets, YAML or JSON (default: one set, defaults)')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
-                        help=f'processes (default the machine\'s cores: {os.cpu_count()})')
+                        help=f"processes (default the machine's cores: {os.cpu_count()})")
     parser.add_argument('--out', metavar='DIR', help='the sweep folder (default '
                         'runs/sweep_<time>)')
     parser.add_argument('--no-figures', action='store_true',

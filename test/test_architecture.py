@@ -154,7 +154,7 @@ def test_modular_schedule(env_type):
 # --- the bucket brigade ----------------------------------------------------------------------
 
 def hand_built(credit, direction_of=None):
-    """An experiment whose three stores hold one rule each (LCS-C always routes to LCS-1)."""
+    """Return an experiment whose stores hold one rule each (LCS-C always routes to LCS-1)."""
     params = {n: EXACT for n in ('lcs_c', 'lcs_1', 'lcs_2')}
     experiment = Experiment(WorldConfig(env_type=1), params=params, seed=0, credit=credit)
     experiment.lcs['lcs_c'].system.add_rule('#####', '0', 10.0)

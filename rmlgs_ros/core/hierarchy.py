@@ -28,7 +28,7 @@ from typing import Callable, Dict, Optional, Tuple
 import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, flat_correct, MEASURES, move_correct,
+from rmlgs_ros.core.reinforcement import (flat_correct, FLAT_MEASURES, MEASURES, move_correct,
                                           ReinforcementProgram, switch_correct, TrainerConfig)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
 

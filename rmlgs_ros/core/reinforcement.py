@@ -37,7 +37,7 @@ def move_correct(direction: str, action: str) -> bool:
 
 def flat_correct(observation: str, action: str) -> bool:
     """
-    The flat LCS: ``action`` = 4 move flags + a speed bit (``1``: two cells, ``0``: one).
+    Judge the flat LCS: ``action`` = 4 move flags + a speed bit (``1``: two cells, ``0``: one).
 
     Correct exactly when the move is the light's sensed direction (the observation's last 4
     bits) and the speed bit equals the emergency bit (two cells exactly under emergency).

@@ -602,7 +602,7 @@ class Band(NamedTuple):
 
 
 def step_series(at: np.ndarray, values: np.ndarray, length: int) -> np.ndarray:
-    """Return the value in force at each step 0..length-1: the latest at or before it (NaN first)."""
+    """Return the value in force at each step 0..length-1: the latest at or before it."""
     series = np.full(length, np.nan)
     index = np.searchsorted(at, np.arange(length), side='right') - 1
     known = index >= 0
@@ -611,8 +611,7 @@ def step_series(at: np.ndarray, values: np.ndarray, length: int) -> np.ndarray:
 
 
 def run_series(curve: Curve, length: int, kind: str) -> np.ndarray:
-    """Return a curve as a value per step: ``fig6`` its proportion from the start, ``fig7``
-    its last completed block."""
+    """Return a curve as a value per step: its proportion from the start, or its last block."""
     if kind == 'fig6':
         return step_series(curve.step, curve.cumulative, length)
     return step_series(curve.block_step, curve.block, length)
@@ -710,8 +709,7 @@ def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: 
 
 
 def report_folders(paths: List[str]) -> List[str]:
-    """Return the report folders among ``paths``; a folder without config.json gives its
-    subfolders that have one (a sweep folder)."""
+    """Return the report folders among ``paths`` (a sweep folder: its subfolders)."""
     folders = []
     for path in paths:
         if os.path.isfile(os.path.join(path, 'config.json')) or not os.path.isdir(path):
@@ -738,7 +736,6 @@ def make_over_seeds(folders: List[str], out: str) -> List[str]:
         for kind in ('fig6', 'fig7'):
             paths.append(draw_over_seeds(env, variants, kind, out, reports[0].block))
     return paths
-
 
 
 def make_figures(folder: str, out: Optional[str] = None) -> List[str]:
@@ -782,7 +779,7 @@ def main(argv=None) -> int:
                         'sweep folder')
     parser.add_argument('--out', metavar='DIR',
                         help='where the PNGs go (default REPORT_FOLDER/figures; over many: '
-                        'the first folder\'s parent, figures/)')
+                        "the first folder's parent, figures/)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     folders = report_folders(args.folders)
     try:
