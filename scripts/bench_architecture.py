@@ -1,0 +1,155 @@
+#!/usr/bin/env python3
+"""
+Architecture benchmark: the two-level hierarchy against one flat LCS, schedules and credit.
+
+On the same world seeds (the world's random stream depends on the seed only), ``--seeds`` seeds
+of each environment type run ``--steps`` steps with the pure core (``rmlgs_ros.sweep.run_one``,
+no reports) for each variant: the hierarchy (holistic, immediate credit: the paper's), the flat
+LCS (5 bits -> 4 move flags + a speed bit), the hierarchy with the modular schedule (LCS-1 and
+LCS-2 learn for ``--pretrain-steps`` steps, then freeze while LCS-C learns) and the hierarchy with
+the bucket brigade. The measure common to all is the system's: a step is correct when the move
+is the sensed direction and two cells exactly under emergency (for the hierarchy: LCS-C and the
+LCS it chose were both right).
+
+  scripts/bench_architecture.py [--quick] [--seeds 10] [--steps 20000] [--workers 1]
+                                [--json PATH]
+
+Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_architecture.py``.
+"""
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+from rmlgs_ros import sweep
+from rmlgs_ros.core.world import ENV_TYPES
+
+VARIANTS = {
+    'hierarchy': ('hierarchy', 'holistic', 'immediate'),
+    'flat': ('flat', 'holistic', 'immediate'),
+    'modular': ('hierarchy', 'modular', 'immediate'),
+    'bucket_brigade': ('hierarchy', 'holistic', 'bucket_brigade'),
+}
+DEFINITION = (
+    'mistakes: steps whose system response was wrong (over the whole run). first perfect: the '
+    'step at which the first block of 50 system responses that were all correct completed '
+    '("never": count of seeds with none). P@n: correct / steps over the first n steps. catch: '
+    'caught / ended episodes. rules: rules in the store(s) at the end (all LCSs). us/step: the '
+    "pure core loop's time per step. Each cell: median over seeds [min-max].")
+
+
+def median_span(values, spec='.0f'):
+    """Return 'median [min-max]' of the known values, and how many are missing."""
+    got = [v for v in values if v is not None]
+    if not got:
+        return 'never'
+    text = f'{format(statistics.median(got), spec)} [{format(min(got), spec)}-' \
+        f'{format(max(got), spec)}]'
+    if len(got) < len(values):
+        text += f' never {len(values) - len(got)}'
+    return text
+
+
+def table(runs, env_types, variants, steps):
+    """Return the printed table (lines) of every (env type, variant)."""
+    points = [c for c in sweep.CHECKPOINTS if c <= steps]
+    columns = ['mistakes', 'first perfect', *(f'P@{c // 1000}k' for c in points), 'catch',
+               'rules', 'us/step']
+    widths = [19, 24, *([19] * len(points)), 19, 15, 13]
+    head = f'{"env":>3} {"variant":<15}' + ''.join(f' | {c:<{w}}' for c, w in zip(columns,
+                                                                                  widths))
+    lines = [head, '-' * len(head)]
+    for env in env_types:
+        for name in variants:
+            rs = [r for r in runs if r['env_type'] == env and r['variant'] == name]
+            cells = [median_span([r['mistakes']['system'] for r in rs]),
+                     median_span([r['first_perfect_block']['system'] for r in rs]),
+                     *(median_span([r['P_at'].get(str(c), {}).get('system') for r in rs],
+                                   '.3f') for c in points),
+                     median_span([r['catch_rate'] for r in rs], '.3f'),
+                     median_span([sum(r['rules'].values()) for r in rs]),
+                     median_span([1e6 * r['seconds'] / r['steps'] for r in rs])]
+            lines.append(f'{env:>3} {name:<15}' + ''.join(
+                f' | {c:<{w}}' for c, w in zip(cells, widths)))
+    return lines
+
+
+def paired(runs, env_types, a, b):
+    """Return lines comparing variants ``a`` and ``b`` seed by seed (the same world seeds)."""
+    lines = []
+    for env in env_types:
+        pairs = {}
+        for r in runs:
+            if r['env_type'] == env and r['variant'] in (a, b):
+                pairs.setdefault(r['seed'], {})[r['variant']] = r
+        pairs = [p for p in pairs.values() if len(p) == 2]
+        fewer = sum(p[a]['mistakes']['system'] < p[b]['mistakes']['system'] for p in pairs)
+        ratio = statistics.median(p[b]['mistakes']['system'] / max(1, p[a]['mistakes']['system'])
+                                  for p in pairs)
+        first = [(p[a]['first_perfect_block']['system'], p[b]['first_perfect_block']['system'])
+                 for p in pairs]
+        earlier = sum(x is not None and (y is None or x < y) for x, y in first)
+        known = [y / x for x, y in first if x and y]
+        lines.append(
+            f'  env {env}: {a} made fewer mistakes than {b} in {fewer}/{len(pairs)} seeds '
+            f'(median ratio {b}/{a} {ratio:.2f}); its first perfect block came earlier in '
+            f'{earlier}/{len(pairs)} (median ratio {b}/{a} '
+            f'{statistics.median(known) if known else float("nan"):.2f})')
+    return lines
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seeds', type=int, default=10, help='seeds per environment type')
+    parser.add_argument('--steps', type=int, default=20000, help='steps per run')
+    parser.add_argument('--env-types', type=int, nargs='+', default=sorted(ENV_TYPES))
+    parser.add_argument('--variants', nargs='+', default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument('--pretrain-steps', type=int, default=1000,
+                        help='modular: steps LCS-1 and LCS-2 learn before they freeze')
+    parser.add_argument('--workers', type=int, default=1, help='processes (default 1)')
+    parser.add_argument('--quick', action='store_true', help='smoke run: 2 seeds, 2000 steps')
+    parser.add_argument('--json', metavar='PATH', help='write every run summary here as JSON')
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.seeds, args.steps = 2, 2000
+    seeds = range(args.seeds)
+    params = sweep.read_params_sets(None)
+    jobs, names = [], []
+    for name in args.variants:
+        for job in sweep.make_jobs(None, args.env_types, seeds, args.steps, [VARIANTS[name]],
+                                   params, args.pretrain_steps):
+            jobs.append(job)
+            names.append(name)
+    print(f'bench_architecture: {len(args.variants)} variants x {len(args.env_types)} env types '
+          f'x {args.seeds} seeds x {args.steps} steps, pure core, {args.workers} workers '
+          f'(python {platform.python_version()}, {os.cpu_count()} CPUs); modular pre-training '
+          f'{args.pretrain_steps} steps', flush=True)
+    start = time.perf_counter()
+    runs = sweep.run_jobs(jobs, args.workers, progress=True)
+    wall = time.perf_counter() - start
+    for run, name in zip(runs, names):
+        run['variant'] = name
+    print('Definitions: ' + DEFINITION)
+    print()
+    print('\n'.join(table(runs, args.env_types, args.variants, args.steps)))
+    print()
+    print('Paired on the same world seeds (system mistakes, first perfect system block):')
+    for other in ('flat', 'modular', 'bucket_brigade'):
+        if 'hierarchy' in args.variants and other in args.variants:
+            print('\n'.join(paired(runs, args.env_types, 'hierarchy', other)))
+    print(f'\n{len(runs)} runs in {wall:.0f} s wall')
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'definition': DEFINITION, 'steps': args.steps, 'seeds': list(seeds),
+                       'env_types': args.env_types, 'pretrain_steps': args.pretrain_steps,
+                       'wall_s': wall, 'runs': runs}, f, indent=1)
+        print(f'results: {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
