@@ -55,7 +55,7 @@ def median_span(values, spec='.0f'):
 
 
 def table(runs, env_types, variants, steps):
-    """Return the printed table (lines) of every (env type, variant)."""
+    """Return the lines of the printed table: a row for each env type and variant."""
     points = [c for c in sweep.CHECKPOINTS if c <= steps]
     columns = ['mistakes', 'first perfect', *(f'P@{c // 1000}k' for c in points), 'catch',
                'rules', 'us/step']

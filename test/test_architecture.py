@@ -7,9 +7,9 @@ samples.
 """
 
 import pytest
-from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.hierarchy import (check_options, Experiment, FLAT, move_and_cells,
-                                      population_row, route, stream_seed)
+                                      population_row, Responder, route, stream_seed)
 from rmlgs_ros.core.reinforcement import flat_correct, FLAT_MEASURES, move_correct
 from rmlgs_ros.core.world import World, WorldConfig
 
@@ -240,7 +240,33 @@ def test_population_rows():
             assert 0.0 <= row['mean_specificity'] <= 1.0
         counters = [(r['covered'], r['offspring'], r['removed']) for r in by_lcs[name]]
         assert counters == sorted(counters)  # cumulative
-    assert by_lcs['lcs_c'][-1] == population_row('lcs_c', experiment.lcs['lcs_c'].system, 999)
+    lcs_c = experiment.lcs['lcs_c']
+    assert by_lcs['lcs_c'][-1] == population_row('lcs_c', lcs_c.system, 999,
+                                                 lcs_c.offspring_winners)
+    assert 0 < lcs_c.offspring_winners <= 1000
+
+
+def test_offspring_flag_and_winners():
+    """GA children are flagged until replaced; a winner is counted when it is one."""
+    params = Params(initial_size=30, max_size=60, ga_period=10, ga_fraction=0.4,
+                    offspring_strength=1.0, covering=True, strength_floor=-1e9)
+    responder = Responder(ClassifierSystem(4, 4, params, seed=3))
+    system = responder.system
+    wins = 0
+    for k in range(200):
+        message = format(k % 16, '04b')
+        responder.respond(message)
+        if system.pending:
+            assert system.winner_is_offspring == bool(system._offspring[system._pending])
+            wins += system.winner_is_offspring
+            system.reinforce(-0.5)  # the proven rules weaken: children get to win
+        assert system.winner_is_offspring is False  # nothing pending
+        flagged = int(system._offspring[:system.size].sum())
+        assert flagged <= system.counters['offspring']
+    assert system.counters['ga_runs'] > 0 and flagged > 0
+    assert responder.offspring_winners == wins > 0
+    # A rule added by hand (as covering adds one) is no offspring.
+    assert not system._offspring[system.add_rule('1111', '0000')]
 
 
 def test_population_row_by_hand():

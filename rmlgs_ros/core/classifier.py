@@ -255,6 +255,11 @@ class ClassifierSystem:
         """Return the bid ``B`` of the last winner (learning off: the bid it made, not paid)."""
         return self._last_bid
 
+    @property
+    def winner_is_offspring(self) -> bool:
+        """Whether the pending winner was made by the GA (False when nothing is pending)."""
+        return self._pending is not None and bool(self._offspring[self._pending])
+
     def rules(self) -> list:
         """Return every rule, in store order."""
         return [self._rule(i) for i in range(self._n)]
@@ -469,6 +474,7 @@ class ClassifierSystem:
         self._action = np.zeros(capacity, np.uint64)
         self._strength = np.zeros(capacity, np.float64)
         self._spec = np.zeros(capacity, np.int64)
+        self._offspring = np.zeros(capacity, bool)  # made by the GA (not saved: loaded = False)
         self._n = 0
 
     def _rule(self, i: int) -> Rule:
@@ -521,6 +527,7 @@ class ClassifierSystem:
         self._action[n:n + k] = action
         self._strength[n:n + k] = strength
         self._spec[n:n + k] = _popcount(np.asarray(care, dtype=np.uint64))
+        self._offspring[n:n + k] = False
         self._n = n + k
 
     def _put(self, i, care, value, action, strength) -> None:
@@ -529,6 +536,7 @@ class ClassifierSystem:
         self._action[i] = action
         self._strength[i] = strength
         self._spec[i] = _popcount(np.asarray(care, dtype=np.uint64))
+        self._offspring[i] = False
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -542,7 +550,8 @@ class ClassifierSystem:
     def _remove(self, i: int) -> None:
         """Remove rule ``i``: the last rule takes its place."""
         last = self._n - 1
-        for array in (self._care, self._value, self._action, self._strength, self._spec):
+        for array in (self._care, self._value, self._action, self._strength, self._spec,
+                      self._offspring):
             array[i] = array[last]
         self._n = last
         self.counters['removed'] += 1
@@ -585,6 +594,7 @@ class ClassifierSystem:
 
         room = min(len(self._care) - n, count)
         self._append(care[:room], value[:room], action[:room], parent_strength[:room])
+        self._offspring[n:n + room] = True
         if room < count:
             rest = slice(room, count)
             victims = self._victims(care[rest], value[rest], n)  # old rules only
@@ -592,13 +602,15 @@ class ClassifierSystem:
             chosen = np.arange(room, count)[first]
             self._put(victims, care[chosen], value[chosen], action[chosen],
                       parent_strength[chosen])
+            self._offspring[victims] = True
             self.counters['removed'] += len(victims)
             count = room + len(victims)
         self.counters['offspring'] += count
         keep = self._strength[:self._n] >= p.strength_floor
         if not keep.all():
             n = int(keep.sum())
-            for array in (self._care, self._value, self._action, self._strength, self._spec):
+            for array in (self._care, self._value, self._action, self._strength, self._spec,
+                          self._offspring):
                 array[:n] = array[:self._n][keep]
             self.counters['removed'] += self._n - n
             self._n = n

@@ -50,7 +50,7 @@ ARCHITECTURES = ('hierarchy', 'flat')
 SCHEDULES = ('holistic', 'modular')
 CREDITS = ('immediate', 'bucket_brigade')
 POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
-                     'offspring', 'removed')
+                     'offspring', 'offspring_winners', 'removed')
 
 
 def move_and_cells(lcs: str, action: str) -> Tuple[Tuple[int, int], int]:
@@ -60,14 +60,17 @@ def move_and_cells(lcs: str, action: str) -> Tuple[Tuple[int, int], int]:
     return move_of(action), SPECS[lcs].cells
 
 
-def population_row(name: str, system: ClassifierSystem, step: int) -> dict:
+def population_row(name: str, system: ClassifierSystem, step: int,
+                   offspring_winners: int = 0) -> dict:
     """
     Return one sample of an LCS's population.
 
     ``size`` rules in the store, ``distinct`` different (condition, action) pairs among them,
     ``mean_specificity`` the mean fraction of non-``#`` condition positions, and the engine's
     counters so far (cumulative): ``covered`` rules made by covering, ``offspring`` GA children
-    added, ``removed`` rules removed (punished below the floor, replaced or weak at a GA run).
+    added, ``removed`` rules removed (punished below the floor, replaced or weak at a GA run);
+    ``offspring_winners`` (cumulative, counted by ``Responder``) the cycles whose winner was a
+    GA child.
     """
     rules = system.rules()
     spec = sum(r.specificity for r in rules) / (len(rules) * system.condition_bits) \
@@ -76,7 +79,8 @@ def population_row(name: str, system: ClassifierSystem, step: int) -> dict:
     return {'lcs': name, 'cycle': c['cycles'], 'step': step, 'size': len(rules),
             'distinct': len({(r.condition, r.action) for r in rules}),
             'mean_specificity': round(spec, 6), 'covered': c['covered'],
-            'offspring': c['offspring'], 'removed': c['removed']}
+            'offspring': c['offspring'], 'offspring_winners': offspring_winners,
+            'removed': c['removed']}
 
 
 def route(decision: str) -> str:
@@ -94,10 +98,13 @@ class Responder:
 
     def __init__(self, system: ClassifierSystem):
         self.system = system
+        self.offspring_winners = 0  # cycles whose winner was made by the GA
 
     def respond(self, message: str) -> str:
         """Return the winner's action, or all zeros when no rule matched (covering off)."""
-        return self.system.act(message) or '0' * self.system.action_bits
+        action = self.system.act(message)
+        self.offspring_winners += self.system.winner_is_offspring
+        return action or '0' * self.system.action_bits
 
     def reward(self, reward: float) -> bool:
         """Pay ``reward`` to the last winner; return False when nothing was waiting for it."""
@@ -173,7 +180,8 @@ class Experiment:
             if cycles and cycles % self.population_period == 0 \
                     and self._sampled.get(name) != cycles:
                 self._sampled[name] = cycles
-                self.population.append(population_row(name, lcs.system, record['step']))
+                self.population.append(population_row(name, lcs.system, record['step'],
+                                                      lcs.offspring_winners))
         return record
 
     def _hierarchy_step(self) -> dict:

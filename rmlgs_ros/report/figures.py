@@ -540,12 +540,14 @@ def draw_rules(report: Report, out: str) -> str:
 
 # --- population ----------------------------------------------------------------------------------
 
-POPULATION_PANELS = (('size', 'rules in the store', False),
-                     ('distinct', 'distinct rules (condition, action)', False),
+POPULATION_PANELS = (('size', 'rules in the store (solid)\nand distinct rules (dashed)', False),
                      ('mean_specificity', 'mean specificity\n(non-# positions / bits)', False),
                      ('covered', 'rules made by covering\n(per sample interval)', True),
                      ('offspring', 'GA offspring added\n(per sample interval)', True),
+                     ('offspring_winners', "GA offspring among the winners\n(fraction of the "
+                      "interval's cycles)", True),
                      ('removed', 'rules removed\n(per sample interval)', True))
+POPULATION_COLUMNS = ('cycle', 'step', 'distinct', *(key for key, _, _ in POPULATION_PANELS))
 
 
 def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
@@ -561,7 +563,7 @@ def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
     try:
         for row in rows:
             columns = result.setdefault(row['lcs'], {})
-            for key, _, _ in (('cycle', 0, 0), ('step', 0, 0), *POPULATION_PANELS):
+            for key in POPULATION_COLUMNS:
                 columns.setdefault(key, []).append(float(row[key]))
     except (KeyError, TypeError, ValueError) as e:
         raise ReportError(f'population.csv has a malformed row: {e}') from None
@@ -576,8 +578,13 @@ def draw_population(report: Report, population, out: str) -> str:
         for lcs in (n for n in LCS_NAMES if n in population):
             data = population[lcs]
             values = np.diff(data[key], prepend=0.0) if increments else data[key]
+            if key == 'offspring_winners':
+                values = values / np.diff(data['cycle'], prepend=0.0)
             ax.plot(data['step'], values, color=COLOURS[lcs], linewidth=1.3,
                     label=NAMES[lcs].split(' (')[0])
+            if key == 'size':
+                ax.plot(data['step'], data['distinct'], color=COLOURS[lcs], linewidth=1.0,
+                        linestyle='--')
         ax.set_ylabel(label, fontsize=9)
         ax.grid(True, alpha=0.3)
     for ax in axes[3:]:
