@@ -544,7 +544,7 @@ POPULATION_PANELS = (('size', 'rules in the store (solid)\nand distinct rules (d
                      ('mean_specificity', 'mean specificity\n(non-# positions / bits)', False),
                      ('covered', 'rules made by covering\n(per sample interval)', True),
                      ('offspring', 'GA offspring added\n(per sample interval)', True),
-                     ('offspring_winners', "GA offspring among the winners\n(fraction of the "
+                     ('offspring_winners', 'GA offspring among the winners\n(fraction of the '
                       "interval's cycles)", True),
                      ('removed', 'rules removed\n(per sample interval)', True))
 POPULATION_COLUMNS = ('cycle', 'step', 'distinct', *(key for key, _, _ in POPULATION_PANELS))
