@@ -642,7 +642,8 @@ def variant_label(config: dict) -> str:
     else:
         label = 'hierarchy'
         if config.get('schedule', 'holistic') != 'holistic':
-            label += f', {config["schedule"]} ({config.get("pretrain_steps", "?")} pre-training)'
+            label += (f', {config["schedule"]} (LCS-1/2 first, '
+                      f'{config.get("pretrain_steps", "?")} steps)')
         if config.get('credit', 'immediate') != 'immediate':
             label += ', ' + str(config['credit']).replace('_', ' ')
     if config.get('params') not in (None, 'defaults'):
