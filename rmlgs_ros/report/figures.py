@@ -687,7 +687,10 @@ def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: 
     rows = -(-len(names) // cols)
     fig = _figure(4.6 * cols, 3.6 * rows + 1.0)
     axes = np.atleast_1d(fig.subplots(rows, cols, sharey=True, squeeze=False)).ravel()
-    colours = dict(zip(variants, itertools.cycle(VARIANT_COLOURS)))
+    # The paper's hierarchy first and blue, the flat LCS next, then the others by name.
+    order = sorted(variants, key=lambda v: (v != 'hierarchy', not v.startswith('flat'), v))
+    variants = {v: variants[v] for v in order}
+    colours = dict(zip(order, itertools.cycle(VARIANT_COLOURS)))
     for ax, name in zip(axes, names):
         for variant, kinds in variants.items():
             b = kinds[kind].get(name)
