@@ -270,6 +270,7 @@ class ClassifierSystem:
         self._ashift = np.arange(action_bits - 1, -1, -1, dtype=np.uint64)
         self._allocate(self.params.max_size)
         self._pending: Optional[int] = None
+        self._last_bid: Optional[float] = None
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.messages = MessageList(self.params.message_list_size, condition_bits)
         self._add_random(self.params.initial_size)
@@ -285,6 +286,16 @@ class ClassifierSystem:
     def pending(self) -> bool:
         """Whether an action is waiting for its reward."""
         return self._pending is not None
+
+    @property
+    def last_bid(self) -> Optional[float]:
+        """Return the bid ``B`` of the last winner (learning off: the bid it made, not paid)."""
+        return self._last_bid
+
+    @property
+    def winner_is_offspring(self) -> bool:
+        """Whether the pending winner was made by the GA (False when nothing is pending)."""
+        return self._pending is not None and bool(self._offspring[self._pending])
 
     def rules(self) -> list:
         """Return every rule, in store order."""
@@ -359,6 +370,8 @@ class ClassifierSystem:
         self._pending = winner
         self._pending_set = matched[same]
         self._pending_others = matched[self._action[matched] != self._action[winner]]
+        # What the winner was charged (the bucket brigade passes it on).
+        self._last_bid = float(bid[k] if p.pay_specificity else p.c_bid * p.bid1 * strength[k])
         return self._action_string(self._action[winner])
 
     def reinforce(self, reward: float) -> None:
@@ -546,6 +559,7 @@ class ClassifierSystem:
         self._spec = np.zeros(capacity, np.int64)
         self._rewarded = np.zeros(capacity, np.int64)
         self._punished = np.zeros(capacity, np.int64)
+        self._offspring = np.zeros(capacity, bool)  # made by the GA (not saved: loaded = False)
         self._pending_set = np.zeros(0, np.int64)
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
@@ -603,6 +617,7 @@ class ClassifierSystem:
         self._spec[n:n + k] = _popcount(np.asarray(care, dtype=np.uint64))
         self._rewarded[n:n + k] = 0
         self._punished[n:n + k] = 0
+        self._offspring[n:n + k] = False
         self._n = n + k
 
     def _put(self, i, care, value, action, strength) -> None:
@@ -613,6 +628,7 @@ class ClassifierSystem:
         self._spec[i] = _popcount(np.asarray(care, dtype=np.uint64))
         self._rewarded[i] = 0
         self._punished[i] = 0
+        self._offspring[i] = False
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -634,7 +650,7 @@ class ClassifierSystem:
 
     def _arrays(self):
         return (self._care, self._value, self._action, self._strength, self._spec,
-                self._rewarded, self._punished)
+                self._rewarded, self._punished, self._offspring)
 
     def _replace_key(self, n: int) -> np.ndarray:
         """Strength of the first ``n`` rules for replacement; spared rules are inf."""
@@ -712,6 +728,7 @@ class ClassifierSystem:
 
         room = min(len(self._care) - n, count)
         self._append(care[:room], value[:room], action[:room], parent_strength[:room])
+        self._offspring[n:n + room] = True
         if room < count:
             rest = slice(room, count)
             victims = self._victims(care[rest], value[rest], n)  # old rules only
@@ -721,6 +738,7 @@ class ClassifierSystem:
             victims, chosen = victims[~spared], chosen[~spared]
             self._put(victims, care[chosen], value[chosen], action[chosen],
                       parent_strength[chosen])
+            self._offspring[victims] = True
             self.counters['removed'] += len(victims)
             count = room + len(victims)
         self.counters['offspring'] += count
