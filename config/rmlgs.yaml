@@ -35,6 +35,7 @@
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
     checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
+    routes: [lcs_1/input, lcs_2/input]   # used by the LCS that routes (cells 0)
 
 /**/world:
   ros__parameters:
@@ -66,7 +67,6 @@
     action_bits: 1
     cells: 0                      # routes instead of moving
     input_topic: observation
-    routes: [lcs_1/input, lcs_2/input]
 
 /**/lcs_1:
   ros__parameters:

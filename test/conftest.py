@@ -2,9 +2,12 @@
 
 import math
 import os
+import sys
 import time
 
 import pytest
+
+BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the installed executables
 
 
 @pytest.fixture

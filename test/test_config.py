@@ -8,6 +8,7 @@ rclpy = pytest.importorskip('rclpy')
 yaml = pytest.importorskip('yaml')
 
 from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
+from rmlgs_ros.nodes.params import declared  # noqa: E402
 from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
 from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
 
@@ -32,5 +33,19 @@ def test_every_key_is_declared_with_that_default(ros_context, name):
         for key, value in keys.items():
             assert node.has_parameter(key), f'{name}: {key} is not declared'
             assert node.get_parameter(key).value == value, key
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_the_node_declares_the_declared_parameters(ros_context, name):
+    """What ros2 param list/describe shows is rmlgs_ros.nodes.params: names, docs, read-only."""
+    node = NODES[name](context=ros_context, use_global_arguments=False)
+    try:
+        names = set(node._parameters) - {'use_sim_time', 'start_type_description_service'}
+        assert names == {d.name for d in declared(name)}
+        for d in declared(name):
+            descriptor = node.describe_parameter(d.name)
+            assert (descriptor.description, descriptor.read_only) == (d.doc, d.read_only), d.name
     finally:
         node.destroy_node()

@@ -4,10 +4,10 @@ import csv
 import os
 import signal
 import subprocess
-import sys
 import time
 import uuid
 
+from conftest import BIN
 import pytest
 
 pytest.importorskip('rclpy')
@@ -15,8 +15,6 @@ pytest.importorskip('rclpy')
 from rmlgs_ros.core.hierarchy import Experiment  # noqa: E402
 from rmlgs_ros.core.world import WorldConfig  # noqa: E402
 from rmlgs_ros.report.writer import step_row  # noqa: E402
-
-BIN = os.path.dirname(sys.executable)
 
 
 def leftovers(tag):

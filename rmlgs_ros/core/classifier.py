@@ -83,29 +83,51 @@ class Params:
     strength changes (a trained controller).
     """
 
-    c_bid: float = 0.1
-    bid1: float = 1.0
-    bid2: float = 0.0
-    sigma_bid: float = 0.075
-    tax_life: float = 0.0005
-    tax_bid: float = 0.01
-    initial_strength: float = 10.0
-    initial_size: int = 50
-    max_size: int = 400
-    strength_floor: float = 0.0
-    p_hash: float = 0.33
-    covering: bool = True
-    cover_p_hash: float = 0.0
-    ga_period: int = 100
-    ga_fraction: float = 0.2
-    p_crossover: float = 1.0
-    p_mutation: float = 0.02
-    offspring_strength: float = 0.5
-    replacement: str = 'crowding'
-    crowding_factor: int = 3
-    crowding_subpop: int = 3
-    message_list_size: int = 16
-    learning: bool = True
+    c_bid: float = dataclasses.field(default=0.1, metadata={
+        'doc': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S'})
+    bid1: float = dataclasses.field(default=1.0, metadata={'doc': 'constant part of the bid'})
+    bid2: float = dataclasses.field(
+        default=0.0, metadata={'doc': 'bid per specific (non-#) condition position'})
+    sigma_bid: float = dataclasses.field(
+        default=0.075, metadata={'doc': 'standard deviation of the Gaussian noise on the bid'})
+    tax_life: float = dataclasses.field(default=0.0005, metadata={
+        'doc': 'life tax: fraction of strength taken from every rule every cycle'})
+    tax_bid: float = dataclasses.field(
+        default=0.01, metadata={'doc': 'bid tax: fraction of strength taken from every bidder'})
+    initial_strength: float = dataclasses.field(
+        default=10.0, metadata={'doc': 'strength of initial and covering rules'})
+    initial_size: int = dataclasses.field(
+        default=50, metadata={'doc': 'number of random rules at start'})
+    max_size: int = dataclasses.field(
+        default=400, metadata={'doc': 'largest rule store', 'read_only': True})
+    strength_floor: float = dataclasses.field(
+        default=0.0, metadata={'doc': 'a rule weaker than this is removed'})
+    p_hash: float = dataclasses.field(
+        default=0.33, metadata={'doc': 'probability of # in an initial random condition'})
+    covering: bool = dataclasses.field(
+        default=True, metadata={'doc': 'create a rule when no rule matches'})
+    cover_p_hash: float = dataclasses.field(
+        default=0.0, metadata={'doc': 'probability of # in a covering condition'})
+    ga_period: int = dataclasses.field(
+        default=100, metadata={'doc': 'cycles between GA runs (0: no GA)'})
+    ga_fraction: float = dataclasses.field(
+        default=0.2, metadata={'doc': 'fraction of the store bred per GA run'})
+    p_crossover: float = dataclasses.field(
+        default=1.0, metadata={'doc': 'probability of single-point crossover per pair'})
+    p_mutation: float = dataclasses.field(
+        default=0.02, metadata={'doc': 'probability of mutation per position'})
+    offspring_strength: float = dataclasses.field(
+        default=0.5, metadata={'doc': "offspring strength as a fraction of the parents' mean"})
+    replacement: str = dataclasses.field(default='crowding', metadata={
+        'doc': "which rules offspring replace: 'crowding' or 'weakest'"})
+    crowding_factor: int = dataclasses.field(
+        default=3, metadata={'doc': 'crowding: candidate subpopulations per offspring'})
+    crowding_subpop: int = dataclasses.field(
+        default=3, metadata={'doc': 'crowding: rules per subpopulation'})
+    message_list_size: int = dataclasses.field(
+        default=16, metadata={'doc': 'capacity of the message list', 'read_only': True})
+    learning: bool = dataclasses.field(default=True, metadata={
+        'doc': 'learn (false: a trained controller, highest bid wins, nothing changes)'})
 
     def __post_init__(self):
         """Check every value; raise ``ValueError`` naming the first bad one."""
@@ -355,12 +377,17 @@ class ClassifierSystem:
             'rules': [[r.condition, r.action, r.strength] for r in self.rules()],
         }
 
-    def save(self, path, extra: Optional[dict] = None, fsync: bool = True) -> None:
-        """Write the state (and ``extra``, e.g. a node's own) to ``path`` as JSON, atomically."""
+    def save(self, path, extra: Optional[dict] = None, fsync: bool = True,
+             keep_previous: bool = False) -> None:
+        """
+        Write the state (and ``extra``, e.g. a node's own) to ``path`` as JSON, atomically.
+
+        ``keep_previous`` keeps the file it replaces beside it (``files.previous(path)``).
+        """
         state = self.state()
         if extra is not None:
             state['extra'] = extra
-        write_json(path, state, fsync=fsync, indent=1)
+        write_json(path, state, fsync=fsync, indent=1, keep_previous=keep_previous)
 
     def load(self, path) -> Optional[dict]:
         """

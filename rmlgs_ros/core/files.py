@@ -1,18 +1,54 @@
-"""Checkpoint files: atomic JSON files, and journals of JSON lines written every step."""
+"""
+Checkpoint files: atomic JSON files, and journals of JSON lines written every step.
+
+Each keeps the previous whole file beside it (``previous(path)``, ``<path>.prev``): a file that
+is torn or truncated anyway (a full disk, a machine crash before the data reached the disk) falls
+back to it, never to nothing.
+"""
 
 import collections
 import json
 import os
+import shutil
 import tempfile
 
 
-def write_json(path, data, fsync: bool = True, indent=None) -> None:
+def previous(path) -> str:
+    """Return the name of the previous whole version of a checkpoint file."""
+    return os.fspath(path) + '.prev'
+
+
+def has_checkpoint(path) -> bool:
+    """Whether a checkpoint (or its previous version) exists at ``path``."""
+    return os.path.exists(path) or os.path.exists(previous(path))
+
+
+def write_json(path, data, fsync: bool = True, indent=None, keep_previous: bool = False) -> None:
     """
     Write ``data`` to ``path`` as JSON through a temporary file in the same folder and a rename.
 
     ``fsync`` also survives a machine crash; without it a killed process still leaves a whole file.
+    ``keep_previous`` keeps the file it replaces as ``previous(path)``.
     """
-    write_text(path, json.dumps(data, indent=indent), fsync)
+    write_text(path, json.dumps(data, indent=indent), fsync, keep_previous)
+
+
+def check_writable(path) -> None:
+    """Raise ``ValueError`` saying why, if a file cannot be written (atomically) at ``path``."""
+    path = os.path.abspath(os.fspath(path))
+    if os.path.isdir(path):
+        raise ValueError(f'{path} is a directory')
+    folder = os.path.dirname(path)
+    while not os.path.exists(folder):  # write_text makes the missing folders
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        raise ValueError(f'{path} cannot be written: {folder} is not a directory')
+    try:  # os.access says yes to root even on a read-only mount: try it
+        fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise ValueError(f'{path} cannot be written: {e.strerror or e}') from None
 
 
 class Journal:
@@ -20,14 +56,16 @@ class Journal:
     A checkpoint written every step: an append-only file of JSON lines, the last whole line wins.
 
     One ``write`` per step (no temporary file, no rename); a process killed mid-line leaves the
-    lines before it whole. Every ``rotate`` lines the file is rewritten (atomically) with only the
-    latest ``keep`` lines, so it stays small.
+    lines before it whole. Every ``rotate`` lines (and at the first line) the file is rewritten
+    atomically with only the latest ``keep`` lines (``history``: the states it goes on from), so
+    it stays small; the file it replaces is kept as ``previous(path)``, which ``read_journal``
+    falls back to.
     """
 
-    def __init__(self, path, rotate: int = 1000, keep: int = 1):
+    def __init__(self, path, rotate: int = 1000, keep: int = 1, history=()):
         self.path = os.fspath(path)
         self.rotate = max(rotate, keep)
-        self._last = collections.deque(maxlen=keep)
+        self._last = collections.deque((json.dumps(d) + '\n' for d in history), maxlen=keep)
         self._file = None
         self._lines = 0
 
@@ -37,7 +75,7 @@ class Journal:
         self._last.append(line)
         if self._file is None or self._lines >= self.rotate:
             self.close()
-            write_text(self.path, ''.join(self._last))
+            write_text(self.path, ''.join(self._last), keep_previous=True)
             self._file = open(self.path, 'a')
             self._lines = len(self._last)
             return
@@ -52,29 +90,49 @@ class Journal:
             self._file = None
 
 
-def read_journal(path, last: int = 1) -> list:
-    """Return the last ``last`` whole states of a journal, oldest first; ``ValueError`` if none."""
+def _whole_states(path, last: int) -> list:
+    """Return up to ``last`` whole states from the end of one file, newest first."""
     try:
-        with open(path) as f:
+        with open(path, 'rb') as f:
             lines = f.read().splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f'{path}: cannot be read: {e}') from None
+    except OSError:
+        return []
     states = []
     for line in reversed(lines):
         try:
-            states.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut short by a kill
-        if len(states) == last:
-            break
-    if not states:
-        raise ValueError(f'{path}: no whole state in it')
-    return states[::-1]
+            state = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            continue  # a line cut short by a kill, or garbage from a torn write
+        if isinstance(state, dict):
+            states.append(state)
+            if len(states) == last:
+                break
+    return states
 
 
-def write_text(path, text: str, fsync: bool = False) -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file beside it, then a rename."""
-    folder = os.path.dirname(os.fspath(path)) or '.'
+def read_journal(path, last: int = 1) -> list:
+    """
+    Return the last ``last`` whole states of a journal, oldest first; ``ValueError`` if none.
+
+    Torn or cut lines are skipped; a journal with no whole state left (truncated, or missing
+    after a crash) falls back to its previous version.
+    """
+    for candidate in (path, previous(path)):
+        states = _whole_states(candidate, last)
+        if states:
+            return states[::-1]
+    raise ValueError(f'{path}: no whole state in it or in {previous(path)}')
+
+
+def write_text(path, text: str, fsync: bool = False, keep_previous: bool = False) -> None:
+    """
+    Write ``text`` to ``path`` atomically: a temporary file beside it, then a rename.
+
+    With ``keep_previous`` the file it replaces stays as ``previous(path)`` (a hard link, so
+    ``path`` itself is never missing).
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(path) or '.'
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=folder)
     try:
@@ -83,7 +141,26 @@ def write_text(path, text: str, fsync: bool = False) -> None:
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())
+        if keep_previous and os.path.exists(path):
+            _link(path, previous(path), folder)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
+        raise
+
+
+def _link(path: str, target: str, folder: str) -> None:
+    """Make ``target`` the file now at ``path`` (atomically): a hard link, or else a copy."""
+    fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=folder)
+    os.close(fd)
+    try:
+        os.unlink(tmp)
+        try:
+            os.link(path, tmp)
+        except OSError:  # no hard links on this file system
+            shutil.copyfile(path, tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
         raise

@@ -64,9 +64,12 @@ class Performance:
 class TrainerConfig:
     """The reinforcement program's parameters."""
 
-    reward: float = 3.0
-    punishment: float = -20.0
-    block: int = 50
+    reward: float = dataclasses.field(default=3.0, metadata={
+        'doc': 'reinforcement of a correct response (> 0)'})
+    punishment: float = dataclasses.field(default=-20.0, metadata={
+        'doc': 'reinforcement of a wrong response (< 0)'})
+    block: int = dataclasses.field(default=50, metadata={
+        'doc': 'responses per block of the last-block performance', 'read_only': True})
 
     def __post_init__(self):
         """Check the values; raise ``ValueError`` naming the bad one."""

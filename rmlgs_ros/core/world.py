@@ -49,13 +49,23 @@ def move_of(action: str) -> Tuple[int, int]:
 class WorldConfig:
     """The world's parameters (the ``world.*`` parameters of the world node)."""
 
-    env_type: int = 1
-    width: int = 20
-    height: int = 20
-    goal: Tuple[int, int] = (10, 10)
-    light_move_probability: float = 0.5
-    emergency_distance: int = 4
-    robot_starts: Tuple[Cell, ...] = ((0, 0), (19, 0), (0, 19))
+    env_type: int = dataclasses.field(default=1, metadata={
+        'doc': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
+               '3 three robots, fixed starts; 4 three robots, random starts', 'read_only': True})
+    width: int = dataclasses.field(default=20, metadata={'doc': 'grid width (cells)',
+                                                         'read_only': True})
+    height: int = dataclasses.field(default=20, metadata={'doc': 'grid height (cells)',
+                                                          'read_only': True})
+    goal: Tuple[int, int] = dataclasses.field(default=(10, 10), metadata={
+        'doc': 'goal cell [x, y]', 'read_only': True})
+    light_move_probability: float = dataclasses.field(default=0.5, metadata={
+        'doc': 'probability that the light moves in a step', 'read_only': True})
+    emergency_distance: int = dataclasses.field(default=4, metadata={
+        'doc': 'the emergency is heard when the light is this close to the goal',
+        'read_only': True})
+    robot_starts: Tuple[Cell, ...] = dataclasses.field(
+        default=((0, 0), (19, 0), (0, 19)),
+        metadata={'doc': 'fixed robot starts, flat [x0, y0, x1, y1, x2, y2]', 'read_only': True})
 
     def __post_init__(self):
         """Check every value; raise ``ValueError`` naming the first bad one."""
@@ -78,7 +88,7 @@ class WorldConfig:
         need(self.width * self.height >= robots + 2, 'width')  # room for robots, goal, light
         need(len(self.robot_starts) >= robots
              and all(len(c) == 2 and self.inside(c) and c != self.goal
-                     for c in self.robot_starts[:robots]), 'robot_starts')
+                     for c in self.robot_starts), 'robot_starts')
 
     def inside(self, cell) -> bool:
         """Whether ``cell`` is on the grid."""

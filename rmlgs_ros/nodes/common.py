@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Tuple
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseArray, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rmlgs_ros.nodes.params import build, name_of, to_ros
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
@@ -118,41 +120,63 @@ def msg_to_move(msg: TwistStamped, max_cells: int) -> Tuple[int, Tuple[int, int]
     return step_of(msg.header), sign, cells
 
 
-_TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
-          'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING}
+class Parameters:
+    """
+    A node's parameters, declared from their dataclass groups (``rmlgs_ros.nodes.params``).
+
+    ``config[prefix]`` is each group's current dataclass. ``check(params)`` builds every group
+    with a batch of changes applied, so the whole batch is validated before any of it is used.
+    """
+
+    def __init__(self, node: Node, node_groups):
+        self.groups = list(node_groups)
+        declared = []
+        for prefix, defaults in self.groups:
+            for f in dataclasses.fields(defaults):
+                descriptor = ParameterDescriptor(
+                    description=f.metadata.get('doc', ''),
+                    read_only=f.metadata.get('read_only', False))
+                declared.append((name_of(prefix, f.name), to_ros(getattr(defaults, f.name)),
+                                 descriptor))
+        try:
+            values = node.declare_parameters('', declared)
+            self.config = build(self.groups, {p.name: p.value for p in values})
+        except (ValueError, TypeError, ParameterException) as e:
+            raise ConfigError(f'{node.get_name()}: {e}') from None
+        self.groups = [(prefix, self.config[prefix]) for prefix, _ in self.groups]
+
+    def check(self, params) -> dict:
+        """Return every group with the batch ``params`` applied; ``ValueError`` if any is bad."""
+        try:
+            return build(self.groups, {p.name: p.value for p in params})
+        except TypeError as e:
+            raise ValueError(str(e)) from None
+
+    def commit(self, config: dict) -> None:
+        """Make ``config`` (from ``check``) the current values."""
+        self.config = config
+        self.groups = [(prefix, config[prefix]) for prefix, _ in self.groups]
 
 
-def declare_params(node: Node, prefix: str, cls, docs: Dict[str, str], read_only=(),
-                   to_ros: Optional[Dict[str, Callable]] = None):
-    """Declare one parameter per field of dataclass ``cls`` as ``prefix.field``; return values."""
-    to_ros = to_ros or {}
-    defaults = cls()
-    values = {}
-    for f in dataclasses.fields(cls):
-        default = getattr(defaults, f.name)
-        default = to_ros[f.name](default) if f.name in to_ros else default
-        descriptor = ParameterDescriptor(description=docs.get(f.name, ''),
-                                         read_only=f.name in read_only)
-        if f.type in _TYPES:
-            descriptor.type = _TYPES[f.type]
-        values[f.name] = node.declare_parameter(f'{prefix}.{f.name}', default, descriptor).value
-    return values
+def on_set(parameters: Parameters, prepare: Callable[[dict, set], object],
+           apply: Callable[[dict, set, object], None]):
+    """
+    Return an on-set-parameters callback: validate the whole batch, then apply all of it.
 
-
-def reject_or_apply(build: Callable[[dict], object], prefix: str, current: dict, params,
-                    apply: Callable[[object], None]) -> SetParametersResult:
-    """Validate run-time changes to ``prefix.*`` by building the new config; apply it or refuse."""
-    changes = {p.name[len(prefix) + 1:]: p.value for p in params
-               if p.name.startswith(prefix + '.')}
-    if not changes:
+    ``prepare(config, names)`` does the node's own checks (raising ``ValueError``) and returns
+    what ``apply(config, names, prepared)`` needs; nothing is applied unless all of it passed.
+    """
+    def callback(params) -> SetParametersResult:
+        names = {p.name for p in params}
+        try:
+            config = parameters.check(params)
+            prepared = prepare(config, names)
+        except ValueError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        parameters.commit(config)
+        apply(config, names, prepared)
         return SetParametersResult(successful=True)
-    try:
-        config = build({**current, **changes})
-    except (ValueError, TypeError) as e:
-        return SetParametersResult(successful=False, reason=str(e))
-    current.update(changes)
-    apply(config)
-    return SetParametersResult(successful=True)
+    return callback
 
 
 class RmlgsNode(Node):

@@ -11,56 +11,20 @@ the answer (so resends change nothing); anything malformed or stale is dropped w
 
 from __future__ import annotations
 
-import os
+import dataclasses
 from typing import Optional
 
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.hierarchy import Responder, SPECS, stream_seed
+from rmlgs_ros.core.files import has_checkpoint, previous
+from rmlgs_ros.core.hierarchy import Responder, stream_seed
 from rmlgs_ros.core.protocol import bits_text, parse_bits, parse_reward
 from rmlgs_ros.core.world import move_of
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, lcs_topic, move_to_msg,
-                                    OBSERVATION, reject_or_apply, RmlgsNode, run, STEP_QOS)
+from rmlgs_ros.nodes.common import (ConfigError, move_to_msg, OBSERVATION, on_set, Parameters,
+                                    RmlgsNode, run, STEP_QOS)
+from rmlgs_ros.nodes.params import groups
 from std_msgs.msg import String
 
-PARAM_DOCS = {
-    'c_bid': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S',
-    'bid1': 'constant part of the bid', 'bid2': 'bid per specific (non-#) condition position',
-    'sigma_bid': 'standard deviation of the Gaussian noise on the bid',
-    'tax_life': 'life tax: fraction of strength taken from every rule every cycle',
-    'tax_bid': 'bid tax: fraction of strength taken from every bidder',
-    'initial_strength': 'strength of initial and covering rules',
-    'initial_size': 'number of random rules at start', 'max_size': 'largest rule store',
-    'strength_floor': 'a rule weaker than this is removed',
-    'p_hash': 'probability of # in an initial random condition',
-    'covering': 'create a rule when no rule matches',
-    'cover_p_hash': 'probability of # in a covering condition',
-    'ga_period': 'cycles between GA runs (0: no GA)',
-    'ga_fraction': 'fraction of the store bred per GA run',
-    'p_crossover': 'probability of single-point crossover per pair',
-    'p_mutation': 'probability of mutation per position',
-    'offspring_strength': "offspring strength as a fraction of the parents' mean",
-    'replacement': "which rules offspring replace: 'crowding' or 'weakest'",
-    'crowding_factor': 'crowding: candidate subpopulations per offspring',
-    'crowding_subpop': 'crowding: rules per subpopulation',
-    'message_list_size': 'capacity of the message list',
-    'learning': 'learn (false: a trained controller, highest bid wins, nothing changes)',
-}
-NODE_DOCS = {
-    'condition_bits': 'message length', 'action_bits': 'action length',
-    'cells': 'cells moved per step (0: route the message instead, as LCS-C)',
-    'input_topic': 'topic of the input messages',
-    'routes': 'topics the message goes to, indexed by the action (when cells is 0)',
-    'seed': "the run's seed (each node derives its own stream from it and its name)",
-    'rules_file': 'rule store to start from (the engine save format; empty: random rules)',
-    'checkpoint.path': 'file the rule store is saved to (empty: not saved)',
-    'checkpoint.period': 'cycles between checkpoints (0: only at shutdown)',
-    'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
-    'max_abs_reward': 'rewards larger in magnitude than this are refused',
-}
-READ_ONLY = ('max_size', 'message_list_size')
 WINDOW = 16  # steps of observations kept, and inputs held while their observation is late
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
 
@@ -70,13 +34,8 @@ class LcsNode(RmlgsNode):
 
     def __init__(self, role: str = 'lcs_1', **kwargs):
         super().__init__(role, **kwargs)
-        spec = SPECS[role]
-        try:
-            self._declare(role, spec)
-            self._lcs_values = declare_params(self, 'lcs', Params, PARAM_DOCS, READ_ONLY)
-            params = Params.from_dict(self._lcs_values)
-        except (ValueError, ParameterException) as e:
-            raise ConfigError(f'{self.get_name()}: {e}') from None
+        self.parameters = Parameters(self, groups(role))
+        params = self.parameters.config['lcs']
         p = self.get_parameter
         self.bits = p('condition_bits').value, p('action_bits').value
         self.cells = p('cells').value
@@ -95,11 +54,13 @@ class LcsNode(RmlgsNode):
         self._observed = {}       # LCS-1/2: step -> direction bits of the world's observations
         self._held = {}           # LCS-1/2: step -> inputs waiting for its observation
         self._blocked = 0         # resends seen while waiting for a reward
-        if p('checkpoint.resume').value and self.checkpoint_path \
-                and os.path.exists(self.checkpoint_path):
-            self.load(self.checkpoint_path, 'checkpoint')
-        elif p('rules_file').value:
-            self.load(p('rules_file').value, 'rules_file')
+        resumed = p('checkpoint.resume').value and self.checkpoint_path \
+            and has_checkpoint(self.checkpoint_path) and self._resume(self.checkpoint_path)
+        if not resumed and p('rules_file').value:
+            try:
+                self._install(self._read_store(p('rules_file').value, params), 'rules_file')
+            except ValueError as e:
+                raise ConfigError(f'{self.get_name()}: parameter rules_file: {e}') from None
 
         self.action_pub = self.create_publisher(String, '~/action', STEP_QOS)
         if self.cells:
@@ -110,21 +71,7 @@ class LcsNode(RmlgsNode):
         if self.cells:
             self.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
         self.create_subscription(String, '~/reward', self.on_reward, STEP_QOS)
-        self.add_on_set_parameters_callback(self._on_set)
-
-    def _declare(self, role: str, spec) -> None:
-        defaults = {
-            'condition_bits': spec.condition_bits, 'action_bits': spec.action_bits,
-            'cells': spec.cells,
-            'input_topic': OBSERVATION if role == 'lcs_c' else '~/input',
-            'routes': [lcs_topic('lcs_1', 'input'), lcs_topic('lcs_2', 'input')],
-            'seed': 0, 'rules_file': '', 'checkpoint.path': '', 'checkpoint.period': 0,
-            'checkpoint.resume': False, 'max_abs_reward': 1000.0,
-        }
-        writable = ('rules_file', 'checkpoint.path', 'checkpoint.period', 'max_abs_reward')
-        for name, default in defaults.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=NODE_DOCS[name], read_only=name not in writable))
+        self.add_on_set_parameters_callback(on_set(self.parameters, self._prepare, self._apply))
 
     # --- the step loop -----------------------------------------------------------------------
 
@@ -241,38 +188,72 @@ class LcsNode(RmlgsNode):
 
     # --- parameters and the rule store -------------------------------------------------------
 
-    def _on_set(self, params):
-        def apply(new):
-            self.lcs.system.params = new
-        for param in params:
-            if param.name in ('checkpoint.period', 'max_abs_reward') and param.value < 0:
-                return SetParametersResult(successful=False, reason=f'{param.name} < 0')
-            if param.name == 'rules_file' and param.value:
-                if not self.load(param.value, 'rules_file'):
-                    return SetParametersResult(successful=False,
-                                               reason=f'{param.value}: not a valid rule store')
-            if param.name == 'max_abs_reward':
-                self.max_abs_reward = param.value
-            if param.name == 'checkpoint.period':
-                self.checkpoint_period = param.value
-            if param.name == 'checkpoint.path':
-                self.checkpoint_path = param.value
-        return reject_or_apply(Params.from_dict, 'lcs', self._lcs_values, params, apply)
+    def _prepare(self, config: dict, names: set):
+        """Check what the parameters cannot: a new rules_file is read (not yet installed)."""
+        path = config[''].rules_file
+        if 'rules_file' in names and path:
+            try:
+                return self._read_store(path, config['lcs'])
+            except ValueError as e:
+                raise ValueError(f'parameter rules_file: {e}') from None
+        return None
 
-    def load(self, path: str, what: str) -> bool:
-        """Load a rule store (and, from a checkpoint, where the node was); say what happened."""
+    def _apply(self, config: dict, names: set, store) -> None:
+        """Apply a whole validated batch of parameters."""
+        self.lcs.system.params = config['lcs']
+        self.max_abs_reward = config[''].max_abs_reward
+        self.checkpoint_path = config['checkpoint'].path
+        self.checkpoint_period = config['checkpoint'].period
+        if store is not None:
+            self._install(store, 'rules_file')
+
+    def _read_store(self, path: str, params: Params):
+        """Read and check a rule store for this node; return it, or raise ``ValueError``."""
+        scratch = ClassifierSystem(*self.bits, dataclasses.replace(params, initial_size=0))
+        extra = scratch.load(path) or {}
+        return path, scratch.state(), extra
+
+    def _install(self, store, what: str) -> None:
+        """Swap a checked store in; a checkpoint also says where the node was."""
+        path, state, extra = store
+        if what == 'checkpoint':
+            self.last_step = int(extra.get('last_step', self.last_step))
+            self.rewarded_step = int(extra.get('rewarded_step', self.rewarded_step))
+        else:  # another run's rules: none of its steps, nothing pending here
+            state = {**state, 'pending': None}
+            self.pending_step = None
+        self.lcs.system.set_state({**state, 'messages': []})  # the step loop re-sends
+        self._queued.clear()
+        self.get_logger().info(f'{what} {path} loaded: {self.lcs.system.size} rules, '
+                               f'last step {self.last_step}')
+
+    def _resume(self, path: str) -> bool:
+        """Go on from the checkpoint, or else from the previous one; say what happened."""
+        params = self.lcs.system.params
+        errors = []
+        for candidate in (path, previous(path)):
+            try:
+                store = self._read_store(candidate, params)
+            except ValueError as e:
+                errors.append(str(e))
+                continue
+            if errors:
+                self.get_logger().warning(f'checkpoint refused ({errors[0]}): going on from '
+                                          f'the previous one')
+            self._install(store, 'checkpoint')
+            return True
+        self.get_logger().error(f'checkpoint refused, starting with a fresh store: {errors[0]}')
+        return False
+
+    def load(self, path: str, what: str = 'rules_file') -> bool:
+        """Load a rule store (a checkpoint also says where the node was); say what happened."""
         try:
-            extra = self.lcs.system.load(path) or {}
+            store = self._read_store(path, self.lcs.system.params)
         except ValueError as e:
             store = 'a fresh random store' if self.last_step < 0 else 'its current store'
             self.get_logger().error(f'{what} refused, keeping {store}: {e}')
             return False
-        self.last_step = int(extra.get('last_step', self.last_step))
-        self.rewarded_step = int(extra.get('rewarded_step', self.rewarded_step))
-        self.lcs.system.messages.clear()  # the step loop re-sends what is still pending
-        self._queued.clear()
-        self.get_logger().info(f'{what} {path} loaded: {self.lcs.system.size} rules, '
-                               f'last step {self.last_step}')
+        self._install(store, what)
         return True
 
     def save(self, path: Optional[str] = None, fsync: bool = True) -> Optional[str]:
@@ -280,7 +261,8 @@ class LcsNode(RmlgsNode):
         path = path or self.checkpoint_path
         if path:
             self.lcs.system.save(path, {'last_step': self.last_step,
-                                        'rewarded_step': self.rewarded_step}, fsync=fsync)
+                                        'rewarded_step': self.rewarded_step}, fsync=fsync,
+                                 keep_previous=path == self.checkpoint_path)
         return path or None
 
     def close(self) -> None:

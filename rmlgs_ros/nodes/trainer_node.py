@@ -10,26 +10,21 @@ An action repeated for a judged step gets its reward again (resends change nothi
 from __future__ import annotations
 
 import json
-import os
 from typing import Optional
 
 from geometry_msgs.msg import PoseArray
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rmlgs_ros.core.files import Journal, read_journal
+from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
 from rmlgs_ros.core.hierarchy import make_record, route, SPECS
 from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text, reward_text
-from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
-                                          TrainerConfig)
+from rmlgs_ros.core.reinforcement import move_correct, ReinforcementProgram, switch_correct
 from rmlgs_ros.core.world import active_robot
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
-                                    lcs_topic, msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS,
-                                    RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD, WORLD_STATE)
+from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, lcs_topic,
+                                    msg_to_state, OBSERVATION, on_set, Parameters, PERFORMANCE,
+                                    RECORD_QOS, RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD,
+                                    WORLD_STATE)
+from rmlgs_ros.nodes.params import groups
 from std_msgs.msg import String
 
-PARAM_DOCS = {'reward': 'reinforcement of a correct response (> 0)',
-              'punishment': 'reinforcement of a wrong response (< 0)',
-              'block': 'responses per block of the last-block performance'}
 WINDOW = 16  # steps kept for resends and late messages
 
 
@@ -38,30 +33,17 @@ class TrainerNode(RmlgsNode):
 
     def __init__(self, **kwargs):
         super().__init__('trainer', **kwargs)
-        try:
-            values = declare_params(self, 'trainer', TrainerConfig, PARAM_DOCS,
-                                    read_only=('block',))
-            self.program = ReinforcementProgram(TrainerConfig(**values))
-            self.declare_parameter('performance_period', 1, ParameterDescriptor(
-                description='steps between performance messages'))
-            self.declare_parameter('checkpoint.path', '', ParameterDescriptor(
-                description='journal the counters are saved to after each step (empty: none)',
-                read_only=True))
-            self.declare_parameter('checkpoint.resume', False, ParameterDescriptor(
-                description='start from the checkpoint if there is one (after a crash)',
-                read_only=True))
-            self.period = self.get_parameter('performance_period').value
-            if self.period < 1:
-                raise ValueError('parameter performance_period must be >= 1')
-        except (ValueError, TypeError, ParameterException) as e:
-            raise ConfigError(f'{self.get_name()}: {e}') from None
+        self.parameters = Parameters(self, groups('trainer'))
+        self.program = ReinforcementProgram(self.parameters.config['trainer'])
+        self.period = self.parameters.config[''].performance_period
         self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
         path = self.get_parameter('checkpoint.path').value
-        self.journal = Journal(path, keep=WINDOW) if path else None
         self.recent = []          # the last records, re-sent after a restart
-        if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
-            self._resume(path)
+        history = ()
+        if self.get_parameter('checkpoint.resume').value and path and has_checkpoint(path):
+            history = self._resume(path)
+        self.journal = Journal(path, keep=WINDOW, history=history) if path else None
         self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
                             for n in LCS_NAMES}
         self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
@@ -74,6 +56,13 @@ class TrainerNode(RmlgsNode):
         for name in LCS_NAMES:
             self.create_subscription(String, lcs_topic(name, 'action'),
                                      lambda msg, name=name: self.on_action(name, msg), STEP_QOS)
+        self.add_on_set_parameters_callback(on_set(self.parameters, lambda config, names: None,
+                                                   self._apply))
+
+    def _apply(self, config: dict, names: set, _) -> None:
+        """Apply a validated batch: the reward, the punishment, the performance period."""
+        self.program.config = config['trainer']
+        self.period = config[''].performance_period
 
     def _entry(self, step: int, what: str):
         """Return what is known of ``step``, or None (and drop) if it is outside the window."""
@@ -181,16 +170,26 @@ class TrainerNode(RmlgsNode):
         if self.journal:
             self.journal.close()
 
-    def _resume(self, path: str) -> None:
+    def _resume(self, path: str) -> list:
+        """Go on from the newest whole state of the journal; return the states read."""
         try:
             states = read_journal(path, WINDOW)
-            self.program.restore(states[-1]['program'])
-            self.recorded = int(states[-1]['recorded'])
+        except ValueError as e:
+            raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {e}: refusing to '
+                              f'start fresh in the middle of a run') from None
+        for i in range(len(states) - 1, -1, -1):
+            try:
+                self.program.restore(states[i]['program'])
+                self.recorded = int(states[i]['recorded'])
+            except (ValueError, KeyError, TypeError) as e:
+                self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
+                continue
+            states = states[:i + 1]
             self.recent = [str(s['record']) for s in states if s.get('record')]
-        except (ValueError, KeyError, TypeError) as e:
-            self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
-            return
-        self.get_logger().info(f'resumed from {path} after step {self.recorded}')
+            self.get_logger().info(f'resumed from {path} after step {self.recorded}')
+            return states
+        raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
+                          f'state: refusing to start fresh in the middle of a run')
 
 
 def main(args=None):

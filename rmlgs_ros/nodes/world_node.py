@@ -11,40 +11,19 @@ never stalls the run.
 from __future__ import annotations
 
 import json
-import os
 import time
 
 from geometry_msgs.msg import PoseArray, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rmlgs_ros.core.files import Journal, read_journal
+from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
-from rmlgs_ros.core.world import World, WorldConfig
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
-                                    lcs_topic, msg_to_move, OBSERVATION, RECORD_QOS, RmlgsNode,
-                                    run, state_to_msg, STEP_QOS, STEP_RECORD, WARN_PERIOD,
-                                    WORLD_STATE)
+from rmlgs_ros.core.world import World
+from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES,
+                                    lcs_topic, msg_to_move, OBSERVATION, Parameters, RECORD_QOS,
+                                    RmlgsNode, run, state_to_msg, STEP_QOS, STEP_RECORD,
+                                    WARN_PERIOD, WORLD_STATE)
+from rmlgs_ros.nodes.params import groups
 from std_msgs.msg import String
-
-PARAM_DOCS = {
-    'env_type': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
-                '3 three robots, fixed starts; 4 three robots, random starts',
-    'width': 'grid width (cells)', 'height': 'grid height (cells)',
-    'goal': 'goal cell [x, y]',
-    'light_move_probability': 'probability that the light moves in a step',
-    'emergency_distance': 'the emergency is heard when the light is this close to the goal',
-    'robot_starts': 'fixed robot starts, flat [x0, y0, x1, y1, x2, y2]',
-}
-NODE_DOCS = {
-    'seed': "the run's seed (the world's random stream is derived from it)",
-    'steps': 'steps to run (0: no limit)',
-    'resend_timeout': 'seconds without an answer before the pending step is re-sent',
-    'recorders': 'subscribers of step_record to wait for before step 0 (the supervisor: 1)',
-    'checkpoint.path': 'journal the world is saved to after each step (empty: none)',
-    'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
-}
-TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for v in cell]}
 
 
 def _endpoints(recorders: int):
@@ -64,32 +43,15 @@ class WorldNode(RmlgsNode):
 
     def __init__(self, **kwargs):
         super().__init__('world', **kwargs)
-        try:
-            values = declare_params(self, 'world', WorldConfig, PARAM_DOCS,
-                                    read_only=tuple(PARAM_DOCS), to_ros=TO_ROS)
-            for name, default in (('seed', 0), ('steps', 0), ('resend_timeout', 0.5),
-                                  ('recorders', 0), ('checkpoint.path', ''),
-                                  ('checkpoint.resume', False)):
-                self.declare_parameter(name, default, ParameterDescriptor(
-                    description=NODE_DOCS[name], read_only=True))
-            starts = list(values['robot_starts'])
-            values['robot_starts'] = tuple(zip(starts[::2], starts[1::2]))
-            config = WorldConfig(**values)
-            self.steps = self.get_parameter('steps').value
-            self.resend_timeout = self.get_parameter('resend_timeout').value
-            if self.steps < 0 or self.resend_timeout <= 0:
-                raise ValueError('parameter steps must be >= 0 and resend_timeout > 0')
-        except (ValueError, TypeError, ParameterException) as e:
-            raise ConfigError(f'{self.get_name()}: {e}') from None
-        self.world = World(config, stream_seed(self.get_parameter('seed').value, 'world'))
-        path = self.get_parameter('checkpoint.path').value
+        self.parameters = Parameters(self, groups('world'))  # all read-only
+        config = self.parameters.config
+        self.steps = config[''].steps
+        self.resend_timeout = config[''].resend_timeout
+        self.world = World(config['world'], stream_seed(config[''].seed, 'world'))
+        path = config['checkpoint'].path
+        if config['checkpoint'].resume and path and has_checkpoint(path):
+            self._resume(path)
         self.journal = Journal(path) if path else None
-        if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
-            try:
-                self.world.restore(read_journal(path)[-1])
-                self.get_logger().info(f'resumed from {path} at step {self.world.step}')
-            except ValueError as e:
-                self.get_logger().error(f'checkpoint refused, starting fresh: {e}')
         self.max_cells = max(spec.cells for spec in SPECS.values())
         self.started = False
         self.done = False
@@ -184,6 +146,24 @@ class WorldNode(RmlgsNode):
         """Close the checkpoint journal."""
         if self.journal:
             self.journal.close()
+
+    def _resume(self, path: str) -> None:
+        """Go on from the newest whole state of the journal, or refuse to start."""
+        try:
+            states = read_journal(path, 2)
+        except ValueError as e:
+            raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {e}: refusing to '
+                              f'start fresh in the middle of a run') from None
+        for snapshot in reversed(states):
+            try:
+                self.world.restore(snapshot)
+            except ValueError as e:
+                self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
+                continue
+            self.get_logger().info(f'resumed from {path} at step {self.world.step}')
+            return
+        raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
+                          f'state: refusing to start fresh in the middle of a run')
 
 
 def main(args=None):

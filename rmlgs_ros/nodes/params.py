@@ -1,0 +1,294 @@
+"""
+Every node's parameters, declared once: dataclass fields that carry their descriptions.
+
+A field is ``dataclasses.field(default=..., metadata={'doc': '...'})``; ``'read_only': True``
+fixes it at start. A node's parameters are groups ``(prefix, dataclass instance)``: the engine's
+``Params`` (``lcs.*``), ``WorldConfig`` (``world.*``), ``TrainerConfig`` (``trainer.*``) and the
+node-level dataclasses below. Each dataclass checks its values when it is built, so building all
+of a node's groups validates a whole batch of parameters before any of it is applied.
+
+Plain Python (no rclpy): the nodes declare their parameters from here, ``test/test_config.py``
+checks ``config/rmlgs.yaml`` against it, and ``python -m rmlgs_ros.nodes.params`` prints the
+README's parameter table (``test/test_params.py`` checks that the README shows it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar, Dict, List, NamedTuple, Sequence, Tuple
+
+from rmlgs_ros.core.classifier import MAX_BITS, Params
+from rmlgs_ros.core.files import check_writable
+from rmlgs_ros.core.hierarchy import SPECS
+from rmlgs_ros.core.reinforcement import TrainerConfig
+from rmlgs_ros.core.world import WorldConfig
+
+ROLES = tuple(SPECS)
+MAX_CELLS = max(spec.cells for spec in SPECS.values())
+# The input topics of the LCS roles (the contract's names; these two parameters are going away).
+_INPUT_TOPICS = {'lcs_c': 'observation', 'lcs_1': '~/input', 'lcs_2': '~/input'}
+_ROUTES = ('lcs_1/input', 'lcs_2/input')
+
+
+def param(default, doc: str, read_only: bool = False):
+    """Return a dataclass field for a parameter: its default, description and mutability."""
+    return dataclasses.field(default=default, metadata={'doc': doc, 'read_only': read_only})
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_float(value) -> bool:
+    return isinstance(value, float) and math.isfinite(value)
+
+
+class _Checked:
+    """A node-level group: checks each field's type, then the rules in ``_rules()``."""
+
+    prefix: ClassVar[str] = ''
+
+    def _name(self, field: str) -> str:
+        return f'{self.prefix}.{field}' if self.prefix else field
+
+    def __post_init__(self):
+        """Check every value; raise ``ValueError`` naming the first bad one."""
+        for f in dataclasses.fields(self):
+            value, default = getattr(self, f.name), f.default
+            if isinstance(default, (list, tuple)):
+                ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
+                object.__setattr__(self, f.name, tuple(value) if ok else value)
+            elif isinstance(default, float):
+                ok = _is_float(value) or _is_int(value)
+            elif isinstance(default, bool):
+                ok = isinstance(value, bool)
+            elif isinstance(default, int):
+                ok = _is_int(value)
+            else:
+                ok = isinstance(value, str)
+            if not ok:
+                expected = {list: 'a list of strings', tuple: 'a list of strings',
+                            float: 'a finite number'}.get(type(default), type(default).__name__)
+                raise ValueError(f'parameter {self._name(f.name)}: value {value!r} is invalid '
+                                 f'(expected {expected})')
+        for field, ok, need in self._rules():
+            if not ok:
+                raise ValueError(f'parameter {self._name(field)}: value '
+                                 f'{getattr(self, field)!r} is invalid ({need})')
+
+    def _rules(self):
+        return ()
+
+
+@dataclasses.dataclass(frozen=True)
+class LcsParams(_Checked):
+    """The LCS node's own parameters (the engine's are ``Params``, as ``lcs.*``)."""
+
+    condition_bits: int = param(SPECS['lcs_1'].condition_bits, 'message length', True)
+    action_bits: int = param(SPECS['lcs_1'].action_bits, 'action length', True)
+    cells: int = param(SPECS['lcs_1'].cells,
+                       'cells moved per step (0: route the message instead, as LCS-C)', True)
+    input_topic: str = param(_INPUT_TOPICS['lcs_1'], 'topic of the input messages', True)
+    routes: Tuple[str, ...] = param(
+        _ROUTES, 'topics the message goes to, indexed by the action (when cells is 0)', True)
+    seed: int = param(0, "the run's seed (each node derives its own stream from it and its "
+                      'name)', True)
+    rules_file: str = param('', 'rule store to start from (the engine save format; empty: '
+                            'random rules)')
+    max_abs_reward: float = param(1000.0, 'rewards larger in magnitude than this are refused')
+
+    @classmethod
+    def for_role(cls, role: str) -> 'LcsParams':
+        """Return the defaults of one LCS of the hierarchy (lcs_c, lcs_1 or lcs_2)."""
+        spec = SPECS[role]
+        return cls(spec.condition_bits, spec.action_bits, spec.cells, _INPUT_TOPICS[role])
+
+    def _rules(self):
+        return (
+            ('condition_bits', 1 <= self.condition_bits <= MAX_BITS
+             and (self.cells or self.condition_bits >= 2),
+             f'1 to {MAX_BITS}; at least 2 to route (cells 0)'),
+            ('action_bits', 1 <= self.action_bits <= MAX_BITS
+             and (not self.cells or self.action_bits == 4),
+             f'1 to {MAX_BITS}; 4 (north, east, south, west) to move'),
+            ('cells', 0 <= self.cells <= MAX_CELLS, f'0 to {MAX_CELLS}'),
+            ('input_topic', bool(self.input_topic), 'a topic name'),
+            ('routes', self.cells or (len(self.routes) >= 1 and all(self.routes)),
+             'at least one topic name, to route (cells 0)'),
+            ('seed', self.seed >= 0, '>= 0'),
+            ('max_abs_reward', self.max_abs_reward > 0, '> 0'),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class LcsCheckpoint(_Checked):
+    """Where and how often an LCS node saves its rule store (``checkpoint.*``)."""
+
+    prefix: ClassVar[str] = 'checkpoint'
+    path: str = param('', 'file the rule store is saved to (empty: not saved)')
+    period: int = param(0, 'cycles between checkpoints (0: only at shutdown)')
+    resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
+
+    def _rules(self):
+        problem = _path_problem(self.path)
+        return (('path', not problem, problem), ('period', self.period >= 0, '>= 0'))
+
+
+@dataclasses.dataclass(frozen=True)
+class JournalCheckpoint(_Checked):
+    """The journal the world or the trainer writes after every step (``checkpoint.*``)."""
+
+    prefix: ClassVar[str] = 'checkpoint'
+    path: str = param('', 'journal the node is saved to after each step (empty: none)', True)
+    resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
+
+    def _rules(self):
+        problem = _path_problem(self.path)
+        return (('path', not problem, problem),)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldParams(_Checked):
+    """The world node's own parameters (the world's are ``WorldConfig``, as ``world.*``)."""
+
+    seed: int = param(0, "the run's seed (the world's random stream is derived from it)", True)
+    steps: int = param(0, 'steps to run (0: no limit)', True)
+    resend_timeout: float = param(
+        0.5, 'seconds without an answer before the pending step is re-sent', True)
+    recorders: int = param(
+        0, 'subscribers of step_record to wait for before step 0 (the supervisor: 1)', True)
+
+    def _rules(self):
+        return (('seed', self.seed >= 0, '>= 0'), ('steps', self.steps >= 0, '>= 0'),
+                ('resend_timeout', self.resend_timeout > 0, '> 0 s'),
+                ('recorders', self.recorders >= 0, '>= 0'))
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainerParams(_Checked):
+    """The trainer node's own parameters (the program's are ``TrainerConfig``, ``trainer.*``)."""
+
+    performance_period: int = param(1, 'steps between performance messages')
+
+    def _rules(self):
+        return (('performance_period', self.performance_period >= 1, '>= 1'),)
+
+
+def _path_problem(path: str) -> str:
+    """Return why a checkpoint cannot be written at ``path`` ('' if it can, or if empty)."""
+    if not path:
+        return ''
+    try:
+        check_writable(path)
+    except ValueError as e:
+        return str(e)
+    return ''
+
+
+def groups(node: str) -> List[Tuple[str, object]]:
+    """Return the parameter groups ``(prefix, defaults)`` of a node: world, trainer or an LCS."""
+    if node == 'world':
+        return [('world', WorldConfig()), ('', WorldParams()), ('checkpoint', JournalCheckpoint())]
+    if node == 'trainer':
+        return [('trainer', TrainerConfig()), ('', TrainerParams()),
+                ('checkpoint', JournalCheckpoint())]
+    return [('lcs', Params()), ('', LcsParams.for_role(node)), ('checkpoint', LcsCheckpoint())]
+
+
+class Declared(NamedTuple):
+    """One declared parameter, as ROS sees it."""
+
+    name: str
+    default: object
+    doc: str
+    read_only: bool
+
+
+def to_ros(value):
+    """Return a field's value as a ROS parameter value (tuples of cells as flat lists)."""
+    if isinstance(value, tuple):
+        flat = []
+        for v in value:
+            flat.extend(v if isinstance(v, tuple) else [v])
+        return flat
+    return value
+
+
+def from_ros(cls, field: str, value):
+    """Return a ROS parameter value as the field's value (flat cell lists as pairs)."""
+    if cls is WorldConfig and field == 'robot_starts':
+        if not isinstance(value, (list, tuple)) or len(value) % 2:
+            raise ValueError(f'parameter robot_starts: value {list(value)!r} is invalid '
+                             '(x, y pairs: an even number of values)')
+        return tuple(zip(value[::2], value[1::2]))
+    return value
+
+
+def name_of(prefix: str, field: str) -> str:
+    """Return the ROS name of a field of the group ``prefix``."""
+    return f'{prefix}.{field}' if prefix else field
+
+
+def declared(node: str) -> List[Declared]:
+    """Return every parameter a node declares, with its default, description and mutability."""
+    out = []
+    for prefix, defaults in groups(node):
+        for f in dataclasses.fields(defaults):
+            out.append(Declared(name_of(prefix, f.name), to_ros(getattr(defaults, f.name)),
+                                f.metadata.get('doc', ''), f.metadata.get('read_only', False)))
+    return out
+
+
+def build(node_groups: Sequence[Tuple[str, object]], values: dict) -> Dict[str, object]:
+    """
+    Build every group of a node from ROS values ``{name: value}`` (all of them, or the changes).
+
+    Raises ``ValueError`` naming the first invalid parameter; nothing is built partly.
+    """
+    built = {}
+    for prefix, current in node_groups:
+        cls = type(current)
+        try:
+            kwargs = {f.name: from_ros(cls, f.name, values[name_of(prefix, f.name)])
+                      for f in dataclasses.fields(current) if name_of(prefix, f.name) in values}
+            if cls is Params:
+                built[prefix] = Params.from_dict({**current.to_dict(), **kwargs})
+            else:
+                built[prefix] = dataclasses.replace(current, **kwargs)
+        except TypeError as e:  # a value of the wrong shape (e.g. a number for a cell)
+            raise ValueError(f'parameters {name_of(prefix, "*")}: {e}') from None
+        except ValueError as e:  # the core's groups name the field alone: name the parameter
+            text = str(e)
+            if prefix and text.startswith('parameter ') \
+                    and not text.startswith(f'parameter {prefix}.'):
+                text = f'parameter {prefix}.{text[len("parameter "):]}'
+            raise ValueError(text) from None
+    return built
+
+
+def _cell(value) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
+    return str(value)
+
+
+def table() -> str:
+    """Return the README's parameter table in markdown: a row per parameter and node kind."""
+    rows = ['| node | parameter | default | meaning |', '|---|---|---|---|']
+    for label, nodes in (('world', ('world',)), ('trainer', ('trainer',)),
+                         (', '.join(ROLES), ROLES)):
+        per_node = [{d.name: d for d in declared(n)} for n in nodes]
+        for name in sorted(per_node[0]):
+            d = per_node[0][name]
+            defaults = [_cell(p[name].default) for p in per_node]
+            default = defaults[0] if len(set(defaults)) == 1 else ' / '.join(defaults)
+            doc = d.doc + (' (read-only)' if d.read_only else '')
+            rows.append(f'| {label} | `{name}` | `{default}` | {doc} |')
+    return '\n'.join(rows) + '\n'
+
+
+if __name__ == '__main__':
+    print(table(), end='')
