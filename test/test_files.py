@@ -1,7 +1,10 @@
 """Checkpoint files: the journal keeps whole states, survives a torn line, and stays small."""
 
+import json
+import os
+
 import pytest
-from rmlgs_ros.core.files import Journal, read_journal, write_json
+from rmlgs_ros.core.files import check_writable, Journal, previous, read_journal, write_json
 
 
 def test_journal_returns_the_last_whole_states(tmp_path):
@@ -42,3 +45,59 @@ def test_write_json_leaves_no_temporary_file(tmp_path):
     """An atomic write leaves the file and nothing else."""
     write_json(tmp_path / 'a.json', {'x': 1})
     assert [p.name for p in tmp_path.iterdir()] == ['a.json']
+
+
+def test_a_truncated_journal_falls_back_to_its_previous_version(tmp_path):
+    """Cut to nothing (or to half a line) after a rotation: the previous file's last state."""
+    path = tmp_path / 'j.jsonl'
+    journal = Journal(path, rotate=5, keep=2)
+    for i in range(8):  # rotated at 0 and 5: the previous file ends with state 4
+        journal.append({'i': i})
+    journal.close()
+    assert read_journal(path, 2) == [{'i': 6}, {'i': 7}]
+    path.write_text('{"i": 7')  # a torn rewrite: no whole line left
+    assert read_journal(path) == [{'i': 4}]
+    path.write_text('')
+    assert read_journal(path, 2) == [{'i': 3}, {'i': 4}]
+    path.unlink()  # a crash between the rename of the previous file and the new one
+    assert read_journal(path) == [{'i': 4}]
+
+
+def test_a_torn_line_in_the_middle_is_skipped(tmp_path):
+    """Garbage between whole lines (a torn write, then more appends) is not a state."""
+    path = tmp_path / 'j.jsonl'
+    path.write_bytes(b'{"i": 1}\n{"i": 2, "ha\xff\n[1, 2]\n{"i": 3}\n{"i": 4')
+    assert read_journal(path, 5) == [{'i': 1}, {'i': 3}]
+
+
+def test_a_journal_goes_on_with_its_history(tmp_path):
+    """A journal restarted with the states it read keeps them in its first rewrite."""
+    path = tmp_path / 'j.jsonl'
+    journal = Journal(path, keep=3, history=[{'i': 1}, {'i': 2}])
+    journal.append({'i': 3})
+    journal.close()
+    assert read_journal(path, 3) == [{'i': 1}, {'i': 2}, {'i': 3}]
+
+
+def test_write_json_keeps_the_previous_file(tmp_path):
+    """keep_previous: the replaced file stays whole beside the new one, as previous(path)."""
+    path = tmp_path / 'a.json'
+    write_json(path, {'x': 1}, keep_previous=True)
+    assert not os.path.exists(previous(path))
+    write_json(path, {'x': 2}, keep_previous=True)
+    write_json(path, {'x': 3}, keep_previous=True)
+    assert json.loads(path.read_text()) == {'x': 3}
+    assert json.loads(open(previous(path)).read()) == {'x': 2}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a.json', 'a.json.prev']
+
+
+def test_check_writable(tmp_path):
+    """A new file in a new folder can be written; under a file, or a folder itself, cannot."""
+    check_writable(tmp_path / 'new' / 'a.json')
+    assert not (tmp_path / 'new').exists()
+    (tmp_path / 'f').write_text('')
+    with pytest.raises(ValueError, match='not a directory'):
+        check_writable(tmp_path / 'f' / 'a.json')
+    with pytest.raises(ValueError, match='is a directory'):
+        check_writable(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['f']

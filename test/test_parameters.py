@@ -151,3 +151,13 @@ def test_the_world_parameters_are_read_only(make, name, value):
     """The world's parameters are fixed at start: a change is refused, saying so."""
     node = make(WorldNode)
     assert 'read-only' in refused(node, **{name.replace('.', '__'): value})
+
+
+@pytest.mark.parametrize('args', [['-p', 'steps:=[1,'], ['--params-file', '/nonexistent.yaml']])
+def test_ros_arguments_that_rcl_cannot_parse_are_one_line_and_exit_2(args):
+    """The rcl library logs a line; the node adds one saying what it could not parse."""
+    proc = subprocess.run([os.path.join(BIN, 'world'), '--ros-args', *args],
+                          capture_output=True, text=True, timeout=60)
+    ours = [line for line in proc.stderr.splitlines() if not line.startswith('[ERROR]')]
+    assert proc.returncode == 2, proc.stderr
+    assert len(ours) == 1 and args[1] in ours[0] and 'Traceback' not in proc.stderr, ours

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 from typing import Callable, Tuple
 
@@ -12,6 +13,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rmlgs_ros.nodes.params import build, name_of, to_ros
@@ -200,7 +202,12 @@ class ConfigError(Exception):
 
 def run(make_node: Callable[[], Node], args=None) -> int:
     """Run one node until Ctrl-C or shutdown; report a bad parameter in one line (exit 2)."""
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as e:  # --ros-args that rcl cannot parse (a bad -p or params file)
+        reason = re.sub(r', at \S+:\d+', '', str(e))
+        print(f'error: invalid ROS arguments: {reason}', file=sys.stderr)
+        return 2
     node = None
     code = 0
     try:

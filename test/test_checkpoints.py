@@ -1,0 +1,132 @@
+"""Torn and truncated checkpoints: a node goes on from its last whole entry, never from scratch."""
+
+import json
+import os
+import subprocess
+
+from conftest import BIN
+import pytest
+from rmlgs_ros.core.files import Journal, previous
+from rmlgs_ros.core.hierarchy import stream_seed
+from rmlgs_ros.core.reinforcement import ReinforcementProgram
+from rmlgs_ros.core.world import World, WorldConfig
+from rmlgs_ros.nodes.common import ConfigError
+from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.nodes.trainer_node import TrainerNode
+from rmlgs_ros.nodes.world_node import WorldNode
+
+
+def resume_args(path):
+    """Return the arguments of a node restarted from the checkpoint ``path``."""
+    return ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true']
+
+
+@pytest.fixture
+def make(ros_context):
+    """Build nodes on the test's context; destroy them afterwards."""
+    made = []
+
+    def build(cls, *args, **kwargs):
+        made.append(cls(*args, context=ros_context, use_global_arguments=False, **kwargs))
+        return made[-1]
+    yield build
+    for node in made:
+        node.destroy_node()
+
+
+def world_journal(path, steps, rotate=1000):
+    """Write the world journal of ``steps`` steps as the world node does; return the world."""
+    world = World(WorldConfig(), stream_seed(0, 'world'))
+    journal = Journal(path, rotate=rotate)
+    for _ in range(steps):
+        world.apply((1, 1), 1)
+        journal.append(world.snapshot())
+    journal.close()
+    return world
+
+
+def test_the_world_goes_on_from_its_last_whole_step(make, tmp_path):
+    """A line torn by a kill is skipped: the world resumes at the step before it, same stream."""
+    path = tmp_path / 'world.jsonl'
+    world = world_journal(path, 40)
+    with open(path, 'a') as f:
+        f.write(json.dumps(world.snapshot())[:50])
+    node = make(WorldNode, cli_args=resume_args(path))
+    assert node.world.step == 40 and node.world.snapshot() == world.snapshot()
+
+
+@pytest.mark.parametrize('damage', ['empty', 'torn', 'missing'])
+def test_a_truncated_world_journal_falls_back_to_the_previous_file(make, tmp_path, damage):
+    """The journal cut to nothing after a rotation: the previous file's last step, not step 0."""
+    path = tmp_path / 'world.jsonl'
+    world_journal(path, 12, rotate=10)  # rotated at step 1 and 11: the previous ends at step 10
+    if damage == 'missing':
+        path.unlink()
+    else:
+        path.write_text('' if damage == 'empty' else '{"step": 12, "epis')
+    node = make(WorldNode, cli_args=resume_args(path))
+    assert node.world.step == 10
+
+
+def test_a_world_journal_with_nothing_whole_refuses_to_start(make, tmp_path):
+    """Neither file has a whole state: the world refuses to start at step 0 in a run's middle."""
+    path = tmp_path / 'world.jsonl'
+    path.write_text('{"step": 12, "epis')
+    with open(previous(path), 'w') as f:
+        f.write('garbage\n')
+    with pytest.raises(ConfigError, match='checkpoint.path'):
+        make(WorldNode, cli_args=resume_args(path))
+    proc = subprocess.run([os.path.join(BIN, 'world'), *resume_args(path)],
+                          capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and 'checkpoint.path' in lines[0], lines
+
+
+def trainer_journal(path, steps):
+    """Write a trainer journal as the trainer node does; return its last program snapshot."""
+    program = ReinforcementProgram()
+    journal = Journal(path, keep=16, rotate=20)
+    for step in range(steps):
+        program.score(True, 'lcs_1', step % 3 == 0)
+        journal.append({'recorded': step, 'record': json.dumps({'step': step}),
+                        'program': program.snapshot()})
+    journal.close()
+    return program.snapshot()
+
+
+@pytest.mark.parametrize('damage', ['torn', 'empty'])
+def test_a_truncated_trainer_journal_goes_on_from_its_last_whole_entry(make, tmp_path, damage):
+    """Torn: the last whole line. Cut to nothing: the previous file. Never a fresh start."""
+    path = tmp_path / 'trainer.jsonl'
+    trainer_journal(path, 30)  # rotated every few steps (keeping 16): the previous ends earlier
+    with open(path) as f:
+        lines = f.readlines()
+    with open(previous(path)) as f:
+        before = json.loads(f.readlines()[-1])['recorded']
+    assert 16 <= before < 29
+    if damage == 'torn':
+        path.write_text(''.join(lines[:-1]) + lines[-1][:40])
+        expected = 28
+    else:
+        path.write_text('')
+        expected = before
+    node = make(TrainerNode, cli_args=resume_args(path))
+    assert node.recorded == expected
+    assert node.program.performance['lcs_c'].total == expected + 1
+    assert [json.loads(r)['step'] for r in node.recent] == list(range(expected - 15,
+                                                                      expected + 1))
+
+
+def test_a_truncated_rule_store_goes_on_from_the_previous_one(make, tmp_path):
+    """The rule-store checkpoint keeps the previous file: a torn one falls back to it."""
+    path = tmp_path / 'lcs_1.json'
+    node = make(LcsNode, 'lcs_1', cli_args=['--ros-args', '-p', f'checkpoint.path:={path}'])
+    node.last_step = node.rewarded_step = 100
+    node.save()
+    rules = node.lcs.system.rules()
+    node.lcs.system.add_rule('1111', '0001', 99.0)
+    node.last_step = node.rewarded_step = 150
+    node.save()
+    path.write_text(path.read_text()[:200])  # cut short
+    restarted = make(LcsNode, 'lcs_1', cli_args=resume_args(path))
+    assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules
