@@ -1,11 +1,42 @@
-"""Shared fixtures: a private rclpy context in a ROS domain of its own; a spin helper."""
+"""
+Shared fixtures and helpers of the tests.
 
+A private rclpy context in a ROS domain of its own, spinning, the five nodes on one executor
+(``System``), the supervisor as a process, and the pure core's run to compare with. Test modules
+import the helpers from here (``from conftest import System``), never from one another. Without
+rclpy the tests that need it are not collected (``collect_ignore``), so their modules import it
+at the top like any other module.
+"""
+
+import csv
+import json
 import math
 import os
+import subprocess
 import sys
 import time
+import uuid
 
 import pytest
+from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.world import WorldConfig
+from rmlgs_ros.report.writer import step_row
+
+try:
+    import rclpy
+except ImportError:  # no ROS 2 here: only the pure tests run
+    rclpy = None
+    collect_ignore = ['test_checkpoints.py', 'test_config.py', 'test_faults.py',
+                      'test_nodes.py', 'test_parameters.py', 'test_supervisor.py',
+                      'test_two_hosts.py']
+else:
+    from rmlgs_ros.core.protocol import parse_performance
+    from rmlgs_ros.nodes.common import (LCS_NAMES, make_executor, PERFORMANCE, RECORD_QOS,
+                                        STATUS_QOS, STEP_RECORD)
+    from rmlgs_ros.nodes.lcs_node import LcsNode
+    from rmlgs_ros.nodes.trainer_node import TrainerNode
+    from rmlgs_ros.nodes.world_node import WorldNode
+    from std_msgs.msg import String
 
 BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the installed executables
 
@@ -13,7 +44,6 @@ BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the install
 @pytest.fixture
 def ros_context():
     """Yield an initialised private rclpy Context on a domain no other run is using."""
-    rclpy = pytest.importorskip('rclpy')
     from rmlgs_ros.isolation import DomainLock, isolated_env
     with DomainLock() as domain_id:
         os.environ.update({k: v for k, v in isolated_env(domain_id).items()
@@ -49,3 +79,97 @@ def best_rule(cs, message):
             if bid > best_bid:
                 best, best_bid = rule, bid
     return best
+
+
+class System:
+    """The five nodes and a probe on one executor."""
+
+    def __init__(self, context, env_type, steps, seed):
+        args = ['--ros-args', '-p', f'seed:={seed}', '-p', f'steps:={steps}',
+                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1']
+        kw = {'context': context, 'cli_args': args, 'use_global_arguments': False}
+        self.world = WorldNode(**kw)
+        self.trainer = TrainerNode(**kw)
+        self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}
+        self.probe = rclpy.create_node('probe', context=context)
+        self.records, self.performance = [], []
+        self.probe.create_subscription(
+            String, STEP_RECORD, lambda m: self.records.append(json.loads(m.data)), RECORD_QOS)
+        self.probe.create_subscription(
+            String, PERFORMANCE, lambda m: self.performance.append(m.data), STATUS_QOS)
+        self.nodes = [self.world, self.trainer, *self.lcs.values(), self.probe]
+        self.executor = make_executor(context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def run(self, steps, timeout=60.0):
+        """Spin until ``steps`` records and the last performance message arrived."""
+        def done():
+            return len(self.records) >= steps and self.performance \
+                and parse_performance(self.performance[-1])['step'] >= steps - 1
+        return spin_until(self.executor, done, timeout)
+
+    def close(self):
+        """Destroy everything."""
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+
+
+@pytest.fixture
+def system_factory(ros_context):
+    """Build Systems on the test's context and destroy them afterwards."""
+    made = []
+
+    def make(env_type, steps, seed=0):
+        made.append(System(ros_context, env_type, steps, seed))
+        return made[-1]
+    yield make
+    for system in made:
+        system.close()
+
+
+def core_records(env_type, steps, seed):
+    """Return the records of the same run in the pure core, without ROS."""
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    records = [experiment.step() for _ in range(steps)]
+    for record in records:
+        record.pop('outcome', None)
+    return records
+
+
+def leftovers(tag):
+    """Return the pids of processes whose environment carries ``tag``."""
+    pids = []
+    for pid in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{pid}/environ', 'rb') as f:
+                if tag.encode() in f.read():
+                    pids.append(int(pid))
+        except OSError:
+            continue
+    return pids
+
+
+def supervisor(tmp_path, *args, **popen):
+    """Start the installed supervisor with a tag in its environment; return (process, tag)."""
+    tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
+    env = {**os.environ, tag.split('=')[0]: tag.split('=')[1]}
+    cmd = [os.path.join(BIN, 'supervisor'), '--report-dir', str(tmp_path), '--progress', '0',
+           *args]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, **popen)
+    return proc, tag
+
+
+def report_rows(tmp_path):
+    """Return the step rows of the only report folder under ``tmp_path``."""
+    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
+    with open(folder / 'steps.csv') as f:
+        return folder, list(csv.reader(f))[1:]
+
+
+def core_rows(env_type, steps, seed):
+    """Return the same run's rows from the pure core."""
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    return [[str(v) for v in step_row(experiment.step())] for _ in range(steps)]

@@ -3,14 +3,11 @@
 import os
 
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-yaml = pytest.importorskip('yaml')
-
-from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
-from rmlgs_ros.nodes.params import declared  # noqa: E402
-from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
-from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
+from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.nodes.params import declared
+from rmlgs_ros.nodes.trainer_node import TrainerNode
+from rmlgs_ros.nodes.world_node import WorldNode
+import yaml
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
 NODES = {'world': WorldNode, 'trainer': TrainerNode,

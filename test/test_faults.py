@@ -7,21 +7,17 @@ import signal
 import subprocess
 import time
 
+from conftest import BIN, core_records, leftovers, supervisor, System
+import geometry_msgs.msg as geometry
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-geometry = pytest.importorskip('geometry_msgs.msg')
-
-from rclpy.parameter import Parameter  # noqa: E402
-from rmlgs_ros.core.classifier import Params  # noqa: E402
-from rmlgs_ros.core.protocol import parse_bits, parse_performance  # noqa: E402
-from rmlgs_ros.nodes.common import (EPISODE, LCS_NAMES, OBSERVATION, STEP_QOS,  # noqa: E402
-                                    WORLD_STATE)
-from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from test_nodes import core_records, System  # noqa: E402
-from test_supervisor import BIN, leftovers, supervisor  # noqa: E402
+import rclpy
+from rclpy.parameter import Parameter
+from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.protocol import parse_bits, parse_performance
+from rmlgs_ros.nodes.common import EPISODE, LCS_NAMES, OBSERVATION, STEP_QOS, WORLD_STATE
+from rmlgs_ros.nodes.lcs_node import LcsNode
+from std_msgs.msg import String
 
 NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
 
@@ -228,7 +224,7 @@ def test_bad_rules_file_at_run_time_keeps_the_store(ros_context, tmp_path):
 
 def test_a_node_that_cannot_start_is_named(tmp_path):
     """A node that exits before the run begins: the supervisor names it and exits non-zero."""
-    yaml = pytest.importorskip('yaml')
+    import yaml
     params = tmp_path / 'bad.yaml'
     with open(os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')) as f:
         config = yaml.safe_load(f)

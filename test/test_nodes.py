@@ -1,82 +1,16 @@
 """Integration tests: the five nodes spun in one process, on a private context and domain."""
 
-import json
-
-from conftest import best_rule, spin_until
+from conftest import best_rule, core_records
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-
-from rmlgs_ros.core.hierarchy import Experiment  # noqa: E402
-from rmlgs_ros.core.protocol import parse_performance  # noqa: E402
-from rmlgs_ros.core.world import move_of, WorldConfig  # noqa: E402
-from rmlgs_ros.nodes.common import (LCS_NAMES, make_executor, OBSERVATION,  # noqa: E402
-                                    PERFORMANCE, RECORD_QOS, STATUS_QOS, STEP_QOS, STEP_RECORD)
-from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
-from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
-from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+import rclpy
+from rmlgs_ros.core.protocol import parse_performance
+from rmlgs_ros.core.world import move_of
+from rmlgs_ros.nodes.common import LCS_NAMES, OBSERVATION, STEP_QOS
+from std_msgs.msg import String
 
 BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 0)
 SEED = 0
 DIRECTIONS = ('1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
-
-
-class System:
-    """The five nodes and a probe on one executor."""
-
-    def __init__(self, context, env_type, steps, seed):
-        args = ['--ros-args', '-p', f'seed:={seed}', '-p', f'steps:={steps}',
-                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1']
-        kw = {'context': context, 'cli_args': args, 'use_global_arguments': False}
-        self.world = WorldNode(**kw)
-        self.trainer = TrainerNode(**kw)
-        self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}
-        self.probe = rclpy.create_node('probe', context=context)
-        self.records, self.performance = [], []
-        self.probe.create_subscription(
-            String, STEP_RECORD, lambda m: self.records.append(json.loads(m.data)), RECORD_QOS)
-        self.probe.create_subscription(
-            String, PERFORMANCE, lambda m: self.performance.append(m.data), STATUS_QOS)
-        self.nodes = [self.world, self.trainer, *self.lcs.values(), self.probe]
-        self.executor = make_executor(context)
-        for node in self.nodes:
-            self.executor.add_node(node)
-
-    def run(self, steps, timeout=60.0):
-        """Spin until ``steps`` records and the last performance message arrived."""
-        def done():
-            return len(self.records) >= steps and self.performance \
-                and parse_performance(self.performance[-1])['step'] >= steps - 1
-        return spin_until(self.executor, done, timeout)
-
-    def close(self):
-        """Destroy everything."""
-        self.executor.shutdown()
-        for node in self.nodes:
-            node.destroy_node()
-
-
-@pytest.fixture
-def system_factory(ros_context):
-    """Build Systems on the test's context and destroy them afterwards."""
-    made = []
-
-    def make(env_type, steps, seed=SEED):
-        made.append(System(ros_context, env_type, steps, seed))
-        return made[-1]
-    yield make
-    for system in made:
-        system.close()
-
-
-def core_records(env_type, steps, seed):
-    """Return the records of the same run in the pure core, without ROS."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
-    records = [experiment.step() for _ in range(steps)]
-    for record in records:
-        record.pop('outcome', None)
-    return records
 
 
 @pytest.mark.parametrize('env_type', [1, 2, 3, 4])

@@ -10,6 +10,7 @@ from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.nodes import params
 from rmlgs_ros.nodes.params import build, declared, groups, table
+import yaml
 
 ROOT = os.path.join(os.path.dirname(__file__), '..')
 NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
@@ -40,7 +41,6 @@ def test_every_field_has_a_description(cls):
 @pytest.mark.parametrize('name', NODES)
 def test_the_parameter_file_holds_every_parameter_with_its_default(name):
     """config/rmlgs.yaml sets each declared parameter of a node to its default, and no other."""
-    yaml = pytest.importorskip('yaml')
     with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']

@@ -1,57 +1,12 @@
 """The supervisor as a user runs it: nodes as processes, the summary, the report, clean stops."""
 
-import csv
 import os
 import signal
 import subprocess
 import time
-import uuid
 
-from conftest import BIN
+from conftest import BIN, core_rows, leftovers, report_rows, supervisor
 import pytest
-
-pytest.importorskip('rclpy')
-
-from rmlgs_ros.core.hierarchy import Experiment  # noqa: E402
-from rmlgs_ros.core.world import WorldConfig  # noqa: E402
-from rmlgs_ros.report.writer import step_row  # noqa: E402
-
-
-def leftovers(tag):
-    """Return the pids of processes whose environment carries ``tag``."""
-    pids = []
-    for pid in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            with open(f'/proc/{pid}/environ', 'rb') as f:
-                if tag.encode() in f.read():
-                    pids.append(int(pid))
-        except OSError:
-            continue
-    return pids
-
-
-def supervisor(tmp_path, *args, **popen):
-    """Start the installed supervisor with a tag in its environment; return (process, tag)."""
-    tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
-    env = {**os.environ, tag.split('=')[0]: tag.split('=')[1]}
-    cmd = [os.path.join(BIN, 'supervisor'), '--report-dir', str(tmp_path), '--progress', '0',
-           *args]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, **popen)
-    return proc, tag
-
-
-def report_rows(tmp_path):
-    """Return the step rows of the only report folder under ``tmp_path``."""
-    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
-    with open(folder / 'steps.csv') as f:
-        return folder, list(csv.reader(f))[1:]
-
-
-def core_rows(env_type, steps, seed):
-    """Return the same run's rows from the pure core."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
-    return [[str(v) for v in step_row(experiment.step())] for _ in range(steps)]
 
 
 @pytest.mark.parametrize('mode', [(), ('--in-process',)])

@@ -5,12 +5,9 @@ import os
 import subprocess
 import uuid
 
+from conftest import BIN, core_rows, leftovers, report_rows
 import pytest
-
-pytest.importorskip('rclpy')
-
-from rmlgs_ros.isolation import DomainLock, isolated_env  # noqa: E402
-from test_supervisor import BIN, core_rows, leftovers, report_rows  # noqa: E402
+from rmlgs_ros.isolation import DomainLock, isolated_env
 
 ADDRESSES = ('10.213.7.1/24', '10.213.7.2/24')  # a private test network inside our namespaces
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
