@@ -56,6 +56,19 @@ def ros_context():
             context.try_shutdown()
 
 
+@pytest.fixture
+def make_node(ros_context):
+    """Yield a function that builds nodes on the test's context; destroy them afterwards."""
+    made = []
+
+    def make(cls, *args, **kwargs):
+        made.append(cls(*args, context=ros_context, use_global_arguments=False, **kwargs))
+        return made[-1]
+    yield make
+    for node in made:
+        node.destroy_node()
+
+
 def spin_until(executor, done, timeout):
     """Spin ``executor`` until ``done()`` is true or ``timeout`` seconds pass; return it."""
     deadline = time.monotonic() + timeout

@@ -21,19 +21,6 @@ def resume_args(path):
     return ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true']
 
 
-@pytest.fixture
-def make(ros_context):
-    """Build nodes on the test's context; destroy them afterwards."""
-    made = []
-
-    def build(cls, *args, **kwargs):
-        made.append(cls(*args, context=ros_context, use_global_arguments=False, **kwargs))
-        return made[-1]
-    yield build
-    for node in made:
-        node.destroy_node()
-
-
 def world_journal(path, steps, rotate=1000):
     """Write the world journal of ``steps`` steps as the world node does; return the world."""
     world = World(WorldConfig(), stream_seed(0, 'world'))
@@ -45,18 +32,18 @@ def world_journal(path, steps, rotate=1000):
     return world
 
 
-def test_the_world_goes_on_from_its_last_whole_step(make, tmp_path):
+def test_the_world_goes_on_from_its_last_whole_step(make_node, tmp_path):
     """A line torn by a kill is skipped: the world resumes at the step before it, same stream."""
     path = tmp_path / 'world.jsonl'
     world = world_journal(path, 40)
     with open(path, 'a') as f:
         f.write(json.dumps(world.snapshot())[:50])
-    node = make(WorldNode, cli_args=resume_args(path))
+    node = make_node(WorldNode, cli_args=resume_args(path))
     assert node.world.step == 40 and node.world.snapshot() == world.snapshot()
 
 
 @pytest.mark.parametrize('damage', ['empty', 'torn', 'missing'])
-def test_a_truncated_world_journal_falls_back_to_the_previous_file(make, tmp_path, damage):
+def test_a_cut_world_journal_falls_back_to_the_previous_file(make_node, tmp_path, damage):
     """The journal cut to nothing after a rotation: the previous file's last step, not step 0."""
     path = tmp_path / 'world.jsonl'
     world_journal(path, 12, rotate=10)  # rotated at step 1 and 11: the previous ends at step 10
@@ -64,18 +51,18 @@ def test_a_truncated_world_journal_falls_back_to_the_previous_file(make, tmp_pat
         path.unlink()
     else:
         path.write_text('' if damage == 'empty' else '{"step": 12, "epis')
-    node = make(WorldNode, cli_args=resume_args(path))
+    node = make_node(WorldNode, cli_args=resume_args(path))
     assert node.world.step == 10
 
 
-def test_a_world_journal_with_nothing_whole_refuses_to_start(make, tmp_path):
+def test_a_world_journal_with_nothing_whole_refuses_to_start(make_node, tmp_path):
     """Neither file has a whole state: the world refuses to start at step 0 in a run's middle."""
     path = tmp_path / 'world.jsonl'
     path.write_text('{"step": 12, "epis')
     with open(previous(path), 'w') as f:
         f.write('garbage\n')
     with pytest.raises(ConfigError, match='checkpoint.path'):
-        make(WorldNode, cli_args=resume_args(path))
+        make_node(WorldNode, cli_args=resume_args(path))
     proc = subprocess.run([os.path.join(BIN, 'world'), *resume_args(path)],
                           capture_output=True, text=True, timeout=60)
     lines = proc.stderr.strip().splitlines()
@@ -95,7 +82,7 @@ def trainer_journal(path, steps):
 
 
 @pytest.mark.parametrize('damage', ['torn', 'empty'])
-def test_a_truncated_trainer_journal_goes_on_from_its_last_whole_entry(make, tmp_path, damage):
+def test_a_cut_trainer_journal_goes_on_from_its_last_whole_entry(make_node, tmp_path, damage):
     """Torn: the last whole line. Cut to nothing: the previous file. Never a fresh start."""
     path = tmp_path / 'trainer.jsonl'
     trainer_journal(path, 30)  # rotated every few steps (keeping 16): the previous ends earlier
@@ -110,17 +97,18 @@ def test_a_truncated_trainer_journal_goes_on_from_its_last_whole_entry(make, tmp
     else:
         path.write_text('')
         expected = before
-    node = make(TrainerNode, cli_args=resume_args(path))
+    node = make_node(TrainerNode, cli_args=resume_args(path))
     assert node.recorded == expected
     assert node.program.performance['lcs_c'].total == expected + 1
     assert [json.loads(r)['step'] for r in node.recent] == list(range(expected - 15,
                                                                       expected + 1))
 
 
-def test_a_truncated_rule_store_goes_on_from_the_previous_one(make, tmp_path):
+def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_path):
     """The rule-store checkpoint keeps the previous file: a torn one falls back to it."""
     path = tmp_path / 'lcs_1.json'
-    node = make(LcsNode, 'lcs_1', cli_args=['--ros-args', '-p', f'checkpoint.path:={path}'])
+    node = make_node(LcsNode, 'lcs_1',
+                     cli_args=['--ros-args', '-p', f'checkpoint.path:={path}'])
     node.last_step = node.rewarded_step = 100
     node.save()
     rules = node.lcs.system.rules()
@@ -128,5 +116,5 @@ def test_a_truncated_rule_store_goes_on_from_the_previous_one(make, tmp_path):
     node.last_step = node.rewarded_step = 150
     node.save()
     path.write_text(path.read_text()[:200])  # cut short
-    restarted = make(LcsNode, 'lcs_1', cli_args=resume_args(path))
+    restarted = make_node(LcsNode, 'lcs_1', cli_args=resume_args(path))
     assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules

@@ -1,4 +1,4 @@
-"""The parameter file: every key is a declared parameter, and its value is the node's default."""
+"""The parameter file holds every declared parameter with its default; the nodes declare them."""
 
 import os
 
@@ -15,8 +15,8 @@ NODES = {'world': WorldNode, 'trainer': TrainerNode,
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
-def test_every_key_is_declared_with_that_default(ros_context, name):
-    """No typo, no stale key, no drift between the file and the code."""
+def test_the_parameter_file_holds_every_parameter_with_its_default(name):
+    """config/rmlgs.yaml sets each declared parameter of a node to its default, and no other."""
     with open(CONFIG) as f:
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']
@@ -25,13 +25,7 @@ def test_every_key_is_declared_with_that_default(ros_context, name):
         keys.update(shared)
     elif name == 'world':  # the trainer draws no random numbers: it has no seed
         keys['seed'] = shared['seed']
-    node = NODES[name](context=ros_context, use_global_arguments=False)
-    try:
-        for key, value in keys.items():
-            assert node.has_parameter(key), f'{name}: {key} is not declared'
-            assert node.get_parameter(key).value == value, key
-    finally:
-        node.destroy_node()
+    assert keys == {d.name: d.default for d in declared(name)}
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
@@ -39,7 +33,8 @@ def test_the_node_declares_the_declared_parameters(ros_context, name):
     """What ros2 param list/describe shows is rmlgs_ros.nodes.params: names, docs, read-only."""
     node = NODES[name](context=ros_context, use_global_arguments=False)
     try:
-        names = set(node._parameters) - {'use_sim_time', 'start_type_description_service'}
+        names = set(node.get_parameters_by_prefix('')) - {'use_sim_time',
+                                                          'start_type_description_service'}
         assert names == {d.name for d in declared(name)}
         for d in declared(name):
             descriptor = node.describe_parameter(d.name)

@@ -53,19 +53,6 @@ def refused(node, **values):
     return result.reason
 
 
-@pytest.fixture
-def make(ros_context):
-    """Build nodes on the test's context; destroy them afterwards."""
-    made = []
-
-    def build(cls, *args, **kwargs):
-        made.append(cls(*args, context=ros_context, use_global_arguments=False, **kwargs))
-        return made[-1]
-    yield build
-    for node in made:
-        node.destroy_node()
-
-
 @pytest.mark.parametrize('values, name', [
     ({'max_abs_reward': math.nan}, 'max_abs_reward'),
     ({'max_abs_reward': math.inf}, 'max_abs_reward'),
@@ -74,18 +61,18 @@ def make(ros_context):
     ({'checkpoint__path': '/proc/none/lcs.json'}, 'checkpoint.path'),
     ({'lcs__p_mutation': math.nan}, 'lcs.p_mutation'),
     ({'rules_file': '/nonexistent.json'}, 'rules_file')])
-def test_an_lcs_refuses_a_bad_value_at_run_time(make, values, name):
+def test_an_lcs_refuses_a_bad_value_at_run_time(make_node, values, name):
     """Refused with the reason; the node goes on with what it had."""
-    node = make(LcsNode, 'lcs_1')
+    node = make_node(LcsNode, 'lcs_1')
     state = json.dumps(node.lcs.system.state())
     assert name in refused(node, **values)
     assert node.max_abs_reward == 1000.0 and node.checkpoint_period == 0
     assert node.checkpoint_path == '' and json.dumps(node.lcs.system.state()) == state
 
 
-def test_a_refused_batch_is_not_applied_in_part(make, tmp_path):
+def test_a_refused_batch_is_not_applied_in_part(make_node, tmp_path):
     """A good rules file, a good limit and one bad value in one batch: none of it is applied."""
-    node, other = make(LcsNode, 'lcs_1'), make(LcsNode, 'lcs_1', cli_args=[
+    node, other = make_node(LcsNode, 'lcs_1'), make_node(LcsNode, 'lcs_1', cli_args=[
         '--ros-args', '-p', 'seed:=9', '-p', 'lcs.initial_size:=7'])
     other.save(str(tmp_path / 'rules.json'))
     state = json.dumps(node.lcs.system.state())
@@ -105,13 +92,13 @@ def test_a_refused_batch_is_not_applied_in_part(make, tmp_path):
     assert node.checkpoint_period == 10 and node.lcs.system.params.p_mutation == 0.05
 
 
-def test_a_rules_file_brings_its_rules_not_its_steps(make, tmp_path):
+def test_a_rules_file_brings_its_rules_not_its_steps(make_node, tmp_path):
     """Another run's store (saved at its step 500) is the rules only: this run's steps go on."""
-    other = make(LcsNode, 'lcs_2')
+    other = make_node(LcsNode, 'lcs_2')
     other.last_step = other.rewarded_step = 500
     other.save(str(tmp_path / 'rules.json'))
-    node = make(LcsNode, 'lcs_2', cli_args=['--ros-args', '-p',
-                                            f'rules_file:={tmp_path / "rules.json"}'])
+    node = make_node(LcsNode, 'lcs_2',
+                     cli_args=['--ros-args', '-p', f'rules_file:={tmp_path / "rules.json"}'])
     assert node.last_step == -1 and node.rewarded_step == -1
     assert node.lcs.system.rules() == other.lcs.system.rules()
 
@@ -125,18 +112,18 @@ def test_a_rules_file_brings_its_rules_not_its_steps(make, tmp_path):
     ({'trainer__reward': 4.0, 'performance_period': -2}, 'performance_period'),
     ({'trainer__block': 10}, 'read-only'),
     ({'checkpoint__path': '/tmp/x.jsonl'}, 'read-only')])
-def test_the_trainer_refuses_a_bad_value_at_run_time(make, values, name):
+def test_the_trainer_refuses_a_bad_value_at_run_time(make_node, values, name):
     """Refused with the reason; the program's reward, punishment and period are unchanged."""
-    node = make(TrainerNode)
+    node = make_node(TrainerNode)
     assert name in refused(node, **values)
     assert node.program.config == node.parameters.config['trainer']
     assert (node.program.reward_for(True), node.program.reward_for(False)) == (3.0, -20.0)
     assert node.period == 1
 
 
-def test_the_trainer_applies_its_run_time_parameters(make):
+def test_the_trainer_applies_its_run_time_parameters(make_node):
     """A new reward, punishment and performance period are used from the next judgement."""
-    node = make(TrainerNode)
+    node = make_node(TrainerNode)
     result = node.set_parameters_atomically([
         Parameter('trainer.reward', value=5.0), Parameter('trainer.punishment', value=-7.5),
         Parameter('performance_period', value=10)])
@@ -147,9 +134,9 @@ def test_the_trainer_applies_its_run_time_parameters(make):
 
 @pytest.mark.parametrize('name, value', [('seed', 3), ('world.env_type', 2), ('steps', 10),
                                          ('resend_timeout', 1.0), ('world.goal', [3, 3])])
-def test_the_world_parameters_are_read_only(make, name, value):
+def test_the_world_parameters_are_read_only(make_node, name, value):
     """The world's parameters are fixed at start: a change is refused, saying so."""
-    node = make(WorldNode)
+    node = make_node(WorldNode)
     assert 'read-only' in refused(node, **{name.replace('.', '__'): value})
 
 

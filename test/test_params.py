@@ -1,4 +1,4 @@
-"""The parameters, declared once: the README's table, the parameter file and the checks agree."""
+"""The parameters, declared once: the README's table and the checks of every value agree."""
 
 import dataclasses
 import math
@@ -10,7 +10,6 @@ from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.nodes import params
 from rmlgs_ros.nodes.params import build, declared, groups, table
-import yaml
 
 ROOT = os.path.join(os.path.dirname(__file__), '..')
 NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
@@ -36,20 +35,6 @@ def test_every_field_has_a_description(cls):
     """A parameter without a description would show an empty line in ros2 param describe."""
     for f in dataclasses.fields(cls):
         assert f.metadata.get('doc'), f'{cls.__name__}.{f.name}'
-
-
-@pytest.mark.parametrize('name', NODES)
-def test_the_parameter_file_holds_every_parameter_with_its_default(name):
-    """config/rmlgs.yaml sets each declared parameter of a node to its default, and no other."""
-    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
-        config = yaml.safe_load(f)
-    shared = config['/**']['ros__parameters']
-    keys = dict(config[f'/**/{name}']['ros__parameters'])
-    if name.startswith('lcs'):
-        keys.update(shared)
-    elif name == 'world':  # the trainer draws no random numbers: it has no seed
-        keys['seed'] = shared['seed']
-    assert keys == {d.name: d.default for d in declared(name)}
 
 
 @pytest.mark.parametrize('node, name, value', [
