@@ -245,17 +245,6 @@ class LcsNode(RmlgsNode):
         self.get_logger().error(f'checkpoint refused, starting with a fresh store: {errors[0]}')
         return False
 
-    def load(self, path: str, what: str = 'rules_file') -> bool:
-        """Load a rule store (a checkpoint also says where the node was); say what happened."""
-        try:
-            store = self._read_store(path, self.lcs.system.params)
-        except ValueError as e:
-            store = 'a fresh random store' if self.last_step < 0 else 'its current store'
-            self.get_logger().error(f'{what} refused, keeping {store}: {e}')
-            return False
-        self._install(store, what)
-        return True
-
     def save(self, path: Optional[str] = None, fsync: bool = True) -> Optional[str]:
         """Save the rule store and where the node is (atomically) to ``path`` or the checkpoint."""
         path = path or self.checkpoint_path
