@@ -97,10 +97,11 @@ def best_rule(cs, message):
 class System:
     """The five nodes and a probe on one executor."""
 
-    def __init__(self, context, env_type, steps, seed):
+    def __init__(self, context, env_type, steps, seed, args=()):
         args = ['--ros-args', '-p', f'seed:={seed}', '-p', f'steps:={steps}',
-                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1']
+                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1', *args]
         kw = {'context': context, 'cli_args': args, 'use_global_arguments': False}
+        self.kw = kw  # to build a node again (a restart)
         self.world = WorldNode(**kw)
         self.trainer = TrainerNode(**kw)
         self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}

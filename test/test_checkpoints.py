@@ -4,7 +4,7 @@ import json
 import os
 import subprocess
 
-from conftest import BIN
+from conftest import BIN, core_records, spin_until, System
 import pytest
 from rmlgs_ros.core.files import Journal, previous
 from rmlgs_ros.core.hierarchy import stream_seed
@@ -118,3 +118,52 @@ def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_pat
     path.write_text(path.read_text()[:200])  # cut short
     restarted = make_node(LcsNode, 'lcs_1', cli_args=resume_args(path))
     assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules
+
+
+class Killed(Exception):
+    """The world process died (here: while it wrote its journal)."""
+
+
+@pytest.mark.parametrize('damage', ['torn', 'rotated'])
+def test_a_world_killed_while_writing_its_journal_resumes_and_the_run_completes(
+        ros_context, tmp_path, damage):
+    """
+    The five nodes in one process; the world dies while it journals step 150.
+
+    Torn: half its line is written. Rotated: the journal was being rewritten, and the new file
+    is empty (the previous one holds the steps before). A new world resumes from the last whole
+    entry and the run goes on: every step once, in order, the pure core's run.
+    """
+    steps, path = 400, tmp_path / 'world.jsonl'
+    s = System(ros_context, 1, steps, 3, args=['-p', f'world:checkpoint.path:={path}',
+                                               '-p', 'world:checkpoint.resume:=true'])
+    journal, append = s.world.journal, s.world.journal.append
+
+    def dying_append(snapshot):
+        if snapshot['step'] == 151:  # the world after applying step 150
+            journal._file.write(json.dumps(snapshot)[:40])
+            journal._file.flush()
+            raise Killed
+        append(snapshot)
+    journal.append = dying_append
+    try:
+        with pytest.raises(Killed):
+            spin_until(s.executor, lambda: False, 60)
+        s.executor.remove_node(s.world)
+        s.world.close()
+        s.world.destroy_node()
+        s.nodes.remove(s.world)
+        if damage == 'rotated':
+            whole = path.read_text().rsplit('\n', 1)[0] + '\n'
+            with open(previous(path), 'w') as f:
+                f.write(whole)
+            path.write_text('')
+        s.world = WorldNode(**s.kw)
+        assert s.world.world.step == 150
+        s.nodes.append(s.world)
+        s.executor.add_node(s.world)
+        assert s.run(steps, timeout=120), f'{len(s.records)} of {steps} steps'
+        assert [r['step'] for r in s.records] == list(range(steps))
+        assert s.records == core_records(1, steps, 3)
+    finally:
+        s.close()
