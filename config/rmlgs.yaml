@@ -43,6 +43,7 @@
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
     checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
+    routes: [lcs_1/input, lcs_2/input]   # used by the LCS that routes (cells 0)
 
 /**/world:
   ros__parameters:
@@ -74,7 +75,6 @@
     action_bits: 1
     cells: 0                      # routes instead of moving
     input_topic: observation
-    routes: [lcs_1/input, lcs_2/input]
 
 /**/lcs_1:
   ros__parameters:
