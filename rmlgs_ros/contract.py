@@ -21,11 +21,14 @@ Step loop (one step, ``k``)::
 
 from __future__ import annotations
 
+from typing import Optional
+
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rmlgs_ros.core.hierarchy import SPECS
 from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
 
-LCS_NAMES = ('lcs_c', 'lcs_1', 'lcs_2')
+LCS_NAMES = tuple(SPECS)  # the names (and shapes) of the LCS are defined by the core
 
 # Topics of the world and the trainer.
 OBSERVATION = 'observation'
@@ -71,7 +74,22 @@ def topics() -> dict:
     for lcs in LCS_NAMES:
         table[lcs_topic(lcs, 'action')] = (UInt32MultiArray, STEP_QOS)
         table[lcs_topic(lcs, 'reward')] = (Float64MultiArray, STEP_QOS)
-        if lcs != 'lcs_c':
+        if SPECS[lcs].cells:
             table[lcs_topic(lcs, 'input')] = (UInt32MultiArray, STEP_QOS)
             table[lcs_topic(lcs, 'cmd_move')] = (TwistStamped, STEP_QOS)
     return table
+
+
+TOPICS = topics()
+
+
+def advertise(node, name: str, topic: Optional[str] = None):
+    """Create ``node``'s publisher of contract topic ``name`` (on ``topic``, e.g. ``~/action``)."""
+    msg_type, qos = TOPICS[name]
+    return node.create_publisher(msg_type, topic or name, qos)
+
+
+def subscribe(node, name: str, callback, topic: Optional[str] = None):
+    """Create ``node``'s subscription to contract topic ``name`` (on ``topic`` if given)."""
+    msg_type, qos = TOPICS[name]
+    return node.create_subscription(msg_type, topic or name, callback, qos)

@@ -3,8 +3,8 @@
 import argparse
 import time
 
+from rmlgs_ros.conversions import performance_line
 from rmlgs_ros.core.hierarchy import Experiment
-from rmlgs_ros.core.protocol import performance_text
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 
 
@@ -22,7 +22,7 @@ def main(argv=None):
     for step in range(args.steps):
         experiment.step()
         if (step + 1) % args.every == 0 or step + 1 == args.steps:
-            print(performance_text(step, experiment.program.summary()))
+            print(performance_line(step, experiment.program.summary()))
     rate = args.steps / (time.perf_counter() - start)
     print(f'{args.steps} steps in one process without ROS: {rate:.0f} steps/s')
     return 0

@@ -9,7 +9,6 @@ Ctrl-C too.
 """
 
 import argparse
-import json
 import os
 import shutil
 import signal
@@ -20,17 +19,15 @@ from typing import Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from rmlgs_ros.core.protocol import parse_episode, parse_performance, performance_text
-from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
+from rmlgs_ros.contract import LCS_NAMES
+from rmlgs_ros.conversions import performance_line
+from rmlgs_ros.core.reinforcement import MEASURES
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
-from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, make_executor,
-                                    PERFORMANCE, RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS,
-                                    STEP_RECORD)
+from rmlgs_ros.monitor import Monitor
+from rmlgs_ros.nodes.common import ConfigError, make_executor, SPIN_TIMEOUT
 from rmlgs_ros.report.writer import run_name, RunReport
-from std_msgs.msg import String
 import yaml
 
 PACKAGE = 'rmlgs_ros'
@@ -159,65 +156,6 @@ def node_arguments(name: str, params_file: str, namespace: str) -> list:
     """Return the ROS arguments of one node of the run."""
     return ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
             '--params-file', params_file]
-
-
-class Monitor(Node):
-    """The supervisor's own node: it records every step and episode, and measures performance."""
-
-    def __init__(self, report: RunReport, **kwargs):
-        super().__init__('supervisor', **kwargs)
-        self.report = report
-        self.program = ReinforcementProgram()
-        self.steps = 0
-        self.live = None
-        self.restarts = {}
-        self._early = {}
-        self.last_record_at = time.monotonic()
-        self.first_perfect = dict.fromkeys(MEASURES)
-        self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
-        self.create_subscription(String, EPISODE, self.on_episode, EVENT_QOS)
-        self.trainer_performance = None
-        self.create_subscription(String, PERFORMANCE, self.on_performance, STATUS_QOS)
-
-    def on_performance(self, msg: String) -> None:
-        """Keep the trainer's latest performance line."""
-        self.trainer_performance = msg.data
-
-    def on_record(self, msg: String) -> None:
-        """Log the steps in order (one that comes early waits for those before it)."""
-        try:
-            record = json.loads(msg.data)
-            step = record['step']
-        except (ValueError, TypeError, KeyError):
-            return
-        if isinstance(step, int) and self.steps <= step < self.steps + 1000:
-            self._early[step] = record
-        while self.steps in self._early:
-            self._log(self._early.pop(self.steps))
-
-    def _log(self, record: dict) -> None:
-        self.report.step(record)
-        if self.live:
-            self.live.update(record)
-        self.program.score(record['lcs_c_correct'], record['lcs'], record['lcs_correct'])
-        for name, p in self.program.performance.items():
-            if self.first_perfect[name] is None and p.last_block == 1.0:
-                self.first_perfect[name] = self.steps
-        self.steps += 1
-        self.last_record_at = time.monotonic()
-
-    def on_episode(self, msg: String) -> None:
-        """Log an ended episode (the next one only)."""
-        try:
-            episode = parse_episode(msg.data)
-        except ValueError:
-            return
-        if episode['episode'] != self.program.episodes:
-            return
-        self.report.episode(episode)
-        if self.live:
-            self.live.episode_end(episode['end_step'])
-        self.program.episode_end(episode['outcome'])
 
 
 class Children:
@@ -356,6 +294,7 @@ def run_experiment(args, log=print) -> int:
                    'first_perfect_block': monitor.first_perfect, 'failure': failure,
                    'stopped_with': stopped, 'restarts': monitor.restarts,
                    'trainer_performance': monitor.trainer_performance,
+                   'refused_messages': monitor.refused,
                    **monitor.program.summary()}
         report.finish(summary)
         for node in nodes + [monitor]:
@@ -437,12 +376,12 @@ def follow(monitor, executor, children, args, log, report):
                     + (f'; gone: {", ".join(missing)}' if missing else ''))
         if args.progress and now >= next_progress:
             next_progress = now + args.progress
-            log(performance_text(monitor.steps, monitor.program.summary()))
-    deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
-    while time.monotonic() < deadline and not (
-            monitor.trainer_performance
-            and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1):
+            log(performance_line(monitor.steps, monitor.program.summary()))
+    deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last figures, the last episodes
+    while time.monotonic() < deadline and not monitor.drained(args.steps):
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+    if not monitor.drained(args.steps):
+        log(f'warning: the last episodes or figures did not arrive within {DRAIN_WAIT:.0f} s')
     return None
 
 

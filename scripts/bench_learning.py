@@ -24,10 +24,10 @@ import time
 
 import numpy as np
 from rmlgs_ros.core.hierarchy import Experiment, route, SPECS, stream_seed
-from rmlgs_ros.core.reinforcement import move_correct, ReinforcementProgram, switch_correct
+from rmlgs_ros.core.reinforcement import judge, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, move_of, World, WorldConfig
 
-LCS = ('lcs_c', 'lcs_1', 'lcs_2')
+LCS = tuple(SPECS)
 LABEL = {'lcs_c': 'LCS-C', 'lcs_1': 'LCS-1', 'lcs_2': 'LCS-2', 'system': 'system'}
 BLOCK = 50
 STAY = 0.98          # every later block at least this (49 of 50)
@@ -131,8 +131,8 @@ def run_controller(env_type, seed, steps, checkpoints, kind):
             decision = str(int(rng.integers(2)))
             action = format(int(rng.integers(16)), '04b')
         lcs = route(decision)
-        ok_c = switch_correct(observation, decision)
-        ok_x = move_correct(observation[1:], action)
+        ok_c = judge('lcs_c', observation, decision)
+        ok_x = judge(lcs, observation, action)
         program.score(ok_c, lcs, ok_x)
         tally.add(step, 'lcs_c', ok_c)
         tally.add(step, lcs, ok_x)

@@ -14,12 +14,12 @@ rclpy = pytest.importorskip('rclpy')
 geometry = pytest.importorskip('geometry_msgs.msg')
 
 from rclpy.parameter import Parameter  # noqa: E402
+from rmlgs_ros import contract as c  # noqa: E402
+from rmlgs_ros.contract import LCS_NAMES, OBSERVATION  # noqa: E402
+from rmlgs_ros.conversions import bits_from_ros  # noqa: E402
 from rmlgs_ros.core.classifier import Params  # noqa: E402
-from rmlgs_ros.core.protocol import parse_bits, parse_performance  # noqa: E402
-from rmlgs_ros.nodes.common import (EPISODE, LCS_NAMES, OBSERVATION, STEP_QOS,  # noqa: E402
-                                    WORLD_STATE)
 from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray  # noqa: E402
 from test_nodes import core_records, System  # noqa: E402
 from test_supervisor import BIN, leftovers, supervisor  # noqa: E402
 
@@ -78,9 +78,9 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     with open(os.path.join(folder, 'summary.json')) as f:
         summary = json.load(f)
     # The trainer's own counters went on (they did not start over at the restart).
-    trainer = parse_performance(summary['trainer_performance'])
+    trainer = summary['trainer_performance']
     assert trainer['step'] == steps - 1
-    assert trainer['lcs_c'][0] == round(summary['performance']['lcs_c']['cumulative'], 3)
+    assert trainer['lcs_c'][0] == summary['performance']['lcs_c']['cumulative']
     if name in LCS_NAMES:  # it resumed from its checkpoint: as good as before, not a fresh store
         responses = lcs_responses(rows, name)
         killed = int(events[0]['step'])
@@ -91,58 +91,73 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
 
 
 class Fuzzer:
-    """Publishes malformed, stale and unknown-step messages on every input topic, each step."""
+    """Publishes malformed typed messages, and well-formed ones for other steps, each step."""
 
     def __init__(self, node, seed=0):
         self.rng = np.random.default_rng(seed)
         self.node = node
         self.sent = 0
-        string_topics = [OBSERVATION, EPISODE]
-        string_topics += [f'{n}/{t}' for n in LCS_NAMES for t in ('input', 'action', 'reward')]
-        self.strings = {t: node.create_publisher(String, t, STEP_QOS) for t in string_topics}
-        self.moves = [node.create_publisher(geometry.TwistStamped, f'{n}/cmd_move', STEP_QOS)
-                      for n in ('lcs_1', 'lcs_2')]
-        self.state = node.create_publisher(geometry.PoseArray, WORLD_STATE, STEP_QOS)
-        node.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
+        # Not step_done yet: a forged step_done for another step still changes a run (open).
+        arrays = [OBSERVATION, c.EPISODE]
+        arrays += [c.lcs_topic(n, t) for n in LCS_NAMES for t in ('input', 'action', 'reward')
+                   if c.lcs_topic(n, t) in c.TOPICS]
+        self.arrays = {t: c.advertise(node, t) for t in arrays}
+        self.records = c.advertise(node, c.STEP_RECORD)
+        self.moves = [c.advertise(node, c.lcs_topic(n, 'cmd_move')) for n in ('lcs_1', 'lcs_2')]
+        self.state = c.advertise(node, c.WORLD_STATE)
+        c.subscribe(node, OBSERVATION, self.on_observation)
 
-    def bad_text(self, step):
-        """Return one malformed or off-step text."""
+    def bad_data(self, step, floats):
+        """Return the data of one malformed or off-step array message."""
         r = self.rng
-        bits = ''.join(r.choice(list('01'), int(r.integers(0, 9))))
+        bits = [int(b) for b in r.integers(0, 2, int(r.integers(0, 9)))]
         far = step + int(r.integers(1000, 10 ** 6))
-        return str(r.choice([
-            f'step={step} bits={bits}2', f'step={step} bits=', 'step=-1 bits=10100',
-            f'step={far} bits={bits}', f'step={max(step - 3, 0)} bits=00000',
-            'garbage', '', 'step=1e3 bits=0101', f'step={step} reward=nan',
-            f'step={step} reward=inf', f'step={step} reward=1e300', f'step={far} reward=3.0',
-            f'step={max(step - 5, 0)} reward=-20.0', f'step={step} bits=01x0',
-            f'episode=99999 outcome=caught steps=1 end_step={step}', 'episode=x',
-            f'step={2 ** 40} bits=0101']))
+        ints = [[step, *bits, 2], [step], [], [far, *bits], [max(step - 3, 0), 0, 0, 0, 0, 0],
+                [step + 1, *bits], [max(step - 1, 0), *bits], [2 ** 31 + 5, 0, 1, 0, 1],
+                [2 ** 32 - 1, 1, 1, 1, 1, 1], [step, 7, 0, 0, 0], [99999, 1, 1, step],
+                [0, 5, 1, step], [step, 0, 0, 1, 1, 0, 1, 0, 1]]
+        if not floats:
+            return ints[int(r.integers(len(ints)))]
+        values = [[step, np.nan], [step, np.inf], [step, 1e300], [far, 3.0],
+                  [max(step - 5, 0), -20.0], [step + 0.5, 3.0], [-1.0, 3.0], [np.nan, 3.0],
+                  [float(2 ** 40), 3.0], [step], [step, 3.0, 3.0], [step + 1, 3.0]]
+        return values[int(r.integers(len(values)))]
 
     def on_observation(self, msg):
         """Send one bad message on every input topic."""
         try:  # it hears its own messages on this topic too
-            step, _ = parse_bits(msg.data, 5)
+            step, _ = bits_from_ros(msg, 5)
         except ValueError:
             return
-        for pub in self.strings.values():
-            pub.publish(String(data=self.bad_text(step)))
+        for topic, pub in self.arrays.items():
+            floats = topic.endswith('reward')
+            data = self.bad_data(step, floats)
+            out = Float64MultiArray() if floats else UInt32MultiArray()
+            out.data = [float(v) for v in data] if floats else [int(v) for v in data]
+            pub.publish(out)
+        r = self.rng
+        self.records.publish(String(data=str(r.choice([
+            '{"step": %d}' % step, 'garbage', '[1, 2]', '{"step": %d, "robots": 5}' % (step + 3),
+            json.dumps({'step': step + 2, 'goal': [10, 10], 'light': [1, 1], 'robots': [[0, 0]],
+                        'active': 0, 'observation': '01100', 'lcs_c_action': '0',
+                        'lcs': 'lcs_1', 'action': '1100', 'lcs_c_reward': 3.0,
+                        'lcs_reward': 3.0, 'lcs_c_correct': True, 'lcs_correct': True})]))))
         for pub in self.moves:
             twist = geometry.TwistStamped()
-            twist.header.stamp.sec = int(self.rng.choice([max(step - 2, 0), step + 10 ** 5]))
-            twist.twist.linear.x = float(self.rng.choice([np.nan, 1e9, 0.5, -3.0]))
+            twist.header.stamp.sec = int(r.choice([max(step - 2, 0), step + 10 ** 5, -3]))
+            twist.twist.linear.x = float(r.choice([np.nan, 1e9, 0.5, -3.0, 1.0]))
             pub.publish(twist)
             twist = geometry.TwistStamped()  # the right step, but no grid move
             twist.header.stamp.sec = step
-            twist.twist.linear.x, twist.twist.linear.y = float(self.rng.choice([7.0, 1.5])), 0.0
+            twist.twist.linear.x = float(r.choice([7.0, 1.5, np.inf, np.nan]))
             pub.publish(twist)
         state = geometry.PoseArray()
-        state.header.stamp.sec = step + int(self.rng.integers(1, 3))
-        state.poses = [geometry.Pose() for _ in range(int(self.rng.integers(0, 3)))]
+        state.header.stamp.sec = step + int(r.integers(1, 3))
+        state.poses = [geometry.Pose() for _ in range(int(r.integers(0, 7)))]
         if state.poses:
-            state.poses[0].position.x = 0.5
+            state.poses[0].position.x = float(r.choice([0.5, np.nan, -1.0]))
         self.state.publish(state)
-        self.sent += len(self.strings) + 2 * len(self.moves) + 1
+        self.sent += len(self.arrays) + 1 + 2 * len(self.moves) + 1
 
 
 def test_malformed_messages_change_nothing(ros_context):

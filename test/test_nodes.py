@@ -7,15 +7,16 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from rmlgs_ros import contract as c  # noqa: E402
+from rmlgs_ros.contract import LCS_NAMES, OBSERVATION  # noqa: E402
+from rmlgs_ros.conversions import bits_to_ros, performance_from_ros  # noqa: E402
 from rmlgs_ros.core.hierarchy import Experiment  # noqa: E402
-from rmlgs_ros.core.protocol import parse_performance  # noqa: E402
+from rmlgs_ros.core.record import check_record  # noqa: E402
 from rmlgs_ros.core.world import move_of, WorldConfig  # noqa: E402
-from rmlgs_ros.nodes.common import (LCS_NAMES, make_executor, OBSERVATION,  # noqa: E402
-                                    PERFORMANCE, RECORD_QOS, STATUS_QOS, STEP_QOS, STEP_RECORD)
+from rmlgs_ros.nodes.common import make_executor  # noqa: E402
 from rmlgs_ros.nodes.lcs_node import LcsNode  # noqa: E402
 from rmlgs_ros.nodes.trainer_node import TrainerNode  # noqa: E402
 from rmlgs_ros.nodes.world_node import WorldNode  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
 
 BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 0)
 SEED = 0
@@ -33,21 +34,30 @@ class System:
         self.trainer = TrainerNode(**kw)
         self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}
         self.probe = rclpy.create_node('probe', context=context)
-        self.records, self.performance = [], []
-        self.probe.create_subscription(
-            String, STEP_RECORD, lambda m: self.records.append(json.loads(m.data)), RECORD_QOS)
-        self.probe.create_subscription(
-            String, PERFORMANCE, lambda m: self.performance.append(m.data), STATUS_QOS)
+        self.records, self.performance, self.lines = [], [], []
+        c.subscribe(self.probe, c.STEP_RECORD, self.on_record)
+        c.subscribe(self.probe, c.PERFORMANCE_DATA,
+                    lambda m: self.performance.append(performance_from_ros(m)))
+        c.subscribe(self.probe, c.PERFORMANCE, lambda m: self.lines.append(m.data))
         self.nodes = [self.world, self.trainer, *self.lcs.values(), self.probe]
         self.executor = make_executor(context)
         for node in self.nodes:
             self.executor.add_node(node)
 
+    def on_record(self, msg):
+        """Keep the record of the next step (a fuzzer sends forged ones too)."""
+        try:
+            record = check_record(json.loads(msg.data))
+        except ValueError:
+            return
+        if record['step'] == len(self.records):
+            self.records.append(record)
+
     def run(self, steps, timeout=60.0):
         """Spin until ``steps`` records and the last performance message arrived."""
         def done():
             return len(self.records) >= steps and self.performance \
-                and parse_performance(self.performance[-1])['step'] >= steps - 1
+                and self.performance[-1]['step'] >= steps - 1
         return spin_until(self.executor, done, timeout)
 
     def close(self):
@@ -96,12 +106,14 @@ def test_learns_in_each_environment(system_factory, env_type):
         for direction in seen:
             rule = best_rule(s.lcs[name].lcs.system, direction)
             assert move_of(rule.action) == move_of(direction), (name, direction, rule)
-    # ... and ros2 topic echo /performance shows the same numbers, labelled.
-    last = parse_performance(s.performance[-1])
+    # ... and performance_data carries the same numbers, labelled (the line is for people).
+    last = s.performance[-1]
     assert last['step'] == BUDGET - 1
     for name in (*LCS_NAMES, 'system'):
         p = program.performance[name]
-        assert last[name] == (round(p.cumulative, 3), p.last_block)
+        assert last[name] == (p.cumulative, p.last_block)
+        assert f'{name}: all={p.cumulative:.3f} last50=1.000' in s.lines[-1]
+    assert (last['episodes'], last['caught']) == (program.episodes, program.caught)
 
 
 def test_same_records_as_the_pure_core(system_factory):
@@ -117,20 +129,21 @@ def test_repeated_and_stale_messages_change_nothing(system_factory, ros_context)
     echo = rclpy.create_node('echo', context=ros_context)
     s.nodes.append(echo)
     s.executor.add_node(echo)
-    pubs = {t: echo.create_publisher(String, t, STEP_QOS)
-            for t in [OBSERVATION] + [f'{n}/reward' for n in LCS_NAMES]}
+    topics = [OBSERVATION] + [c.lcs_topic(n, 'reward') for n in LCS_NAMES]
+    pubs = {t: c.advertise(echo, t) for t in topics}
 
     seen = set()
 
     def repeat(topic):
         def callback(msg):
-            if (topic, msg.data) not in seen:  # once: the echo hears its own messages too
-                seen.add((topic, msg.data))
+            key = (topic, tuple(msg.data))
+            if key not in seen:  # once: the echo hears its own messages too
+                seen.add(key)
                 pubs[topic].publish(msg)
-                pubs[OBSERVATION].publish(String(data='step=0 bits=10000'))
+                pubs[OBSERVATION].publish(bits_to_ros(0, '10000'))
         return callback
-    for topic in pubs:
-        echo.create_subscription(String, topic, repeat(topic), STEP_QOS)
+    for topic in topics:
+        c.subscribe(echo, topic, repeat(topic))
     assert s.run(400)
     assert s.records == core_records(3, 400, 2)
     assert s.lcs['lcs_c'].dropped > 0  # the stale step-0 messages were recognised

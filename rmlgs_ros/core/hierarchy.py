@@ -15,8 +15,8 @@ from typing import Callable, Dict, Optional
 import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
-                                          TrainerConfig)
+from rmlgs_ros.core.record import make_record
+from rmlgs_ros.core.reinforcement import judge, ReinforcementProgram, TrainerConfig
 from rmlgs_ros.core.world import move_of, World, WorldConfig
 
 
@@ -30,6 +30,7 @@ class LcsSpec:
 
 
 SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
+MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
 
 
 def route(decision: str) -> str:
@@ -60,17 +61,6 @@ class Responder:
         return True
 
 
-def make_record(step: int, state: dict, observation: str, decision: str, lcs: str, action: str,
-                rewards, correct) -> dict:
-    """Return the record of a step: positions, messages, decisions, actions, rewards, verdicts."""
-    return {'step': step,
-            'goal': list(state['goal']), 'light': list(state['light']),
-            'robots': [list(r) for r in state['robots']], 'active': state['active'],
-            'observation': observation, 'lcs_c_action': decision, 'lcs': lcs, 'action': action,
-            'lcs_c_reward': rewards[0], 'lcs_reward': rewards[1],
-            'lcs_c_correct': correct[0], 'lcs_correct': correct[1]}
-
-
 class Experiment:
     """World, LCS-C, LCS-1, LCS-2 and the trainer in one loop (what the nodes do, minus ROS)."""
 
@@ -92,7 +82,7 @@ class Experiment:
         decision = self.lcs['lcs_c'].respond(observation)
         lcs = route(decision)
         action = self.lcs[lcs].respond(observation[1:])
-        correct = switch_correct(observation, decision), move_correct(observation[1:], action)
+        correct = judge('lcs_c', observation, decision), judge(lcs, observation, action)
         rewards = tuple(program.reward_for(ok) for ok in correct)
         self.lcs['lcs_c'].reward(rewards[0])
         self.lcs[lcs].reward(rewards[1])

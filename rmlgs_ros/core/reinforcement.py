@@ -30,6 +30,13 @@ def move_correct(direction: str, action: str) -> bool:
     return move_of(action) == move_of(direction)
 
 
+def judge(lcs: str, observation: str, action: str) -> bool:
+    """Whether ``lcs``'s ``action`` is right for the world's 5-bit ``observation`` (the rule)."""
+    if lcs == 'lcs_c':
+        return switch_correct(observation, action)
+    return move_correct(observation[1:], action)
+
+
 class Performance:
     """Proportion correct from the start and over the last completed block of responses."""
 

@@ -1,121 +1,29 @@
-"""What every RMLGS node shares: topic names, QoS profiles, the executor, conversions, params."""
+"""What every RMLGS node shares: the executor, parameter helpers, the base node, its loop."""
 
 from __future__ import annotations
 
 import dataclasses
 import sys
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Dict, Optional
 
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
 except ImportError:  # pragma: no cover - depends on the distribution
     EventsExecutor = None
 
-# Topics (relative names, so namespaces and remapping work).
-OBSERVATION = 'observation'
-WORLD_STATE = 'world_state'
-EPISODE = 'episode'
-PERFORMANCE = 'performance'
-STEP_RECORD = 'step_record'
-LCS_NAMES = ('lcs_c', 'lcs_1', 'lcs_2')
-
-
-def lcs_topic(lcs: str, what: str) -> str:
-    """Return one LCS's topic: ``input``, ``action``, ``reward`` or ``cmd_move``."""
-    return f'{lcs}/{what}'
-
-
-# QoS profiles, named here once.
-STEP_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-# Records are kept for a late subscriber: one that matched after step 0 still gets every step.
-RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                        history=HistoryPolicy.KEEP_LAST)
-# Episode events too: a restarted trainer still counts an episode that ended while it was down.
-EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                       history=HistoryPolicy.KEEP_LAST)
-STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-
 SPIN_TIMEOUT = 0.1  # seconds; nothing spins without a timeout (rclpy 9.1.2's EventsExecutor)
 WARN_PERIOD = 5.0  # seconds between repeats of a warning about bad input
-FRAME = 'grid'
 
 
 def make_executor(context=None):
     """Return the fastest executor there is: EventsExecutor, else SingleThreadedExecutor."""
     cls = EventsExecutor or SingleThreadedExecutor
     return cls(context=context)
-
-
-def stamp(step: int) -> Time:
-    """Return the simulated time of ``step``: one step is one second."""
-    return Time(sec=int(step), nanosec=0)
-
-
-def step_of(header) -> int:
-    """Return the step a stamped message belongs to."""
-    if header.stamp.nanosec or header.stamp.sec < 0:
-        raise ValueError(f'stamp {header.stamp.sec}.{header.stamp.nanosec:09d} is not a step')
-    return header.stamp.sec
-
-
-def state_to_msg(step: int, state: dict) -> PoseArray:
-    """Convert a world state to a PoseArray: the goal, the light, then each robot."""
-    msg = PoseArray()
-    msg.header.stamp = stamp(step)
-    msg.header.frame_id = FRAME
-    for x, y in [state['goal'], state['light'], *state['robots']]:
-        pose = Pose()
-        pose.position.x, pose.position.y = float(x), float(y)
-        pose.orientation.w = 1.0
-        msg.poses.append(pose)
-    return msg
-
-
-def msg_to_state(msg: PoseArray) -> Tuple[int, dict]:
-    """Convert a PoseArray to ``(step, {'goal', 'light', 'robots'})`` or raise ValueError."""
-    cells = []
-    for pose in msg.poses:
-        x, y = pose.position.x, pose.position.y
-        if not (float(x).is_integer() and float(y).is_integer()):
-            raise ValueError(f'pose ({x}, {y}) is not a cell')
-        cells.append((int(x), int(y)))
-    if len(cells) < 3:
-        raise ValueError(f'{len(cells)} poses: expected goal, light and robots')
-    return step_of(msg.header), {'goal': cells[0], 'light': cells[1], 'robots': cells[2:]}
-
-
-def move_to_msg(step: int, move: Tuple[int, int], cells: int) -> TwistStamped:
-    """Convert a move (unit dx, dy) of ``cells`` cells to a TwistStamped, in cells per step."""
-    msg = TwistStamped()
-    msg.header.stamp = stamp(step)
-    msg.header.frame_id = FRAME
-    msg.twist.linear.x = float(move[0] * cells)
-    msg.twist.linear.y = float(move[1] * cells)
-    return msg
-
-
-def msg_to_move(msg: TwistStamped, max_cells: int) -> Tuple[int, Tuple[int, int], int]:
-    """Convert a TwistStamped to ``(step, (dx, dy), cells)``; raise ``ValueError`` if no move."""
-    x, y = msg.twist.linear.x, msg.twist.linear.y
-    rest = (msg.twist.linear.z, msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z)
-    ok = all(float(v).is_integer() and abs(v) <= max_cells for v in (x, y)) and not any(rest)
-    cells = int(max(abs(x), abs(y))) if ok else 0
-    if not ok or (x and abs(x) != cells) or (y and abs(y) != cells):
-        raise ValueError(f'motion command ({x}, {y}) is not a move of up to {max_cells} cells')
-    sign = (int(x > 0) - int(x < 0), int(y > 0) - int(y < 0))
-    return step_of(msg.header), sign, cells
 
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
@@ -153,6 +61,28 @@ def reject_or_apply(build: Callable[[dict], object], prefix: str, current: dict,
     current.update(changes)
     apply(config)
     return SetParametersResult(successful=True)
+
+
+class RecordedSteps:
+    """
+    The last step the trainer recorded, as a node of the step loop knows it (from step_done).
+
+    It moves one step at a time: a step_done for the step after the last one moves it, one for
+    an older step is a repeat (a resend, or the backlog a late subscriber gets), and one for any
+    later step is refused, so no message for a step far ahead can move it.
+    """
+
+    def __init__(self, last: int = -1, adopt: bool = False):
+        self.last = last
+        self._adopt = adopt  # the first one heard may be any later step: where the run is
+
+    def note(self, step: int) -> Optional[bool]:
+        """Take a recorded step: True if it moved, None for a repeat, False if refused."""
+        adopt, self._adopt = self._adopt, False
+        if step == self.last + 1 or (adopt and step > self.last):
+            self.last = step
+            return True
+        return None if step <= self.last else False
 
 
 class RmlgsNode(Node):

@@ -1,12 +1,18 @@
 """
 One classifier system as a ROS 2 node: LCS-C, LCS-1 and LCS-2 are this class, with other params.
 
-It queues each input message (``step=k bits=...``) on its message list and serves one per cycle,
-but only once the reward for its previous action has arrived, so the reward for step k is always
-applied before it acts on step k+1. Its action goes to ``~/action``; LCS-C (``cells`` 0) forwards
-the message without its first bit to the route that its action picks, LCS-1 and LCS-2 publish a
-motion command on ``~/cmd_move``. A repeated input for the step it already answered re-publishes
-the answer (so resends change nothing); anything malformed or stale is dropped with a warning.
+It queues each input message (the step and its bits) on its message list and serves one per
+cycle, but only once the reward for its previous action has arrived, so the reward for step k is
+always applied before it acts on step k+1. Its action goes to ``~/action``; LCS-C (``cells`` 0)
+forwards the message without its first bit to the LCS that ``route()`` picks for its action (the
+rule the trainer judges by), LCS-1 and LCS-2 publish a motion command on ``~/cmd_move``.
+
+Which step is pending it learns from ``step_done`` (the trainer recorded step k: k+1 is next),
+one step at a time (``RecordedSteps``): an input is taken only for the step after the last
+recorded one, so a message for any other step (stale, next, far ahead) is dropped and counted and
+moves nothing the node keeps. LCS-1 and LCS-2 take an input only if it is one of the world's
+observations of that step. A repeated input for the step it already answered re-publishes the
+answer (so resends change nothing); anything malformed is dropped with a warning.
 """
 
 from __future__ import annotations
@@ -14,16 +20,16 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
+from rmlgs_ros import contract as c
+from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, move_to_ros, reward_from_ros,
+                                   step_done_from_ros)
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.hierarchy import Responder, SPECS, stream_seed
-from rmlgs_ros.core.protocol import bits_text, parse_bits, parse_reward
+from rmlgs_ros.core.hierarchy import MOVERS, Responder, route, SPECS, stream_seed
 from rmlgs_ros.core.world import move_of
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, lcs_topic, move_to_msg,
-                                    OBSERVATION, reject_or_apply, RmlgsNode, run, STEP_QOS)
-from std_msgs.msg import String
+from rmlgs_ros.nodes.common import (ConfigError, declare_params, RecordedSteps, reject_or_apply,
+                                    RmlgsNode, run)
 
 PARAM_DOCS = {
     'c_bid': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S',
@@ -51,8 +57,6 @@ PARAM_DOCS = {
 NODE_DOCS = {
     'condition_bits': 'message length', 'action_bits': 'action length',
     'cells': 'cells moved per step (0: route the message instead, as LCS-C)',
-    'input_topic': 'topic of the input messages',
-    'routes': 'topics the message goes to, indexed by the action (when cells is 0)',
     'seed': "the run's seed (each node derives its own stream from it and its name)",
     'rules_file': 'rule store to start from (the engine save format; empty: random rules)',
     'checkpoint.path': 'file the rule store is saved to (empty: not saved)',
@@ -61,7 +65,8 @@ NODE_DOCS = {
     'max_abs_reward': 'rewards larger in magnitude than this are refused',
 }
 READ_ONLY = ('max_size', 'message_list_size')
-WINDOW = 16  # steps of observations kept, and inputs held while their observation is late
+CANDIDATES = 4  # different observations (and held inputs) kept per step
+KEEP = 2  # recorded steps whose observations are kept (a forged step_done may come early)
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
 
 
@@ -80,7 +85,6 @@ class LcsNode(RmlgsNode):
         p = self.get_parameter
         self.bits = p('condition_bits').value, p('action_bits').value
         self.cells = p('cells').value
-        self.routes = list(p('routes').value)
         self.max_abs_reward = p('max_abs_reward').value
         self.checkpoint_path = p('checkpoint.path').value
         self.checkpoint_period = p('checkpoint.period').value
@@ -90,34 +94,39 @@ class LcsNode(RmlgsNode):
         self.pending_step: Optional[int] = None  # acted on, reward not yet applied
         self.rewarded_step = -1
         self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
+        self._acted_on = None     # the message it acted on for last_step
         self._queued = set()
-        self._resync = None       # LCS-C: an unexpected step seen once (twice: the world's)
-        self._observed = {}       # LCS-1/2: step -> direction bits of the world's observations
-        self._held = {}           # LCS-1/2: step -> inputs waiting for its observation
+        self._observed = {}       # LCS-1/2: step -> the world's observations (direction bits)
+        self._held = {}           # LCS-1/2: step -> inputs waiting for their observation
+        self._reopened = None     # LCS-1/2: a recorded step the world sent again
         self._blocked = 0         # resends seen while waiting for a reward
         if p('checkpoint.resume').value and self.checkpoint_path \
                 and os.path.exists(self.checkpoint_path):
             self.load(self.checkpoint_path, 'checkpoint')
         elif p('rules_file').value:
             self.load(p('rules_file').value, 'rules_file')
+        # Resumed from a checkpoint, the first step_done it hears (the backlog at its start)
+        # says where the run is; a fresh node starts at step 0 and follows one step at a time.
+        self.recorded = RecordedSteps(self.last_step, adopt=self.last_step >= 0)
 
-        self.action_pub = self.create_publisher(String, '~/action', STEP_QOS)
+        self.action_pub = c.advertise(self, c.lcs_topic(role, 'action'), '~/action')
         if self.cells:
-            self.move_pub = self.create_publisher(TwistStamped, '~/cmd_move', STEP_QOS)
+            mover = role if role in MOVERS else MOVERS[0]  # the contract's types of a mover
+            self.move_pub = c.advertise(self, c.lcs_topic(mover, 'cmd_move'), '~/cmd_move')
+            c.subscribe(self, c.lcs_topic(mover, 'input'), self.on_input, '~/input')
+            c.subscribe(self, c.OBSERVATION, self.on_observation)
         else:
-            self.route_pubs = [self.create_publisher(String, t, STEP_QOS) for t in self.routes]
-        self.create_subscription(String, p('input_topic').value, self.on_input, STEP_QOS)
-        if self.cells:
-            self.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
-        self.create_subscription(String, '~/reward', self.on_reward, STEP_QOS)
+            self.route_pubs = {name: c.advertise(self, c.lcs_topic(name, 'input'))
+                               for name in MOVERS}
+            c.subscribe(self, c.OBSERVATION, self.on_input)
+        c.subscribe(self, c.lcs_topic(role, 'reward'), self.on_reward, '~/reward')
+        c.subscribe(self, c.STEP_DONE, self.on_step_done)
         self.add_on_set_parameters_callback(self._on_set)
 
     def _declare(self, role: str, spec) -> None:
         defaults = {
             'condition_bits': spec.condition_bits, 'action_bits': spec.action_bits,
             'cells': spec.cells,
-            'input_topic': OBSERVATION if role == 'lcs_c' else '~/input',
-            'routes': [lcs_topic('lcs_1', 'input'), lcs_topic('lcs_2', 'input')],
             'seed': 0, 'rules_file': '', 'checkpoint.path': '', 'checkpoint.period': 0,
             'checkpoint.resume': False, 'max_abs_reward': 1000.0,
         }
@@ -128,67 +137,105 @@ class LcsNode(RmlgsNode):
 
     # --- the step loop -----------------------------------------------------------------------
 
-    def on_input(self, msg: String) -> None:
-        """Queue a new input; answer a repeated one again; drop stale or malformed ones."""
+    def on_input(self, msg) -> None:
+        """Queue an input of the pending step; answer a repeated one again; drop any other."""
         try:
-            step, bits = parse_bits(msg.data, self.bits[0])
+            step, bits = bits_from_ros(msg, self.bits[0])
         except ValueError as e:
             return self._drop(f'input dropped: {e}')
-        if step < self.last_step:
-            return self._drop(f'input for step {step} dropped: already at step {self.last_step}')
         if step == self.last_step:  # a resend: answer again, changing nothing
-            for pub, out in self._outputs:
-                pub.publish(out)
-        elif step in self._queued:
-            if self.pending_step is not None:  # resent while blocked: ask for the reward again
-                self._blocked += 1
-                if self._blocked < GIVE_UP:
-                    self._outputs[0][0].publish(self._outputs[0][1])
-                else:  # the reward is lost for good: go on without it (an implicit 0)
-                    self.get_logger().warning(f'no reward for step {self.pending_step}: '
-                                              f'going on without it')
-                    self.pending_step = None
-                    self._serve()
-        elif self._known(step, bits):
-            self._accept(step, bits)
+            return self._repeat(bits)
+        pending = self.recorded.last + 1
+        if step in self._queued:
+            return self._blocked_resend()
+        # The steps after its last one up to the pending one (a forged step_done may have moved
+        # that one early), and for LCS-1/2 the next one, held until it is pending.
+        if step < self.last_step or step > pending + 1 or (step == pending + 1 and not self.cells):
+            return self._drop(f'input for step {step} dropped: the pending step is {pending}')
+        if not self.cells:
+            return self._accept(step, bits)
+        if step < pending and step != self._reopened:
+            return self._drop(f'input for step {step} dropped: the pending step is {pending}')
+        seen = self._observed.get(step, ())
+        if step <= pending and bits in seen:
+            return self._accept(step, bits)
+        if seen and step <= pending:
+            return self._drop(f'input for step {step} dropped: {bits} is not the observation')
+        held = self._held.setdefault(step, set())  # its observation (or step_done) is late
+        if len(held) < CANDIDATES:
+            held.add(bits)
 
-    def on_observation(self, msg: String) -> None:
+    def _repeat(self, bits: str) -> None:
+        for pub, out in self._outputs:
+            pub.publish(out)
+        if not self.cells and self._acted_on is not None and bits != self._acted_on \
+                and len(self._outputs) > 1:
+            # Another observation of the step it answered (one of the two was forged): forward
+            # this one too, so LCS-1/2 can match the world's, and nothing waits.
+            self._outputs[1][0].publish(bits_to_ros(self.last_step, bits[1:]))
+
+    def _blocked_resend(self) -> None:
+        if self.pending_step is None:
+            return
+        self._blocked += 1  # resent while blocked: ask for the reward again
+        if self._blocked < GIVE_UP:
+            self._outputs[0][0].publish(self._outputs[0][1])
+        else:  # the reward is lost for good: go on without it (an implicit 0)
+            self.get_logger().warning(f'no reward for step {self.pending_step}: '
+                                      'going on without it')
+            self.pending_step = None
+            self._serve()
+
+    def on_observation(self, msg) -> None:
         """LCS-1/2: note the world's observation; an input is taken only if it matches one."""
         try:
-            step, bits = parse_bits(msg.data, self.bits[0] + 1)
+            step, bits = bits_from_ros(msg, self.bits[0] + 1)
         except ValueError as e:
             return self._drop(f'observation dropped: {e}')
-        self._observed[step] = bits[1:]
-        for old in [s for s in self._observed if s < step - WINDOW]:
-            del self._observed[old]
-        for old in [s for s in self._held if s < step]:
-            del self._held[old]
-        held = self._held.pop(step, ())
-        if bits[1:] in held and step > self.last_step:
-            self._accept(step, bits[1:])
+        pending = self.recorded.last + 1
+        if step < pending - KEEP:
+            return  # a resend of a recorded step
+        if step > pending + 1:
+            return self._drop(f'observation for step {step} dropped: the pending step is '
+                              f'{pending}')
+        if step < pending:
+            # The world sends again, unchanged, the step that step_done said was recorded: the
+            # world is the reference, so that step is open again (the step_done was forged).
+            if step == self.recorded.last and bits[1:] in self._observed.get(step, ()):
+                self._reopened = step
+                self._take_held()
+            return
+        seen = self._observed.setdefault(step, set())
+        if len(seen) < CANDIDATES:
+            seen.add(bits[1:])
+        self._take_held()
 
-    def _known(self, step: int, bits: str) -> bool:
-        """Whether an input belongs to the run: the next step (LCS-C), an observed one (others)."""
-        if not self.cells:
-            if self.last_step < 0 or step == self.last_step + 1 or step == self._resync:
-                return True
-            self._resync = step
-            self._drop(f'input for step {step} dropped: the next step is {self.last_step + 1}')
-            return False
-        seen = self._observed.get(step)
-        if seen is None:
-            latest = max(self._observed, default=None)
-            if latest is not None and not latest < step <= latest + 1:
-                self._drop(f'input for step {step} dropped: no such observation')
-            elif len(self._held) < WINDOW or step in self._held:
-                candidates = self._held.setdefault(step, set())  # the observation may be late
-                if len(candidates) < WINDOW:
-                    candidates.add(bits)
-            return False
-        if seen != bits:
-            self._drop(f'input for step {step} dropped: {bits} is not the observation {seen}')
-            return False
-        return True
+    def on_step_done(self, msg) -> None:
+        """Note that the trainer recorded a step: the next one is pending."""
+        try:
+            step = step_done_from_ros(msg)
+        except ValueError as e:
+            return self._drop(f'step_done dropped: {e}')
+        moved = self.recorded.note(step)
+        if moved is False:
+            return self._drop(f'step_done for step {step} dropped: the last recorded step is '
+                              f'{self.recorded.last}')
+        if moved and self.cells:
+            pending = self.recorded.last + 1
+            for table in (self._observed, self._held):
+                for old in [s for s in table if s < pending - KEEP]:
+                    del table[old]
+            self._take_held()
+
+    def _take_held(self) -> None:
+        """LCS-1/2: take a held input, up to the pending step, that matches its observation."""
+        pending = self.recorded.last + 1
+        for step in sorted(self._held):
+            match = self._held[step] & self._observed.get(step, set())
+            if match and self.last_step < step <= pending and step not in self._queued \
+                    and (step == pending or step == self._reopened):
+                del self._held[step]
+                self._accept(step, min(match))
 
     def _accept(self, step: int, bits: str) -> None:
         try:
@@ -196,13 +243,12 @@ class LcsNode(RmlgsNode):
         except ValueError as e:
             return self._drop(f'input for step {step} dropped: {e}')
         self._queued.add(step)
-        self._resync = None
         self._serve()
 
-    def on_reward(self, msg: String) -> None:
+    def on_reward(self, msg) -> None:
         """Apply the reward for the pending step, then serve the next queued message."""
         try:
-            step, reward = parse_reward(msg.data, self.max_abs_reward)
+            step, reward = reward_from_ros(msg, self.max_abs_reward)
         except ValueError as e:
             return self._drop(f'reward dropped: {e}')
         if step != self.pending_step:
@@ -229,12 +275,12 @@ class LcsNode(RmlgsNode):
         self._blocked = 0
         action = self.lcs.respond(message)
         self.last_step = self.pending_step = step
-        outputs = [(self.action_pub, String(data=bits_text(step, action)))]
+        self._acted_on = message
+        outputs = [(self.action_pub, bits_to_ros(step, action))]
         if self.cells:
-            outputs.append((self.move_pub, move_to_msg(step, move_of(action), self.cells)))
-        else:
-            forward = String(data=bits_text(step, message[1:]))
-            outputs.append((self.route_pubs[int(action, 2) % len(self.route_pubs)], forward))
+            outputs.append((self.move_pub, move_to_ros(step, move_of(action), self.cells)))
+        else:  # the LCS that route() names: the trainer judges by the same rule
+            outputs.append((self.route_pubs[route(action)], bits_to_ros(step, message[1:])))
         self._outputs = outputs
         for pub, out in outputs:
             pub.publish(out)

@@ -1,10 +1,13 @@
 """
 The trainer node: the reinforcement program, rewards and the performance measure.
 
-For each step it gathers the observation and world state from the world and the actions of LCS-C
-and of the LCS that LCS-C chose, judges each response, publishes each reward to the LCS that earned
-it, and once the step is complete publishes ``step_record`` (JSON) and ``performance``.
-An action repeated for a judged step gets its reward again (resends change nothing).
+For the pending step (the one after the last recorded) it gathers the observation and world state
+from the world and the actions of LCS-C and of the LCS that LCS-C chose, judges each response,
+publishes each reward to the LCS that earned it, and once the step is complete publishes
+``step_record`` (JSON, for reports), ``step_done`` (the world goes on), ``performance`` (a line for
+people) and ``performance_data`` (the same figures as labelled numbers). A message for any other
+step changes nothing: an action repeated for a recorded step gets its reward again (resends
+change nothing), anything else is dropped and counted.
 """
 
 from __future__ import annotations
@@ -13,24 +16,25 @@ import json
 import os
 from typing import Optional
 
-from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rmlgs_ros import contract as c
+from rmlgs_ros.conversions import (bits_from_ros, episode_from_ros, performance_line,
+                                   performance_to_ros, reward_to_ros, state_from_ros,
+                                   step_done_to_ros)
 from rmlgs_ros.core.files import Journal, read_journal
-from rmlgs_ros.core.hierarchy import make_record, route, SPECS
-from rmlgs_ros.core.protocol import parse_bits, parse_episode, performance_text, reward_text
-from rmlgs_ros.core.reinforcement import (move_correct, ReinforcementProgram, switch_correct,
-                                          TrainerConfig)
-from rmlgs_ros.core.world import active_robot
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
-                                    lcs_topic, msg_to_state, OBSERVATION, PERFORMANCE, RECORD_QOS,
-                                    RmlgsNode, run, STATUS_QOS, STEP_QOS, STEP_RECORD, WORLD_STATE)
+from rmlgs_ros.core.hierarchy import route, SPECS
+from rmlgs_ros.core.record import make_record
+from rmlgs_ros.core.reinforcement import judge, ReinforcementProgram, TrainerConfig
+from rmlgs_ros.core.world import active_robot, sense
+from rmlgs_ros.nodes.common import ConfigError, declare_params, RmlgsNode, run
 from std_msgs.msg import String
 
 PARAM_DOCS = {'reward': 'reinforcement of a correct response (> 0)',
               'punishment': 'reinforcement of a wrong response (< 0)',
               'block': 'responses per block of the last-block performance'}
-WINDOW = 16  # steps kept for resends and late messages
+WINDOW = 16  # recorded steps whose rewards are kept, to answer resends
+CANDIDATES = 4  # different observations kept for the pending step (one is the world's)
 
 
 class TrainerNode(RmlgsNode):
@@ -55,120 +59,163 @@ class TrainerNode(RmlgsNode):
                 raise ValueError('parameter performance_period must be >= 1')
         except (ValueError, TypeError, ParameterException) as e:
             raise ConfigError(f'{self.get_name()}: {e}') from None
-        self.steps = {}           # step -> what is known of it
         self.recorded = -1        # the last step recorded
         path = self.get_parameter('checkpoint.path').value
         self.journal = Journal(path, keep=WINDOW) if path else None
         self.recent = []          # the last records, re-sent after a restart
         if self.get_parameter('checkpoint.resume').value and path and os.path.exists(path):
             self._resume(path)
-        self.reward_pubs = {n: self.create_publisher(String, lcs_topic(n, 'reward'), STEP_QOS)
-                            for n in LCS_NAMES}
-        self.record_pub = self.create_publisher(String, STEP_RECORD, RECORD_QOS)
+        self._new_entry()
+        self.answered = {}        # recorded step -> {lcs: reward message}, to answer resends
+        self.reward_pubs = {n: c.advertise(self, c.lcs_topic(n, 'reward')) for n in SPECS}
+        self.record_pub = c.advertise(self, c.STEP_RECORD)
+        self.done_pub = c.advertise(self, c.STEP_DONE)
         for record in self.recent:  # the last ones again: one may have reached only some readers
             self.record_pub.publish(String(data=record))
-        self.performance_pub = self.create_publisher(String, PERFORMANCE, STATUS_QOS)
-        self.create_subscription(String, OBSERVATION, self.on_observation, STEP_QOS)
-        self.create_subscription(PoseArray, WORLD_STATE, self.on_state, STEP_QOS)
-        self.create_subscription(String, EPISODE, self.on_episode, EVENT_QOS)
-        for name in LCS_NAMES:
-            self.create_subscription(String, lcs_topic(name, 'action'),
-                                     lambda msg, name=name: self.on_action(name, msg), STEP_QOS)
+        if self.recorded >= 0:
+            self.done_pub.publish(step_done_to_ros(self.recorded))
+        self.performance_pub = c.advertise(self, c.PERFORMANCE)
+        self.performance_data_pub = c.advertise(self, c.PERFORMANCE_DATA)
+        c.subscribe(self, c.OBSERVATION, self.on_observation)
+        c.subscribe(self, c.WORLD_STATE, self.on_state)
+        c.subscribe(self, c.EPISODE, self.on_episode)
+        for name in SPECS:
+            c.subscribe(self, c.lcs_topic(name, 'action'),
+                        lambda msg, name=name: self.on_action(name, msg))
 
-    def _entry(self, step: int, what: str):
-        """Return what is known of ``step``, or None (and drop) if it is outside the window."""
-        if not self.recorded - WINDOW < step <= self.recorded + WINDOW:
-            self._drop(f'{what} for step {step} dropped: expected steps near {self.recorded + 1}')
-            return None
-        return self.steps.setdefault(step, {'actions': {}, 'judged': set()})
+    def _new_entry(self) -> None:
+        """Start gathering the pending step (the one after the last recorded)."""
+        self.entry = {'observations': [], 'actions': {}, 'judged': {}, 'rewards': {}}
 
-    def on_observation(self, msg: String) -> None:
-        """Keep the observation of a step; judge the actions that came before it."""
+    def _pending(self, step: int, what: str) -> bool:
+        """Whether ``step`` is the pending one; a message for any other is dropped, counted."""
+        if step == self.recorded + 1:
+            return True
+        self._drop(f'{what} for step {step} dropped: the pending step is {self.recorded + 1}')
+        return False
+
+    def on_observation(self, msg) -> None:
+        """Keep an observation of the pending step; judge the actions that came before it."""
         try:
-            step, bits = parse_bits(msg.data, SPECS['lcs_c'].condition_bits)
+            step, bits = bits_from_ros(msg, SPECS['lcs_c'].condition_bits)
         except ValueError as e:
             return self._drop(f'observation dropped: {e}')
-        entry = self._entry(step, 'observation')
-        if entry is not None and 'observation' not in entry:
-            entry['observation'] = bits
-            for name in list(entry['actions']):
-                self._judge(step, entry, name)
+        if step <= self.recorded:
+            return  # a resend of a recorded step: nothing to do
+        if not self._pending(step, 'observation'):
+            return
+        candidates = self.entry['observations']
+        if bits not in candidates and len(candidates) < CANDIDATES:
+            candidates.append(bits)
+            self._judge_all()
 
-    def on_state(self, msg: PoseArray) -> None:
-        """Keep the world state of a step."""
+    def on_state(self, msg) -> None:
+        """Keep the world state of the pending step."""
         try:
-            step, state = msg_to_state(msg)
+            step, state = state_from_ros(msg)
         except ValueError as e:
             return self._drop(f'world state dropped: {e}')
-        entry = self._entry(step, 'world state')
-        if entry is not None and 'state' not in entry:
-            state['active'] = active_robot(state['robots'], state['light'])
-            entry['state'] = state
-            self._try_record(step, entry)
+        if step <= self.recorded:
+            return
+        if not self._pending(step, 'world state') or 'state' in self.entry:
+            return
+        state['active'] = active_robot(state['robots'], state['light'])
+        self.entry['state'] = state
+        self._judge_all()
 
-    def on_episode(self, msg: String) -> None:
+    def _observation(self) -> Optional[str]:
+        """
+        Return the world's observation of the pending step, once its state is known.
+
+        The world's state is the reference: of the observations received for the step, the one
+        whose direction is the light's direction from the active robot in that state.
+        """
+        entry = self.entry
+        if 'observation' not in entry and 'state' in entry:
+            state = entry['state']
+            direction = sense(state['robots'][state['active']], state['light'])
+            for bits in entry['observations']:
+                if bits[1:] == direction:
+                    entry['observation'] = bits
+                    break
+        return entry.get('observation')
+
+    def on_episode(self, msg) -> None:
         """Count an ended episode (the next one only: a repeat or a stray one is dropped)."""
         try:
-            episode = parse_episode(msg.data)
+            episode = episode_from_ros(msg)
         except ValueError as e:
             return self._drop(f'episode dropped: {e}')
+        if episode['outcome'] not in ('goal', 'caught'):
+            return  # the world's last word: the run stopped in this episode
         if episode['episode'] < self.program.episodes:
             return  # counted already (a restarted trainer is sent the recent ones again)
-        if episode['episode'] > self.program.episodes:
+        if episode['episode'] > self.program.episodes or episode['end_step'] > self.recorded + 1:
             return self._drop(f'episode {episode["episode"]} dropped: the next is '
-                              f'{self.program.episodes}')
+                              f'{self.program.episodes}, ending by step {self.recorded + 1}')
         self.program.episode_end(episode['outcome'])
         self._save()
 
-    def on_action(self, name: str, msg: String) -> None:
-        """Judge an action and answer it with its reward (again, if it is repeated)."""
+    def on_action(self, name: str, msg) -> None:
+        """Judge an action of the pending step; answer a repeat for a recorded one again."""
         try:
-            step, bits = parse_bits(msg.data, SPECS[name].action_bits)
+            step, bits = bits_from_ros(msg, SPECS[name].action_bits)
         except ValueError as e:
             return self._drop(f'{name} action dropped: {e}')
-        entry = self._entry(step, f'{name} action')
-        if entry is not None:
-            entry['actions'][name] = bits  # the latest: a restarted LCS may answer anew
-            entry['judged'].discard(name)
-            self._judge(step, entry, name)
-
-    def _judge(self, step: int, entry: dict, name: str) -> None:
-        observation = entry.get('observation')
-        if observation is None or name in entry['judged']:
+        if step <= self.recorded:
+            reward = self.answered.get(step, {}).get(name)
+            if reward is None:
+                return self._drop(f'{name} action for step {step} dropped: not answered then')
+            return self.reward_pubs[name].publish(reward)
+        if not self._pending(step, f'{name} action'):
             return
-        bits = entry['actions'][name]
-        if name == 'lcs_c':
-            ok = switch_correct(observation, bits)
-        else:
-            ok = move_correct(observation[1:], bits)
-        entry['judged'].add(name)
-        entry.setdefault('ok', {})[name] = ok
-        reward = self.program.reward_for(ok)
-        entry.setdefault('rewards', {})[name] = reward
-        self.reward_pubs[name].publish(String(data=reward_text(step, reward)))
-        self._try_record(step, entry)
+        entry = self.entry
+        if name in entry['rewards'] and entry['actions'].get(name) == bits:
+            return self.reward_pubs[name].publish(entry['rewards'][name])  # a resend
+        entry['actions'][name] = bits  # the latest: a restarted LCS may answer anew
+        entry['judged'].pop(name, None)
+        self._judge_all()
 
-    def _try_record(self, step: int, entry: dict) -> None:
+    def _judge_all(self) -> None:
+        observation = self._observation()
+        if observation is None:
+            return
+        entry, step = self.entry, self.recorded + 1
+        for name, bits in entry['actions'].items():
+            if name in entry['judged']:
+                continue
+            ok = judge(name, observation, bits)
+            entry['judged'][name] = ok
+            entry['rewards'][name] = reward_to_ros(step, self.program.reward_for(ok))
+            self.reward_pubs[name].publish(entry['rewards'][name])
+        self._try_record()
+
+    def _try_record(self) -> None:
+        entry, step = self.entry, self.recorded + 1
         decision = entry['actions'].get('lcs_c')
-        lcs = route(decision) if decision is not None else None
         judged = entry['judged']
-        if step <= self.recorded or 'state' not in entry or 'lcs_c' not in judged \
-                or lcs not in judged:
+        if decision is None or 'lcs_c' not in judged:
             return
-        ok, rewards = entry['ok'], entry['rewards']
-        self.program.score(ok['lcs_c'], lcs, ok[lcs])
+        lcs = route(decision)
+        if lcs not in judged:
+            return
+        ok = judged['lcs_c'], judged[lcs]
+        self.program.score(ok[0], lcs, ok[1])
         self.recorded = step
+        rewards = tuple(self.program.reward_for(v) for v in ok)
         record = make_record(step, entry['state'], entry['observation'], decision, lcs,
-                             entry['actions'][lcs], (rewards['lcs_c'], rewards[lcs]),
-                             (ok['lcs_c'], ok[lcs]))
+                             entry['actions'][lcs], rewards, ok)
         text = json.dumps(record)
         self._save(text)  # before it is published: a record that went out is in the checkpoint
+        self.answered[step] = entry['rewards']
+        self.answered.pop(step - WINDOW, None)
+        self._new_entry()
+        self.done_pub.publish(step_done_to_ros(step))
         self.record_pub.publish(String(data=text))
         if (step + 1) % self.period == 0:
-            self.performance_pub.publish(
-                String(data=performance_text(step, self.program.summary())))
-        for old in [s for s in self.steps if s <= step - WINDOW]:
-            del self.steps[old]
+            summary = self.program.summary()
+            self.performance_data_pub.publish(performance_to_ros(step, summary))
+            self.performance_pub.publish(String(data=performance_line(step, summary)))
 
     def _save(self, record: Optional[str] = None) -> None:
         """Journal the counters, and the record of the step (the last lines are the recent)."""

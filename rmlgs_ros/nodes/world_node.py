@@ -10,22 +10,18 @@ never stalls the run.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
-from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rmlgs_ros import contract as c
+from rmlgs_ros.conversions import (bits_to_ros, episode_to_ros, move_from_ros, state_to_ros,
+                                   step_done_from_ros)
 from rmlgs_ros.core.files import Journal, read_journal
-from rmlgs_ros.core.hierarchy import SPECS, stream_seed
-from rmlgs_ros.core.protocol import bits_text, episode_text
+from rmlgs_ros.core.hierarchy import MOVERS, SPECS, stream_seed
 from rmlgs_ros.core.world import World, WorldConfig
-from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_QOS, LCS_NAMES,
-                                    lcs_topic, msg_to_move, OBSERVATION, RECORD_QOS, RmlgsNode,
-                                    run, state_to_msg, STEP_QOS, STEP_RECORD, WARN_PERIOD,
-                                    WORLD_STATE)
-from std_msgs.msg import String
+from rmlgs_ros.nodes.common import ConfigError, declare_params, RmlgsNode, run, WARN_PERIOD
 
 PARAM_DOCS = {
     'env_type': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
@@ -49,12 +45,14 @@ TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for
 
 def _endpoints(recorders: int):
     """Return the (count function, topic, at least) that make the step loop ready."""
-    subs = [(OBSERVATION, 2), (WORLD_STATE, 1), (EPISODE, 1), (STEP_RECORD, recorders)]
-    for lcs in LCS_NAMES:
-        subs += [(lcs_topic(lcs, 'action'), 1), (lcs_topic(lcs, 'reward'), 1)]
-        if SPECS[lcs].cells:
-            subs.append((lcs_topic(lcs, 'input'), 1))
-    pubs = [(lcs_topic(lcs, 'cmd_move'), 1) for lcs in LCS_NAMES if SPECS[lcs].cells]
+    # step_done: the world itself and the three LCS; step_record: the recorders (the supervisor).
+    subs = [(c.OBSERVATION, 2), (c.WORLD_STATE, 1), (c.EPISODE, 1), (c.STEP_RECORD, recorders),
+            (c.STEP_DONE, 1 + len(SPECS))]
+    for lcs in SPECS:
+        subs += [(c.lcs_topic(lcs, 'action'), 1), (c.lcs_topic(lcs, 'reward'), 1)]
+        if lcs in MOVERS:
+            subs.append((c.lcs_topic(lcs, 'input'), 1))
+    pubs = [(c.lcs_topic(lcs, 'cmd_move'), 1) for lcs in MOVERS]
     return [('count_subscribers', t, n) for t, n in subs] + \
         [('count_publishers', t, n) for t, n in pubs]
 
@@ -95,18 +93,17 @@ class WorldNode(RmlgsNode):
         self.done = False
         self.resends = 0
         self._sent_at = 0.0
-        self._endpoints = _endpoints(self.get_parameter('recorders').value + 1)  # + its own
-        self.recorded = -1        # the last step the trainer recorded
+        self._endpoints = _endpoints(self.get_parameter('recorders').value)
         self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
         self._sent = ()           # the messages of the pending step, re-sent on a timeout
-        self.obs_pub = self.create_publisher(String, OBSERVATION, STEP_QOS)
-        self.state_pub = self.create_publisher(PoseArray, WORLD_STATE, STEP_QOS)
-        self.episode_pub = self.create_publisher(String, EPISODE, EVENT_QOS)
-        for lcs in LCS_NAMES:
-            if SPECS[lcs].cells:
-                self.create_subscription(TwistStamped, lcs_topic(lcs, 'cmd_move'), self.on_move,
-                                         STEP_QOS)
-        self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
+        self._sent_step = self.world.step
+        self._recorded_early = None  # a step_done for the pending step that came before its move
+        self.obs_pub = c.advertise(self, c.OBSERVATION)
+        self.state_pub = c.advertise(self, c.WORLD_STATE)
+        self.episode_pub = c.advertise(self, c.EPISODE)
+        for lcs in MOVERS:
+            c.subscribe(self, c.lcs_topic(lcs, 'cmd_move'), self.on_move)
+        c.subscribe(self, c.STEP_DONE, self.on_step_done)
         self.create_timer(0.05, self._tick)
 
     def ready(self) -> bool:
@@ -131,8 +128,8 @@ class WorldNode(RmlgsNode):
     def _publish(self) -> None:
         world = self.world
         self._sent_step = world.step
-        self._sent = ((self.state_pub, state_to_msg(world.step, world.state())),
-                      (self.obs_pub, String(data=bits_text(world.step, world.observation()))))
+        self._sent = ((self.state_pub, state_to_ros(world.step, world.state())),
+                      (self.obs_pub, bits_to_ros(world.step, world.observation())))
         self._awaiting = 'move'
         self._send()
 
@@ -141,29 +138,34 @@ class WorldNode(RmlgsNode):
             pub.publish(msg)
         self._sent_at = time.monotonic()
 
-    def on_record(self, msg: String) -> None:
-        """Note that the trainer recorded a step; the next step follows its record."""
+    def on_step_done(self, msg) -> None:
+        """Send the next step once the trainer recorded the pending one."""
         try:
-            step = json.loads(msg.data)['step']
-        except (ValueError, TypeError, KeyError):
-            return self._drop('step record dropped: malformed')
-        if isinstance(step, int) and step > self.recorded:
-            self.recorded = step
+            step = step_done_from_ros(msg)
+        except ValueError as e:
+            return self._drop(f'step_done dropped: {e}')
+        if step == self._sent_step and self._awaiting == 'record':
             self._advance()
+        elif step == self._sent_step:  # the trainer may record it before the move comes here
+            self._recorded_early = step
+        elif step > self._sent_step:  # not the pending step: a forgery or a stray, no effect
+            self._drop(f'step_done for step {step} dropped: the pending step is '
+                       f'{self._sent_step}')
 
     def _advance(self) -> None:
-        if self._awaiting != 'record' or self.recorded < self.world.step - 1:
-            return
         if self.steps and self.world.step >= self.steps:
             self.done = True
+            world = self.world  # the last word: every ended episode was published before it
+            self.episode_pub.publish(episode_to_ros(world.episode, 'stopped',
+                                                    world.episode_step, world.step - 1))
             self.get_logger().info(f'finished {self.steps} steps')
         else:
             self._publish()
 
-    def on_move(self, msg: TwistStamped) -> None:
+    def on_move(self, msg) -> None:
         """Apply the motion command of the pending step; drop any other."""
         try:
-            step, move, cells = msg_to_move(msg, self.max_cells)
+            step, move, cells = move_from_ros(msg, self.max_cells)
         except ValueError as e:
             return self._drop(f'motion command dropped: {e}')
         if not self.started or self.done or step != self.world.step \
@@ -175,10 +177,11 @@ class WorldNode(RmlgsNode):
         if self.journal:
             self.journal.append(self.world.snapshot())
         if result.outcome:
-            self.episode_pub.publish(String(data=episode_text(
-                episode, result.outcome, result.episode_steps, step)))
+            self.episode_pub.publish(episode_to_ros(episode, result.outcome,
+                                                    result.episode_steps, step))
         self._awaiting = 'record'
-        self._advance()
+        if self._recorded_early == step:
+            self._advance()
 
     def close(self) -> None:
         """Close the checkpoint journal."""
