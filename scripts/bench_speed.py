@@ -228,7 +228,7 @@ RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step recor
 def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=None):
     """Build one node of a pattern; return (node, its publishers, the driver's outputs)."""
     from rclpy.node import Node
-    from rmlgs_ros.nodes.common import RECORD_QOS, STEP_QOS
+    from rmlgs_ros.contract import RECORD_QOS, STEP_QOS
     from std_msgs.msg import String
     rules = PATTERNS[pattern][name]
     node = Node(name, namespace=namespace, context=context, use_global_arguments=False)

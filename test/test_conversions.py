@@ -1,0 +1,121 @@
+"""Round trips of every message <-> core value conversion, and strict refusal of bad input."""
+
+import math
+
+import pytest
+
+pytest.importorskip('rclpy')
+
+from rmlgs_ros import contract  # noqa: E402
+from rmlgs_ros import conversions as cv  # noqa: E402
+from rmlgs_ros.core.reinforcement import ReinforcementProgram  # noqa: E402
+from std_msgs.msg import Float64MultiArray, UInt32MultiArray  # noqa: E402
+
+
+@pytest.mark.parametrize('step, bits', [(0, '10100'), (cv.MAX_STEP, '0110'), (7, '1')])
+def test_bits_round_trip(step, bits):
+    """A step and its bits come back as they went, with a labelled layout."""
+    msg = cv.bits_to_ros(step, bits)
+    assert cv.bits_from_ros(msg, len(bits)) == (step, bits)
+    assert msg.layout.dim[0].label.startswith('step,')
+    assert msg.layout.dim[0].size == len(bits) + 1
+
+
+@pytest.mark.parametrize('data, length', [
+    ([3, 1, 0, 1], 4), ([3, 1, 0, 1, 1, 0], 4), ([], 1), ([3, 2, 0, 0, 0], 4),
+    ([2 ** 31, 1, 0, 0, 0], 4), ([2 ** 32 - 1, 1], 1)])
+def test_bits_refused(data, length):
+    """Wrong length, a bit other than 0/1, a step above 2**31-1: ValueError."""
+    msg = UInt32MultiArray(data=data)
+    with pytest.raises(ValueError):
+        cv.bits_from_ros(msg, length)
+
+
+def test_wrong_layout_refused():
+    """A message with another layout is refused; one with none is read (ros2 topic pub)."""
+    msg = cv.bits_to_ros(3, '0110')
+    assert cv.bits_from_ros(UInt32MultiArray(data=list(msg.data)), 4) == (3, '0110')
+    other = UInt32MultiArray(data=list(msg.data))
+    other.layout = cv.LAYOUTS['episode']
+    with pytest.raises(ValueError):
+        cv.bits_from_ros(other, 4)
+
+
+def test_reward_round_trip_and_refusals():
+    """[step, reward] comes back; NaN, inf, a fractional step and a large reward are refused."""
+    assert cv.reward_from_ros(cv.reward_to_ros(12, -20.0)) == (12, -20.0)
+    for data in ([1.0, math.nan], [1.0, math.inf], [1.5, 3.0], [-1.0, 3.0], [math.nan, 3.0],
+                 [2.0 ** 31, 3.0], [1.0], [1.0, 2.0, 3.0]):
+        with pytest.raises(ValueError):
+            cv.reward_from_ros(Float64MultiArray(data=data))
+    with pytest.raises(ValueError):
+        cv.reward_from_ros(cv.reward_to_ros(1, 5.0), limit=4.0)
+    with pytest.raises(ValueError):
+        cv.reward_to_ros(1, math.nan)
+
+
+def test_episode_and_step_done_round_trip():
+    """The episode (outcome as an enum) and step_done come back; bad values are refused."""
+    for outcome in cv.OUTCOMES:
+        msg = cv.episode_to_ros(4, outcome, 9, 120)
+        assert cv.episode_from_ros(msg) == {'episode': 4, 'outcome': outcome, 'steps': 9,
+                                            'end_step': 120}
+    for data in ([4, 3, 9, 120], [4, 1, 0, 120], [4, 1, 200, 120], [4, 1, 9], [4, 1, 9, 2 ** 31]):
+        with pytest.raises(ValueError):
+            cv.episode_from_ros(UInt32MultiArray(data=data))
+    assert cv.step_done_from_ros(cv.step_done_to_ros(cv.MAX_STEP)) == cv.MAX_STEP
+    for data in ([], [1, 2], [2 ** 31]):
+        with pytest.raises(ValueError):
+            cv.step_done_from_ros(UInt32MultiArray(data=data))
+
+
+def test_performance_round_trip():
+    """performance_data carries the summary's figures with labels; none yet is NaN -> None."""
+    program = ReinforcementProgram()
+    assert cv.performance_from_ros(cv.performance_to_ros(0, program.summary()))['lcs_c'] == \
+        (None, None)
+    for i in range(60):
+        program.score(True, 'lcs_1', i % 3 == 0)
+    program.episode_end('caught')
+    got = cv.performance_from_ros(cv.performance_to_ros(59, program.summary()))
+    assert got['step'] == 59 and got['episodes'] == 1 and got['caught'] == 1
+    assert got['lcs_1'] == (program.performance['lcs_1'].cumulative,
+                            program.performance['lcs_1'].last_block)
+    assert got['lcs_2'] == (None, None)
+    labels = cv.LAYOUTS['performance'].dim[0].label.split(',')
+    assert labels[:3] == ['step', 'lcs_c_all', 'lcs_c_last50']
+    bad = Float64MultiArray(data=[1.0] * (len(labels) - 1))
+    with pytest.raises(ValueError):
+        cv.performance_from_ros(bad)
+
+
+def test_state_and_move_round_trip():
+    """The geometry types carry the step in header.stamp; bad poses and moves are refused."""
+    state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0), (19, 0), (0, 19)]}
+    step, back = cv.state_from_ros(cv.state_to_ros(42, state))
+    assert step == 42 and back == {**state, 'robots': list(state['robots'])}
+    msg = cv.state_to_ros(1, state)
+    msg.poses[1].position.x = math.nan
+    with pytest.raises(ValueError):
+        cv.state_from_ros(msg)
+    assert cv.move_from_ros(cv.move_to_ros(5, (1, -1), 2), 2) == (5, (1, -1), 2)
+    for x, y in ((math.nan, 0.0), (math.inf, 0.0), (1.5, 0.0), (3.0, 0.0), (1.0, 2.0)):
+        msg = cv.move_to_ros(5, (0, 0), 1)
+        msg.twist.linear.x, msg.twist.linear.y = x, y
+        with pytest.raises(ValueError):
+            cv.move_from_ros(msg, 2)
+    msg = cv.move_to_ros(5, (1, 0), 1)
+    msg.header.stamp.nanosec = 5
+    with pytest.raises(ValueError):
+        cv.move_from_ros(msg, 2)
+
+
+def test_contract_types_match_the_conversions():
+    """Every conversion builds the type the contract names for its topic."""
+    t = contract.TOPICS
+    assert isinstance(cv.bits_to_ros(0, '10100'), t[contract.OBSERVATION][0])
+    assert isinstance(cv.reward_to_ros(0, 3.0), t['lcs_1/reward'][0])
+    assert isinstance(cv.episode_to_ros(0, 'goal', 1, 0), t[contract.EPISODE][0])
+    assert isinstance(cv.step_done_to_ros(0), t[contract.STEP_DONE][0])
+    assert isinstance(cv.performance_to_ros(0, ReinforcementProgram().summary()),
+                      t[contract.PERFORMANCE_DATA][0])
