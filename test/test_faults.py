@@ -97,8 +97,8 @@ class Fuzzer:
         self.rng = np.random.default_rng(seed)
         self.node = node
         self.sent = 0
-        # Not step_done yet: a forged step_done for another step still changes a run (open).
-        arrays = [OBSERVATION, c.EPISODE]
+        self.last = -1  # the last step it answered (the world's steps come one at a time)
+        arrays = [OBSERVATION, c.EPISODE, c.STEP_DONE]
         arrays += [c.lcs_topic(n, t) for n in LCS_NAMES for t in ('input', 'action', 'reward')
                    if c.lcs_topic(n, t) in c.TOPICS]
         self.arrays = {t: c.advertise(node, t) for t in arrays}
@@ -112,23 +112,29 @@ class Fuzzer:
         r = self.rng
         bits = [int(b) for b in r.integers(0, 2, int(r.integers(0, 9)))]
         far = step + int(r.integers(1000, 10 ** 6))
-        ints = [[step, *bits, 2], [step], [], [far, *bits], [max(step - 3, 0), 0, 0, 0, 0, 0],
-                [step + 1, *bits], [max(step - 1, 0), *bits], [2 ** 31 + 5, 0, 1, 0, 1],
+        # Well-formed ones are for other steps: far ahead, two ahead, three back, one back (the
+        # next step is left out: once its step_done is out, it is the pending step, which a
+        # forgery may change).
+        ints = [[step, *bits, 2], [step, 2], [], [far, *bits], [max(step - 3, 0), 0, 0, 0, 0, 0],
+                [step + 2, *bits], [max(step - 1, 0), *bits], [2 ** 31 + 5, 0, 1, 0, 1],
                 [2 ** 32 - 1, 1, 1, 1, 1, 1], [step, 7, 0, 0, 0], [99999, 1, 1, step],
                 [0, 5, 1, step], [step, 0, 0, 1, 1, 0, 1, 0, 1]]
         if not floats:
             return ints[int(r.integers(len(ints)))]
         values = [[step, np.nan], [step, np.inf], [step, 1e300], [far, 3.0],
                   [max(step - 5, 0), -20.0], [step + 0.5, 3.0], [-1.0, 3.0], [np.nan, 3.0],
-                  [float(2 ** 40), 3.0], [step], [step, 3.0, 3.0], [step + 1, 3.0]]
+                  [float(2 ** 40), 3.0], [step], [step, 3.0, 3.0], [step + 2, 3.0]]
         return values[int(r.integers(len(values)))]
 
     def on_observation(self, msg):
         """Send one bad message on every input topic."""
-        try:  # it hears its own messages on this topic too
+        try:  # it hears its own messages on this topic too: only the next step is the world's
             step, _ = bits_from_ros(msg, 5)
         except ValueError:
             return
+        if step != self.last + 1:
+            return
+        self.last = step
         for topic, pub in self.arrays.items():
             floats = topic.endswith('reward')
             data = self.bad_data(step, floats)

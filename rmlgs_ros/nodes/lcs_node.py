@@ -99,6 +99,8 @@ class LcsNode(RmlgsNode):
         self._observed = {}       # LCS-1/2: step -> the world's observations (direction bits)
         self._held = {}           # LCS-1/2: step -> inputs waiting for their observation
         self._reopened = None     # LCS-1/2: a recorded step the world sent again
+        self._acted = False       # it acted since it started
+        self._done_early = None   # LCS-C: step_done for its step, before that step's reward
         self._blocked = 0         # resends seen while waiting for a reward
         if p('checkpoint.resume').value and self.checkpoint_path \
                 and os.path.exists(self.checkpoint_path):
@@ -183,7 +185,8 @@ class LcsNode(RmlgsNode):
         else:  # the reward is lost for good: go on without it (an implicit 0)
             self.get_logger().warning(f'no reward for step {self.pending_step}: '
                                       'going on without it')
-            self.pending_step = None
+            self.rewarded_step, self.pending_step = self.pending_step, None
+            self._take_early_done()
             self._serve()
 
     def on_observation(self, msg) -> None:
@@ -216,6 +219,15 @@ class LcsNode(RmlgsNode):
             step = step_done_from_ros(msg)
         except ValueError as e:
             return self._drop(f'step_done dropped: {e}')
+        if not self.cells and self._acted and step > self.rewarded_step:
+            # LCS-C answers every step: a step is recorded only after its reward came here.
+            if step == self.last_step:
+                self._done_early = step  # taken once that reward is in
+                return None
+            return self._drop(f'step_done for step {step} dropped: LCS-C did not answer it')
+        self._note_done(step)
+
+    def _note_done(self, step: int) -> None:
         moved = self.recorded.note(step)
         if moved is False:
             return self._drop(f'step_done for step {step} dropped: the last recorded step is '
@@ -257,10 +269,16 @@ class LcsNode(RmlgsNode):
             return
         self.lcs.reward(reward)
         self.pending_step, self.rewarded_step = None, step
+        self._take_early_done()
         if self.checkpoint_period \
                 and self.lcs.system.counters['cycles'] % self.checkpoint_period == 0:
             self.save(fsync=False)
         self._serve()
+
+    def _take_early_done(self) -> None:
+        if self._done_early is not None and self._done_early <= self.rewarded_step:
+            step, self._done_early = self._done_early, None
+            self._note_done(step)
 
     def _serve(self) -> None:
         system = self.lcs.system
@@ -273,6 +291,7 @@ class LcsNode(RmlgsNode):
 
     def _act(self, step: int, message: str) -> None:
         self._blocked = 0
+        self._acted = True
         action = self.lcs.respond(message)
         self.last_step = self.pending_step = step
         self._acted_on = message
