@@ -211,34 +211,66 @@ def ring(hops: int) -> dict:
     return {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % hops}']} for i in range(hops)}
 
 
-SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), with no work done on it
-    # The world starts the next step once it has both the move and the trainer's record.
+SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), typed, with no work done on it
+    # The world starts the next step once it has both the move and the trainer's step_done.
     'world': {'lcs_1/cmd_move': ['observation', 'world_state'],
-              'step_record': ['observation', 'world_state']},
-    'lcs_c': {'observation': ['lcs_c/action', 'lcs_1/input'], 'lcs_c/reward': []},
-    'lcs_1': {'lcs_1/input': ['lcs_1/action', 'lcs_1/cmd_move'], 'lcs_1/reward': []},
+              'step_done': ['observation', 'world_state']},
+    'lcs_c': {'observation': ['lcs_c/action', 'lcs_1/input'], 'lcs_c/reward': [],
+              'step_done': []},
+    'lcs_1': {'lcs_1/input': ['lcs_1/action', 'lcs_1/cmd_move'], 'lcs_1/reward': [],
+              'observation': [], 'step_done': []},
     'trainer': {'observation': [], 'world_state': [], 'lcs_c/action': ['lcs_c/reward'],
-                'lcs_1/action': ['lcs_1/reward', 'step_record', 'performance']},
-    'monitor': {'step_record': []},
+                'lcs_1/action': ['lcs_1/reward', 'step_done', 'step_record', 'performance',
+                                 'performance_data']},
+    'monitor': {'step_record': [], 'performance_data': []},
 }
 PATTERNS = {'ring': ring(HOPS), 'skeleton': SKELETON}
 RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step record
 
 
+def _messages(topics):
+    """Return one message of each topic, of the contract's type (the ring's: a String)."""
+    from rmlgs_ros import contract, conversions as cv
+    from rmlgs_ros.core.reinforcement import ReinforcementProgram
+    from std_msgs.msg import String
+    state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}
+    build = {
+        'observation': lambda: cv.bits_to_ros(123456, '10100'),
+        'world_state': lambda: cv.state_to_ros(123456, state),
+        'lcs_c/action': lambda: cv.bits_to_ros(123456, '0'),
+        'lcs_1/input': lambda: cv.bits_to_ros(123456, '0100'),
+        'lcs_1/action': lambda: cv.bits_to_ros(123456, '0100'),
+        'lcs_1/cmd_move': lambda: cv.move_to_ros(123456, (1, 0), 1),
+        'lcs_c/reward': lambda: cv.reward_to_ros(123456, 3.0),
+        'lcs_1/reward': lambda: cv.reward_to_ros(123456, 3.0),
+        'step_done': lambda: cv.step_done_to_ros(123456),
+        'step_record': lambda: String(data=RECORD),
+        'performance': lambda: String(data=cv.performance_line(
+            123456, ReinforcementProgram().summary())),
+        'performance_data': lambda: cv.performance_to_ros(
+            123456, ReinforcementProgram().summary()),
+    }
+    out = {}
+    for topic in topics:
+        if topic in contract.TOPICS:
+            out[topic] = (contract.TOPICS[topic], build[topic]())
+        else:  # the ring
+            out[topic] = ((String, contract.STEP_QOS), String(data=PAYLOAD))
+    return out
+
+
 def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=None):
     """Build one node of a pattern; return (node, its publishers, the driver's outputs)."""
     from rclpy.node import Node
-    from rmlgs_ros.contract import RECORD_QOS, STEP_QOS
-    from std_msgs.msg import String
     rules = PATTERNS[pattern][name]
     node = Node(name, namespace=namespace, context=context, use_global_arguments=False)
-    pubs = {}
-    for outs in rules.values():
-        for topic in outs:
-            if topic not in pubs:
-                qos = RECORD_QOS if topic == 'step_record' else STEP_QOS
-                pubs[topic] = node.create_publisher(String, topic, qos)
-    messages = {t: String(data=RECORD if t == 'step_record' else PAYLOAD) for t in pubs}
+    outs_all = {t for outs in rules.values() for t in outs}
+    kinds = _messages(outs_all | set(rules))
+    pubs, messages = {}, {}
+    for topic in outs_all:
+        (msg_type, qos), msg = kinds[topic]
+        pubs[topic] = node.create_publisher(msg_type, topic, qos)
+        messages[topic] = msg
 
     def publish(topics):
         for topic in topics:
@@ -246,7 +278,7 @@ def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=Non
 
     got = set()
     for topic, outs in rules.items():
-        qos = RECORD_QOS if topic == 'step_record' else STEP_QOS
+        (msg_type, qos), _ = kinds[topic]
         if on_count is not None:  # the driver: a step is done when every input came
             def callback(msg, outs=outs, topic=topic):
                 got.add(topic)
@@ -257,7 +289,7 @@ def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=Non
         else:
             def callback(msg, outs=outs):
                 publish(outs)
-        node.create_subscription(String, topic, callback, qos)
+        node.create_subscription(msg_type, topic, callback, qos)
     first_outs = next(iter(rules.values()))
     return node, pubs, lambda: publish(first_outs)
 
@@ -521,9 +553,9 @@ def main(argv=None):
     publishes = sum(len({t for outs in rules.values() for t in outs})
                     for rules in SKELETON.values())
     print(f'Skeleton: the {publishes} '
-          'publishes of a step (observation to lcs_c and trainer, state, 2 actions, the '
-          'forward, the move, 2 rewards, record, performance) as std_msgs/String, '
-          f'{skeleton} nodes; the world waits for the move and the record, as the real one.')
+          'publishes of a step (observation, state, 2 actions, the forward, the move, 2 rewards, '
+          'step_done, record, performance line and data) with the contract types, '
+          f'{skeleton} nodes; the world waits for the move and step_done, as the real one.')
     print()
     print('Peak memory (VmHWM, MiB, median of the runs)')
     for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',
