@@ -78,7 +78,7 @@ GOOD = {'step': 0, 'goal': [10, 10], 'light': [3, 4], 'robots': [[0, 0]], 'activ
 
 @pytest.fixture
 def monitor(ros_context, tmp_path):
-    """A monitor writing a report in a temporary folder."""
+    """Yield a monitor writing a report in a temporary folder."""
     report = RunReport(str(tmp_path / 'run'), {})
     node = Monitor(report, context=ros_context)
     yield node

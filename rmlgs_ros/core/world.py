@@ -15,7 +15,9 @@ from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
-ENV_TYPES = {1: (1, False), 2: (1, True), 3: (3, False), 4: (3, True)}
+ENV_TYPES = {1: (1, False), 2: (1, True), 3: (3, False), 4: (3, True)}  # robots, random starts
+ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
+             3: 'three robots, fixed starts', 4: 'three robots, random starts'}
 DIRECTIONS = 'NESW'
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
 
@@ -43,6 +45,25 @@ def move_of(action: str) -> Tuple[int, int]:
     """Effector: a 4-flag action (north, east, south, west) as a unit move; opposites cancel."""
     n, e, s, w = (c == '1' for c in action)
     return int(e) - int(w), int(n) - int(s)
+
+
+def walk(start: Cell, move: Tuple[int, int], cells: int, light: Cell, width: int,
+         height: int) -> Cell:
+    """
+    Return where a robot at ``start`` ends after ``cells`` cells along ``move`` (the move rule).
+
+    It stops at the grid's edge and on the light's cell (it caught the light).
+    """
+    dx, dy = move
+    x, y = start
+    for _ in range(cells):
+        nx, ny = min(max(x + dx, 0), width - 1), min(max(y + dy, 0), height - 1)
+        if (nx, ny) == (x, y):
+            break
+        x, y = nx, ny
+        if (x, y) == light:
+            break
+    return x, y
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,17 +152,9 @@ class World:
 
         The robot stops at the grid's edge and on the light's cell (it caught the light).
         """
-        dx, dy = move
         i = self.active()
-        x, y = self.robots[i]
-        for _ in range(cells):
-            nx = min(max(x + dx, 0), self.config.width - 1)
-            ny = min(max(y + dy, 0), self.config.height - 1)
-            if (nx, ny) == (x, y):
-                break
-            x, y = nx, ny
-            if (x, y) == self.light:
-                break
+        x, y = walk(self.robots[i], move, cells, self.light, self.config.width,
+                    self.config.height)
         self.robots[i] = (x, y)
         outcome = None
         if self.light in self.robots:

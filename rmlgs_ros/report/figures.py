@@ -27,8 +27,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 import numpy as np
 from rmlgs_ros.core.hierarchy import SPECS
-from rmlgs_ros.core.world import ENV_TYPES, move_of
+from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES, move_of, walk as world_walk
 from rmlgs_ros.report.live import file_parameters, grid_size
+from rmlgs_ros.report.writer import EPISODE_COLUMNS, STEP_COLUMNS
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
          'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
@@ -36,14 +37,11 @@ COLOURS = {'lcs_c': '#2ca02c', 'lcs_1': '#1f77b4', 'lcs_2': '#d62728', 'system':
 ROBOT_COLOURS = ('#1f77b4', '#9467bd', '#8c564b')
 LIGHT_COLOUR = '#ff7f0e'
 MOVE_STYLE = {'lcs_1': ('-', 1.6), 'lcs_2': ('--', 2.6)}
-ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
-             3: 'three robots, fixed starts', 4: 'three robots, random starts'}
 TOP_RULES = 12
 DPI = 100
 # The columns the figures read (steps.csv and episodes.csv may have more).
-STEP_FIELDS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
-               'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
-EPISODE_FIELDS = ('episode', 'outcome', 'steps', 'end_step')
+STEP_FIELDS = STEP_COLUMNS
+EPISODE_FIELDS = EPISODE_COLUMNS
 
 Cell = Tuple[int, int]
 
@@ -237,17 +235,8 @@ class Path(NamedTuple):
 
 
 def walk(start: Cell, action: str, cells: int, light: Cell, width: int, height: int) -> Cell:
-    """Return where a robot at ``start`` ends after ``action`` (the world's rule, pure)."""
-    dx, dy = move_of(action)
-    x, y = start
-    for _ in range(cells):
-        nx, ny = min(max(x + dx, 0), width - 1), min(max(y + dy, 0), height - 1)
-        if (nx, ny) == (x, y):
-            break
-        x, y = nx, ny
-        if (x, y) == light:
-            break
-    return x, y
+    """Return where a robot at ``start`` ends after ``action`` (the world's move rule)."""
+    return world_walk(start, move_of(action), cells, light, width, height)
 
 
 def episode_spans(report: Report) -> List[Tuple[int, int, Optional[str]]]:
