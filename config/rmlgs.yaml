@@ -64,20 +64,16 @@
   ros__parameters:
     condition_bits: 5
     action_bits: 1
-    cells: 0                      # routes instead of moving
-    input_topic: observation
-    routes: [lcs_1/input, lcs_2/input]
+    cells: 0                      # routes (by route(), as the trainer judges) instead of moving
 
 /**/lcs_1:
   ros__parameters:
     condition_bits: 4
     action_bits: 4
     cells: 1
-    input_topic: ~/input
 
 /**/lcs_2:
   ros__parameters:
     condition_bits: 4
     action_bits: 4
     cells: 2
-    input_topic: ~/input
