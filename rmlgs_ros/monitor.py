@@ -56,18 +56,16 @@ class Monitor(Node):
     def on_record(self, msg) -> None:
         """Take the record of the next step, if it is whole and consistent; refuse any other."""
         try:
-            record = check_record(json.loads(msg.data))
-        except (ValueError, TypeError, RecursionError) as e:
-            return self._refuse(f'step record refused: {e}'[:300])
-        step = record['step']
-        if step < self.steps:
-            return  # a repeat (a restarted trainer sends its last records again)
-        if step > self.steps:
-            return self._refuse(f'step record for step {step} refused: the next is {self.steps}')
-        try:
+            record = json.loads(msg.data)
+            step = record['step'] if isinstance(record, dict) else None
+            if type(step) is int and 0 <= step < self.steps:
+                return  # a repeat (a restarted trainer sends its last records again)
+            if type(step) is int and step > self.steps:
+                return self._refuse(f'step record for step {step} refused: the next is '
+                                    f'{self.steps}')
             check_record(record, self.previous)
-        except ValueError as e:
-            return self._refuse(f'step record refused: {e}')
+        except (ValueError, TypeError, KeyError, RecursionError) as e:
+            return self._refuse(f'step record refused: {e}'[:300])
         self._log(record)
 
     def _log(self, record: dict) -> None:
