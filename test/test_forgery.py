@@ -7,7 +7,8 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from rmlgs_ros import contract as c  # noqa: E402
-from rmlgs_ros.conversions import bits_from_ros, bits_to_ros, MAX_STEP  # noqa: E402
+from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, episode_to_ros,  # noqa: E402
+                                   MAX_STEP, performance_to_ros)
 from rmlgs_ros.monitor import Monitor  # noqa: E402
 from rmlgs_ros.report.writer import RunReport  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
@@ -119,3 +120,17 @@ def test_monitor_takes_only_the_next_step(monitor):
         feed(monitor, {**GOOD, 'step': step})
         feed(monitor, {**GOOD, 'step': step})
     assert monitor.steps == 3 and monitor.program.performance['lcs_c'].total == 3
+
+
+def test_episode_count_waits_for_the_worlds_last_word(monitor):
+    """The monitor is drained only once the world's 'stopped' episode came after the others."""
+    for step in range(3):
+        feed(monitor, {**GOOD, 'step': step})
+    monitor.on_performance(performance_to_ros(2, monitor.program.summary()))
+    monitor.on_episode(episode_to_ros(0, 'caught', 2, 1))
+    assert not monitor.drained(3)  # the last step may still end an episode
+    monitor.on_episode(episode_to_ros(2, 'goal', 1, 2))  # not the next episode: refused
+    monitor.on_episode(episode_to_ros(1, 'goal', 1, 2))
+    monitor.on_episode(episode_to_ros(2, 'stopped', 0, 2))
+    assert monitor.drained(3)
+    assert (monitor.program.episodes, monitor.program.caught) == (2, 1)
