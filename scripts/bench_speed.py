@@ -463,7 +463,7 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true', help='smoke run: 1 run of 500 steps')
     parser.add_argument('--hops', type=int, default=HOPS,
                         help=f'hops of the ceiling ring (default {HOPS}: world -> lcs_c -> lcs_x '
-                        '-> trainer -> world, the world waiting for the step record)')
+                        '-> trainer -> world, the world waiting for step_done)')
     parser.add_argument('--supervisor-args', default='',
                         help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
     parser.add_argument('--json', metavar='PATH')
@@ -549,7 +549,7 @@ def main(argv=None):
           f'{ratios["processes_vs_skeleton"]:.2f}')
     print(f'Ceiling: one ring round trip = one step = {HOPS} hops'
           + (', the critical path of a step (world -> lcs_c -> lcs_x -> trainer -> world: the '
-             'world waits for the step record as well as the move).' if HOPS == 4 else '.'))
+             'world waits for step_done as well as the move).' if HOPS == 4 else '.'))
     publishes = sum(len({t for outs in rules.values() for t in outs})
                     for rules in SKELETON.values())
     print(f'Skeleton: the {publishes} '
