@@ -43,7 +43,6 @@
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
     checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
-    routes: [lcs_1/input, lcs_2/input]   # used by the LCS that routes (cells 0)
 
 /**/world:
   ros__parameters:
@@ -73,19 +72,16 @@
   ros__parameters:
     condition_bits: 5
     action_bits: 1
-    cells: 0                      # routes instead of moving
-    input_topic: observation
+    cells: 0                      # routes (by route(), as the trainer judges) instead of moving
 
 /**/lcs_1:
   ros__parameters:
     condition_bits: 4
     action_bits: 4
     cells: 1
-    input_topic: ~/input
 
 /**/lcs_2:
   ros__parameters:
     condition_bits: 4
     action_bits: 4
     cells: 2
-    input_topic: ~/input

@@ -49,7 +49,7 @@ try:
 except ImportError:  # an optional benchmark dependency
     xcsf = None
 
-LCS = ('lcs_c', 'lcs_1', 'lcs_2')
+LCS = tuple(SPECS)
 LABEL = {'lcs_c': 'LCS-C', 'lcs_1': 'LCS-1', 'lcs_2': 'LCS-2', 'system': 'system'}
 BLOCK = 50
 CHECKPOINTS = (1000, 5000, 20000)

@@ -26,17 +26,18 @@ try:
     import rclpy
 except ImportError:  # no ROS 2 here: only the pure tests run
     rclpy = None
-    collect_ignore = ['test_checkpoints.py', 'test_config.py', 'test_faults.py',
-                      'test_nodes.py', 'test_parameters.py', 'test_supervisor.py',
-                      'test_two_hosts.py']
+    collect_ignore = ['test_checkpoints.py', 'test_config.py', 'test_conversions.py',
+                      'test_faults.py', 'test_forgery.py', 'test_nodes.py',
+                      'test_parameters.py', 'test_supervisor.py', 'test_two_hosts.py']
 else:
-    from rmlgs_ros.core.protocol import parse_performance
-    from rmlgs_ros.nodes.common import (LCS_NAMES, make_executor, PERFORMANCE, RECORD_QOS,
-                                        STATUS_QOS, STEP_RECORD)
+    from rmlgs_ros import contract as c
+    from rmlgs_ros.contract import LCS_NAMES
+    from rmlgs_ros.conversions import performance_from_ros
+    from rmlgs_ros.core.record import check_record
+    from rmlgs_ros.nodes.common import make_executor
     from rmlgs_ros.nodes.lcs_node import LcsNode
     from rmlgs_ros.nodes.trainer_node import TrainerNode
     from rmlgs_ros.nodes.world_node import WorldNode
-    from std_msgs.msg import String
 
 BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the installed executables
 
@@ -106,21 +107,30 @@ class System:
         self.trainer = TrainerNode(**kw)
         self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}
         self.probe = rclpy.create_node('probe', context=context)
-        self.records, self.performance = [], []
-        self.probe.create_subscription(
-            String, STEP_RECORD, lambda m: self.records.append(json.loads(m.data)), RECORD_QOS)
-        self.probe.create_subscription(
-            String, PERFORMANCE, lambda m: self.performance.append(m.data), STATUS_QOS)
+        self.records, self.performance, self.lines = [], [], []
+        c.subscribe(self.probe, c.STEP_RECORD, self.on_record)
+        c.subscribe(self.probe, c.PERFORMANCE_DATA,
+                    lambda m: self.performance.append(performance_from_ros(m)))
+        c.subscribe(self.probe, c.PERFORMANCE, lambda m: self.lines.append(m.data))
         self.nodes = [self.world, self.trainer, *self.lcs.values(), self.probe]
         self.executor = make_executor(context)
         for node in self.nodes:
             self.executor.add_node(node)
 
+    def on_record(self, msg):
+        """Keep the record of the next step (a fuzzer sends forged ones too)."""
+        try:
+            record = check_record(json.loads(msg.data))
+        except ValueError:
+            return
+        if record['step'] == len(self.records):
+            self.records.append(record)
+
     def run(self, steps, timeout=60.0):
         """Spin until ``steps`` records and the last performance message arrived."""
         def done():
             return len(self.records) >= steps and self.performance \
-                and parse_performance(self.performance[-1])['step'] >= steps - 1
+                and self.performance[-1]['step'] >= steps - 1
         return spin_until(self.executor, done, timeout)
 
     def close(self):

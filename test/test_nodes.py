@@ -3,10 +3,10 @@
 from conftest import best_rule, core_records
 import pytest
 import rclpy
-from rmlgs_ros.core.protocol import parse_performance
+from rmlgs_ros import contract as c
+from rmlgs_ros.contract import LCS_NAMES, OBSERVATION
+from rmlgs_ros.conversions import bits_to_ros
 from rmlgs_ros.core.world import move_of
-from rmlgs_ros.nodes.common import LCS_NAMES, OBSERVATION, STEP_QOS
-from std_msgs.msg import String
 
 BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 0)
 SEED = 0
@@ -30,12 +30,14 @@ def test_learns_in_each_environment(system_factory, env_type):
         for direction in seen:
             rule = best_rule(s.lcs[name].lcs.system, direction)
             assert move_of(rule.action) == move_of(direction), (name, direction, rule)
-    # ... and ros2 topic echo /performance shows the same numbers, labelled.
-    last = parse_performance(s.performance[-1])
+    # ... and performance_data carries the same numbers, labelled (the line is for people).
+    last = s.performance[-1]
     assert last['step'] == BUDGET - 1
     for name in (*LCS_NAMES, 'system'):
         p = program.performance[name]
-        assert last[name] == (round(p.cumulative, 3), p.last_block)
+        assert last[name] == (p.cumulative, p.last_block)
+        assert f'{name}: all={p.cumulative:.3f} last50=1.000' in s.lines[-1]
+    assert (last['episodes'], last['caught']) == (program.episodes, program.caught)
 
 
 def test_same_records_as_the_pure_core(system_factory):
@@ -51,20 +53,21 @@ def test_repeated_and_stale_messages_change_nothing(system_factory, ros_context)
     echo = rclpy.create_node('echo', context=ros_context)
     s.nodes.append(echo)
     s.executor.add_node(echo)
-    pubs = {t: echo.create_publisher(String, t, STEP_QOS)
-            for t in [OBSERVATION] + [f'{n}/reward' for n in LCS_NAMES]}
+    topics = [OBSERVATION] + [c.lcs_topic(n, 'reward') for n in LCS_NAMES]
+    pubs = {t: c.advertise(echo, t) for t in topics}
 
     seen = set()
 
     def repeat(topic):
         def callback(msg):
-            if (topic, msg.data) not in seen:  # once: the echo hears its own messages too
-                seen.add((topic, msg.data))
+            key = (topic, tuple(msg.data))
+            if key not in seen:  # once: the echo hears its own messages too
+                seen.add(key)
                 pubs[topic].publish(msg)
-                pubs[OBSERVATION].publish(String(data='step=0 bits=10000'))
+                pubs[OBSERVATION].publish(bits_to_ros(0, '10000'))
         return callback
-    for topic in pubs:
-        echo.create_subscription(String, topic, repeat(topic), STEP_QOS)
+    for topic in topics:
+        c.subscribe(echo, topic, repeat(topic))
     assert s.run(400)
     assert s.records == core_records(3, 400, 2)
     assert s.lcs['lcs_c'].dropped > 0  # the stale step-0 messages were recognised

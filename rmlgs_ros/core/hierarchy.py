@@ -28,6 +28,7 @@ from typing import Callable, Dict, Optional, Tuple
 import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
+from rmlgs_ros.core.record import make_record
 from rmlgs_ros.core.reinforcement import (flat_correct, FLAT_MEASURES, MEASURES, move_correct,
                                           ReinforcementProgram, switch_correct, TrainerConfig)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
@@ -81,6 +82,7 @@ def population_row(name: str, system: ClassifierSystem, step: int,
             'mean_specificity': round(spec, 6), 'covered': c['covered'],
             'offspring': c['offspring'], 'offspring_winners': offspring_winners,
             'removed': c['removed']}
+MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
 
 
 def route(decision: str) -> str:
@@ -112,17 +114,6 @@ class Responder:
             return False
         self.system.reinforce(reward)
         return True
-
-
-def make_record(step: int, state: dict, observation: str, decision: str, lcs: str, action: str,
-                rewards, correct) -> dict:
-    """Return the record of a step: positions, messages, decisions, actions, rewards, verdicts."""
-    return {'step': step,
-            'goal': list(state['goal']), 'light': list(state['light']),
-            'robots': [list(r) for r in state['robots']], 'active': state['active'],
-            'observation': observation, 'lcs_c_action': decision, 'lcs': lcs, 'action': action,
-            'lcs_c_reward': rewards[0], 'lcs_reward': rewards[1],
-            'lcs_c_correct': correct[0], 'lcs_correct': correct[1]}
 
 
 class Experiment:

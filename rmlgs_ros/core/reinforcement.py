@@ -46,6 +46,15 @@ def flat_correct(observation: str, action: str) -> bool:
     return move_correct(observation[1:], action[:4]) and switch_correct(observation, action[4])
 
 
+def judge(lcs: str, observation: str, action: str) -> bool:
+    """Whether ``lcs``'s ``action`` is right for the world's 5-bit ``observation`` (the rule)."""
+    if lcs == 'flat':
+        return flat_correct(observation, action)
+    if lcs == 'lcs_c':
+        return switch_correct(observation, action)
+    return move_correct(observation[1:], action)
+
+
 class Performance:
     """Proportion correct from the start and over the last completed block of responses."""
 

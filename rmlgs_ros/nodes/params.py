@@ -26,9 +26,6 @@ from rmlgs_ros.core.world import WorldConfig
 
 ROLES = tuple(SPECS)
 MAX_CELLS = max(spec.cells for spec in SPECS.values())
-# The input topics of the LCS roles (the contract's names; these two parameters are going away).
-_INPUT_TOPICS = {'lcs_c': 'observation', 'lcs_1': '~/input', 'lcs_2': '~/input'}
-_ROUTES = ('lcs_1/input', 'lcs_2/input')
 
 
 def param(default, doc: str, read_only: bool = False):
@@ -89,9 +86,6 @@ class LcsParams(_Checked):
     action_bits: int = param(SPECS['lcs_1'].action_bits, 'action length', True)
     cells: int = param(SPECS['lcs_1'].cells,
                        'cells moved per step (0: route the message instead, as LCS-C)', True)
-    input_topic: str = param(_INPUT_TOPICS['lcs_1'], 'topic of the input messages', True)
-    routes: Tuple[str, ...] = param(
-        _ROUTES, 'topics the message goes to, indexed by the action (when cells is 0)', True)
     seed: int = param(0, "the run's seed (each node derives its own stream from it and its "
                       'name)', True)
     rules_file: str = param('', 'rule store to start from (the engine save format; empty: '
@@ -102,7 +96,7 @@ class LcsParams(_Checked):
     def for_role(cls, role: str) -> 'LcsParams':
         """Return the defaults of one LCS of the hierarchy (lcs_c, lcs_1 or lcs_2)."""
         spec = SPECS[role]
-        return cls(spec.condition_bits, spec.action_bits, spec.cells, _INPUT_TOPICS[role])
+        return cls(spec.condition_bits, spec.action_bits, spec.cells)
 
     def _rules(self):
         return (
@@ -113,9 +107,6 @@ class LcsParams(_Checked):
              and (not self.cells or self.action_bits == 4),
              f'1 to {MAX_BITS}; 4 (north, east, south, west) to move'),
             ('cells', 0 <= self.cells <= MAX_CELLS, f'0 to {MAX_CELLS}'),
-            ('input_topic', bool(self.input_topic), 'a topic name'),
-            ('routes', self.cells or (len(self.routes) >= 1 and all(self.routes)),
-             'at least one topic name, to route (cells 0)'),
             ('seed', self.seed >= 0, '>= 0'),
             ('max_abs_reward', self.max_abs_reward > 0, '> 0'),
         )
