@@ -1,22 +1,26 @@
 """
 The supervisor: runs one whole RMLGS experiment without launch files (the main job).
 
-It takes a ROS domain of its own, starts the five nodes (each its own process, from the
-installed executables, with the package's parameter file; or all in this process on one
-executor with ``--in-process``), waits until all are discovered, shows progress, writes the run's
-report, prints a summary and stops every node cleanly: SIGINT, then SIGTERM, then SIGKILL, on
-Ctrl-C too.
+It runs in the environment's ROS domain (``ROS_DOMAIN_ID``) and discovery range, in the root
+namespace, so ``ros2 topic echo /performance`` from another terminal shows the run; with
+``--isolated`` it takes a free domain of its own, localhost discovery and a namespace of its own
+(tests, benchmarks, runs side by side). It starts the five nodes (each its own process, from the
+installed executables, with the run's parameter file; or all in this process on one executor
+with ``--in-process``), waits until all are discovered, shows progress, writes the run's report
+(and with ``--record`` a rosbag2 bag of its topics), prints a summary and stops every node
+cleanly: SIGINT, then SIGTERM, then SIGKILL, on Ctrl-C too.
+
+Starting, respawning and stopping processes live in ``rmlgs_ros.processes``; here is the
+orchestration: every resource is entered on one ``contextlib.ExitStack``, so each is released
+once, in reverse order, however the run ends.
 """
 
 import argparse
+import contextlib
 import json
 import os
-import shutil
-import signal
-import subprocess
 import sys
 import time
-from typing import Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -27,17 +31,25 @@ from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
 from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, make_executor,
-                                    PERFORMANCE, RECORD_QOS, SPIN_TIMEOUT, STATUS_QOS,
-                                    STEP_RECORD)
-from rmlgs_ros.report.writer import run_name, RunReport
+                                    names_taken, PERFORMANCE, RECORD_QOS, SPIN_TIMEOUT,
+                                    STATUS_QOS, STEP_RECORD)
+from rmlgs_ros.processes import find_executable, Process, Respawn, stop_all, StopRequest
+from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
 from std_msgs.msg import String
 import yaml
 
 PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
-STOP_WAIT = (5.0, 3.0)  # seconds after SIGINT, then after SIGTERM, before the next signal
-RESTART_DELAY, MAX_RESTART_DELAY = 0.5, 8.0  # seconds; doubled after each restart of a node
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
+DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
+
+
+class SetupError(Exception):
+    """The run cannot start (bad settings, no domain, an unwritable report folder): exit 2."""
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM came (exit 128 + the signal)."""
 
 
 def share_file(*parts) -> str:
@@ -56,30 +68,12 @@ def share_file(*parts) -> str:
     raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
 
 
-def find_executable(name: str) -> str:
-    """Return the installed executable ``name``: lib/rmlgs_ros/ (ROS), or beside this one."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_prefix
-        candidates.append(os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE, name))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
-    candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
-                   os.path.join(os.path.dirname(sys.executable), name)]
-    for path in candidates:
-        if os.path.isfile(path) and os.access(path, os.X_OK):
-            return path
-    found = shutil.which(name)
-    if found:
-        return found
-    raise FileNotFoundError(f'executable {name} not found in {candidates}')
-
-
 def parse_args(argv):
     """Parse the command line (ROS arguments removed)."""
     parser = argparse.ArgumentParser(
         prog='supervisor', description='Run an RMLGS experiment: world, LCS-C, LCS-1, LCS-2 and '
-        'trainer, each its own process (or all in this one), in a ROS domain of its own.')
+        'trainer, each its own process (or all in this one), in the ROS domain of the '
+        'environment (or, with --isolated, in one of its own).')
     parser.add_argument('--env-type', type=int, default=1, choices=sorted(ENV_TYPES),
                         help='1: one robot, fixed start; 2: one robot, random start; '
                         '3: three robots, fixed starts; 4: three robots, random (default 1)')
@@ -91,14 +85,23 @@ def parse_args(argv):
                         'config/rmlgs.yaml)')
     parser.add_argument('--report-dir', default='runs',
                         help='where the report folder goes (default ./runs)')
-    parser.add_argument('--domain-id', type=int, help='ROS domain ID (default: the lowest free)')
-    parser.add_argument('--discovery', choices=('localhost', 'subnet'), default='localhost',
-                        help='DDS discovery range (default localhost)')
+    parser.add_argument('--record', action='store_true',
+                        help="record the run's topics as a rosbag2 bag (MCAP) in the report")
+    parser.add_argument('--isolated', action='store_true',
+                        help='a free ROS domain of its own (1-101, held by a lock file), '
+                        'localhost discovery and a namespace of its own: for tests, '
+                        'benchmarks and runs side by side')
+    parser.add_argument('--domain-id', type=int, help='ROS domain ID (default: ROS_DOMAIN_ID, '
+                        'else 0; with --isolated the lowest free)')
+    parser.add_argument('--discovery', choices=('localhost', 'subnet'),
+                        help="DDS discovery range (default: the environment's; with "
+                        '--isolated localhost)')
     parser.add_argument('--nodes', default=','.join(NODES),
                         help='the nodes this supervisor starts; the others are expected from '
                         'elsewhere, e.g. another host (default: all five)')
-    parser.add_argument('--namespace', help="the run's ROS namespace (default: one of its own, "
-                        '/rmlgs_<pid>_<domain>); nodes started elsewhere must use it too')
+    parser.add_argument('--namespace', help="the run's ROS namespace (default /; with "
+                        '--isolated /rmlgs_<pid>_<domain>); nodes started elsewhere must use '
+                        'it too')
     parser.add_argument('--discovery-timeout', type=float, default=30.0,
                         help='seconds to wait for every node to appear (default 30)')
     parser.add_argument('--stall-timeout', type=float, default=30.0,
@@ -116,6 +119,10 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error('--steps must be at least 1')
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        parser.error('--domain-id must be 0 to 232')
+    if args.namespace is not None:
+        args.namespace = '/' + args.namespace.strip('/')
     if args.live:
         args.progress = 0  # the live view shows the progress; lines would scroll it away
     args.nodes = [n for n in args.nodes.split(',') if n]
@@ -140,8 +147,9 @@ def run_parameters(args, params_file: str, report: RunReport) -> str:
     def section(name):
         return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
     params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
+    # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
     section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
-                             'recorders': 1})
+                             'recorders': 1 + bool(args.record)})
     # Checkpoints: a node that is restarted goes on from where it was.
     for name in NODES:
         folder = 'rules' if name in LCS_NAMES else 'state'
@@ -170,7 +178,6 @@ class Monitor(Node):
         self.program = ReinforcementProgram()
         self.steps = 0
         self.live = None
-        self.restarts = {}
         self._early = {}
         self.last_record_at = time.monotonic()
         self.first_perfect = dict.fromkeys(MEASURES)
@@ -220,47 +227,6 @@ class Monitor(Node):
         self.program.episode_end(episode['outcome'])
 
 
-class Children:
-    """The node processes of a run, each in its own process group."""
-
-    def __init__(self, env: dict, logs: str):
-        self.env, self.logs = env, logs
-        self.procs, self.argv = {}, {}
-
-    def start(self, name: str, argv: Optional[list] = None) -> None:
-        """Start one node (again, with the same arguments, when ``argv`` is None)."""
-        argv = self.argv.setdefault(name, argv)
-        log = open(os.path.join(self.logs, f'{name}.log'), 'ab')
-        self.procs[name] = subprocess.Popen([find_executable(name), *argv], env=self.env,
-                                            stdin=subprocess.DEVNULL, stdout=log,
-                                            stderr=subprocess.STDOUT, start_new_session=True)
-        log.close()
-
-    def exited(self) -> dict:
-        """Return {name: exit code} of the nodes that are no longer running."""
-        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
-
-    def stop(self) -> dict:
-        """Stop every node: SIGINT, then SIGTERM, then SIGKILL; return how each ended."""
-        how = {}
-        for sig, wait in ((signal.SIGINT, STOP_WAIT[0]), (signal.SIGTERM, STOP_WAIT[1]),
-                          (signal.SIGKILL, 5.0)):
-            running = [n for n, p in self.procs.items() if p.poll() is None]
-            for name in running:
-                try:
-                    os.killpg(self.procs[name].pid, sig)
-                except ProcessLookupError:
-                    pass
-                how[name] = sig.name
-            deadline = time.monotonic() + wait
-            for name in running:
-                try:
-                    self.procs[name].wait(max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
-        return how
-
-
 def print_summary(summary: dict, out=sys.stdout) -> None:
     """Print the final measures as a table."""
     print(f'RMLGS run: env type {summary["env_type"]}, {summary["steps_done"]}/'
@@ -278,49 +244,154 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
           f' ({0 if rate is None else 100 * rate:.1f}%); report: {summary["report"]}', file=out)
 
 
-def run_experiment(args, log=print) -> int:
-    """Run one experiment; return the exit status (0: every step done)."""
-    params_file = args.params_file or share_file('config', 'rmlgs.yaml')
-    lock = DomainLock(args.domain_id)
-    try:
-        domain = lock.acquire()
-    except RuntimeError as e:
-        print(f'error: {e}', file=sys.stderr)
-        return 2
-    env = isolated_env(domain, args.discovery == 'localhost')
-    os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
-    mode = 'in-process' if args.in_process else 'processes'
-    folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
-    report = RunReport(folder, {'env_type': args.env_type, 'steps': args.steps,
-                                'seed': args.seed, 'mode': mode, 'domain_id': domain,
-                                'params_file': params_file})
-    try:
-        params_file, world_params = run_parameters(args, params_file, report)
-    except (OSError, ValueError, yaml.YAMLError) as e:
-        print(f'error: {e}', file=sys.stderr)
-        report.finish({'failure': str(e)})
-        lock.release()
-        return 2
-    # A namespace of its own too: even a run that ignores the domain lock cannot mix in.
-    namespace = args.namespace or f'/rmlgs_{os.getpid()}_{domain}'
-    context = rclpy.Context()
-    context.init(domain_id=domain)
-    monitor = Monitor(report, context=context, namespace=namespace)
-    if args.live:
-        from rmlgs_ros.report.live import LiveView
-        defaults = WorldConfig()
-        monitor.live = LiveView(world_params.get('world.width', defaults.width),
-                                world_params.get('world.height', defaults.height),
-                                every=args.live)
-    # Its own node alone is not on the step loop's path: the plain executor is enough for it
-    # (with the EventsExecutor it now and then missed every record of a run).
-    executor = make_executor(context) if args.in_process \
-        else SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-    children, nodes = Children(env, report.path('logs')), []
-    status, failure, started = 1, None, time.monotonic()
-    try:
-        log(f'domain {domain}, {mode}, report {folder}')
+def ros_settings(args, stack: contextlib.ExitStack):
+    """
+    Return the run's (domain, environment of the nodes, namespace, watch hint).
+
+    By default the environment's domain and discovery range and the root namespace; with
+    ``--isolated`` a free domain held by a lock (released when ``stack`` closes), localhost
+    discovery and ``/rmlgs_<pid>_<domain>``.
+    """
+    discovery = args.discovery or ('localhost' if args.isolated else None)
+    if args.isolated:
+        lock = DomainLock(args.domain_id)
+        try:
+            domain = lock.acquire()
+        except RuntimeError as e:
+            raise SetupError(str(e)) from None
+        stack.callback(lock.release)
+    elif args.domain_id is not None:
+        domain = args.domain_id
+    else:
+        text = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
+        if not text.isdigit() or int(text) > 232:
+            raise SetupError(f'ROS_DOMAIN_ID={text!r} is not a domain ID (0 to 232)')
+        domain = int(text)
+    if discovery:
+        env = isolated_env(domain, discovery == 'localhost')
+    else:
+        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
+    namespace = args.namespace or (f'/rmlgs_{os.getpid()}_{domain}' if args.isolated else '/')
+    return domain, env, namespace, watch_hint(domain, env, namespace)
+
+
+def watch_hint(domain: int, env: dict, namespace: str) -> str:
+    """Return the command that shows the run from another terminal of this machine."""
+    words = [] if domain == 0 else [f'ROS_DOMAIN_ID={domain}']
+    words += [f'{k}={env[k]}' for k in DISCOVERY_ENV if k in env and env[k] != os.environ.get(k)]
+    topic = namespace.rstrip('/') + '/' + PERFORMANCE
+    return ' '.join(words + ['ros2', 'topic', 'echo', topic])
+
+
+class Run:
+    """One experiment: its settings, its resources (on an ExitStack) and how it ended."""
+
+    def __init__(self, args, log=print, stop: StopRequest = None):
+        self.args, self.log, self.stop = args, log, stop or StopRequest()
+        self.mode = 'in-process' if args.in_process else 'processes'
+        self.failure, self.status = None, 1
+        self.domain = self.report = self.monitor = self.recorder = None
+        self.folder = None
+        self.processes, self.nodes, self.stopped = {}, [], {}
+        self.started = self.ended = None
+        self.summary, self.summary_error = None, None
+
+    # --- the run ---------------------------------------------------------------------------
+
+    def execute(self, stack: contextlib.ExitStack) -> int:
+        """Run the experiment with every resource entered on ``stack``; return the exit status."""
+        try:
+            self._prepare(stack)
+            self._start_nodes(stack)
+            self.failure = self._wait_for_nodes()
+            if self.failure is None:
+                self.log(f'all {len(NODES)} nodes discovered')
+                self.started = time.monotonic()
+                self.failure = self._follow()
+            self.status = 0 if self.failure is None else 1
+        except Interrupted:
+            self.failure, self.status = 'interrupted', 128 + self.stop.signum
+        except (SetupError, ConfigError) as e:  # ConfigError: an in-process node's parameter
+            self.failure, self.status = str(e), 2
+        except ReportWriteError as e:
+            self.failure, self.status = f'the run stopped: {e}', 1
+        finally:
+            self.ended = time.monotonic()
+        return self.status
+
+    def _prepare(self, stack: contextlib.ExitStack) -> None:
+        args = self.args
+        try:
+            params_file = args.params_file or share_file('config', 'rmlgs.yaml')
+        except FileNotFoundError as e:
+            raise SetupError(str(e)) from None
+        self.domain, self.env, self.namespace, hint = ros_settings(args, stack)
+        os.environ.update({k: v for k, v in self.env.items() if k.startswith('ROS_')})
+        self.folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
+        try:
+            self.report = RunReport(self.folder, {
+                'env_type': args.env_type, 'steps': args.steps, 'seed': args.seed,
+                'mode': self.mode, 'domain_id': self.domain, 'namespace': self.namespace,
+                'isolated': args.isolated, 'params_file': params_file})
+        except OSError as e:
+            raise SetupError(f'cannot write the report folder {self.folder}: '
+                             f'{e.strerror or e}') from None
+        stack.callback(self._finish_report)  # after the nodes stopped (the stack is LIFO)
+        try:
+            self.params_file, world_params = run_parameters(args, params_file, self.report)
+        except (OSError, ValueError, yaml.YAMLError) as e:
+            raise SetupError(str(e)) from None
+        context = rclpy.Context()
+        context.init(domain_id=self.domain)
+        stack.callback(context.try_shutdown)
+        # Its own node alone is not on the step loop's path: the plain executor is enough for it.
+        executor = make_executor(context) if args.in_process \
+            else SingleThreadedExecutor(context=context)
+        stack.callback(executor.shutdown)
+        self.executor = executor
+        self.monitor = Monitor(self.report, context=context, namespace=self.namespace)
+        stack.callback(self._destroy, self.monitor)
+        if args.live:
+            from rmlgs_ros.report.live import LiveView
+            defaults = WorldConfig()
+            self.monitor.live = LiveView(world_params.get('world.width', defaults.width),
+                                         world_params.get('world.height', defaults.height),
+                                         every=args.live)
+        executor.add_node(self.monitor)
+        self._refuse_if_taken()
+        if args.record:
+            from rmlgs_ros.recorder import Recorder
+            try:
+                self.recorder = Recorder(self.report.path('bag'), nodes=NODES,
+                                         context=context, namespace=self.namespace)
+            except (ImportError, OSError) as e:
+                raise SetupError(f'--record: {e}') from None
+            stack.callback(self.recorder.close)
+            stack.callback(self._destroy, self.recorder)
+            executor.add_node(self.recorder)
+        where = f'domain {self.domain}' + (f', namespace {self.namespace}'
+                                           if self.namespace != '/' else '')
+        self.log(f'{where}, {self.mode}, report {self.folder}')
+        self.log(f'watch it from another terminal: {hint}')
+
+    def _refuse_if_taken(self) -> None:
+        """Refuse to start where an RMLGS run is on the graph already (same domain, namespace)."""
+        if self.args.isolated and self.args.namespace is None:
+            return  # a domain held by a lock and a namespace of its own pid
+        taken = names_taken(self.monitor, [*self.args.nodes, 'supervisor'],
+                            until=self._check_stop)
+        if taken:
+            raise SetupError(
+                f'an RMLGS run is already on the graph in ROS domain {self.domain}, namespace '
+                f'{self.namespace} ({", ".join(taken)}): use --isolated, or --namespace NS')
+
+    def _check_stop(self) -> None:
+        if self.stop.requested:
+            raise Interrupted()
+
+    def _start_nodes(self, stack: contextlib.ExitStack) -> None:
+        args = self.args
+        stack.callback(self._stop_processes)
         if args.in_process:
             from rmlgs_ros.nodes.lcs_node import LcsNode
             from rmlgs_ros.nodes.trainer_node import TrainerNode
@@ -328,48 +399,133 @@ def run_experiment(args, log=print) -> int:
             make = {'world': WorldNode, 'trainer': TrainerNode,
                     **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
             for name in args.nodes:
-                argv = node_arguments(name, params_file, namespace)
-                nodes.append(make[name](context=context, use_global_arguments=False,
-                                        cli_args=argv))
-                executor.add_node(nodes[-1])
-        else:
-            for name in args.nodes:
-                children.start(name, node_arguments(name, params_file, namespace))
-        failure = wait_for_nodes(monitor, executor, children, args.discovery_timeout)
-        if failure is None:
-            log(f'all {len(NODES)} nodes discovered')
-            started = time.monotonic()
-            failure = follow(monitor, executor, children, args, log, report)
-        status = 0 if failure is None else 1
-    except KeyboardInterrupt:
-        failure, status = 'interrupted', 130
-    except ConfigError as e:  # an invalid parameter of an in-process node
-        failure, status = str(e), 2
-    finally:
-        elapsed = time.monotonic() - started
-        for node in nodes:
+                argv = node_arguments(name, self.params_file, self.namespace)
+                node = make[name](context=self.executor.context, use_global_arguments=False,
+                                  cli_args=argv)
+                self.nodes.append(node)
+                stack.callback(self._destroy, node, close=True)
+                self.executor.add_node(node)
+            return
+        respawn = Respawn(respawn=True, max_retries=args.max_restarts)
+        for name in args.nodes:
+            self.processes[name] = Process(
+                name, [find_executable(PACKAGE, name),
+                       *node_arguments(name, self.params_file, self.namespace)],
+                env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn)
+            self.processes[name].start()
+
+    def _spin(self) -> None:
+        self._check_stop()
+        self.executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+
+    def _wait_for_nodes(self):
+        """Spin until every node is in the graph; return None, or why not."""
+        timeout = self.args.discovery_timeout
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self._spin()
+            missing = missing_nodes(self.monitor)
+            if not missing:
+                return None
+            dead = {n: p.returncode for n, p in self.processes.items()
+                    if p.returncode is not None}
+            if dead:
+                return 'node(s) exited before the run began: ' + \
+                    ', '.join(f'{n} (exit {c})' for n, c in dead.items())
+        return f'node(s) never appeared within {timeout:.0f} s: {", ".join(missing)}'
+
+    def _follow(self):
+        """Spin until every step is recorded, respawning nodes that die; return None or why not."""
+        args, monitor, report = self.args, self.monitor, self.report
+        next_progress = time.monotonic() + args.progress
+        monitor.last_record_at = time.monotonic()
+        while monitor.steps < args.steps:
+            self._spin()
+            now = time.monotonic()
+            for name, process in self.processes.items():
+                event = process.update(now)
+                if event is None:
+                    continue
+                if event.what == 'gave up':
+                    return (f'{name} died {process.retries + 1} times (last exit {event.code}): '
+                            'not restarted again')
+                if event.what == 'died':
+                    report.event(monitor.steps, name, 'died', f'exit {event.code}')
+                    self.log(f'{name} died (exit {event.code}) at step {monitor.steps}: restart '
+                             f'{process.retries + 1} of {args.max_restarts} in '
+                             f'{event.delay:.1f} s')
+                else:
+                    report.event(monitor.steps, name, 'restarted')
+                    monitor.last_record_at = now
+            if now - monitor.last_record_at > args.stall_timeout:
+                missing = missing_nodes(monitor)
+                return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'
+                        + (f'; gone: {", ".join(missing)}' if missing else ''))
+            if args.progress and now >= next_progress:
+                next_progress = now + args.progress
+                self.log(performance_text(monitor.steps, monitor.program.summary()))
+        deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
+        while time.monotonic() < deadline and not (
+                monitor.trainer_performance
+                and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1):
+            self._spin()
+        return None
+
+    # --- the end, in reverse order of the start (callbacks of the ExitStack) ---------------
+
+    def _destroy(self, node, close: bool = False) -> None:
+        if close:
             node.close()
-        stopped = children.stop()
-        summary = {'env_type': args.env_type, 'steps': args.steps, 'steps_done': monitor.steps,
-                   'seed': args.seed, 'mode': mode, 'domain_id': domain, 'report': folder,
-                   'elapsed_s': elapsed, 'steps_per_second': monitor.steps / max(elapsed, 1e-9),
-                   'first_perfect_block': monitor.first_perfect, 'failure': failure,
-                   'stopped_with': stopped, 'restarts': monitor.restarts,
-                   'trainer_performance': monitor.trainer_performance,
-                   **monitor.program.summary()}
-        report.finish(summary)
-        for node in nodes + [monitor]:
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        context.try_shutdown()
-        lock.release()
-    if failure:
-        print(f'error: {failure}', file=sys.stderr)
-    print_summary(summary)
-    if not args.no_figures and monitor.steps:
-        draw_figures(folder)
-    return status
+        self.executor.remove_node(node)
+        node.destroy_node()
+
+    def _stop_processes(self) -> None:
+        self.stopped = stop_all(self.processes.values())
+
+    def _finish_report(self) -> None:
+        """Write the summary (the nodes are stopped); say so if the disk refuses it."""
+        monitor, started = self.monitor, self.started or self.ended or time.monotonic()
+        elapsed = max((self.ended or time.monotonic()) - started, 0.0)
+        steps = monitor.steps if monitor else 0
+        self.summary = {
+            'env_type': self.args.env_type, 'steps': self.args.steps, 'steps_done': steps,
+            'seed': self.args.seed, 'mode': self.mode, 'domain_id': self.domain,
+            'namespace': self.namespace if self.domain is not None else None,
+            'report': self.folder, 'elapsed_s': elapsed,
+            'steps_per_second': steps / max(elapsed, 1e-9),
+            'first_perfect_block': monitor.first_perfect if monitor else {},
+            'failure': self.failure, 'stopped_with': self.stopped,
+            'restarts': {n: p.retries for n, p in self.processes.items() if p.retries},
+            'trainer_performance': monitor.trainer_performance if monitor else None,
+            **(monitor.program if monitor else ReinforcementProgram()).summary()}
+        if self.recorder is not None:
+            self.summary['bag'] = self.recorder.path
+        try:
+            self.report.finish(self.summary)
+        except ReportWriteError as e:
+            self.summary_error = str(e)
+
+    def conclude(self) -> None:
+        """Print why the run failed (if it did), the summary and draw the figures."""
+        if self.failure:
+            print(f'error: {self.failure}', file=sys.stderr)
+        if self.summary is None:
+            return  # it never began: nothing to sum up
+        if self.summary_error:
+            print(f'error: summary.json not written: {self.summary_error}', file=sys.stderr)
+        print_summary(self.summary)
+        if not self.args.no_figures and self.summary['steps_done'] and not self.summary_error:
+            draw_figures(self.folder)
+
+
+def run_experiment(args, log=print) -> int:
+    """Run one experiment; return the exit status (0: every step done; 130 after Ctrl-C)."""
+    with StopRequest() as stop:
+        run = Run(args, log, stop)
+        with contextlib.ExitStack() as stack:
+            run.execute(stack)
+        run.conclude()
+    return run.status
 
 
 def draw_figures(folder: str) -> None:
@@ -389,61 +545,6 @@ def missing_nodes(monitor) -> list:
     ns = monitor.get_namespace()
     present = {n for n, node_ns in monitor.get_node_names_and_namespaces() if node_ns == ns}
     return [n for n in NODES if n not in present]
-
-
-def wait_for_nodes(monitor, executor, children, timeout):
-    """Spin until every node is in the graph; return None, or why not."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        missing = missing_nodes(monitor)
-        if not missing:
-            return None
-        dead = children.exited()
-        if dead:
-            return 'node(s) exited before the run began: ' + \
-                ', '.join(f'{n} (exit {c})' for n, c in dead.items())
-    return f'node(s) never appeared within {timeout:.0f} s: {", ".join(missing)}'
-
-
-def follow(monitor, executor, children, args, log, report):
-    """Spin until every step is recorded, restarting nodes that die; return None or why not."""
-    next_progress = time.monotonic() + args.progress
-    monitor.last_record_at = time.monotonic()
-    restart_at = {}
-    while monitor.steps < args.steps:
-        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        now = time.monotonic()
-        for name, code in children.exited().items():
-            if name in restart_at:
-                continue
-            count = monitor.restarts.get(name, 0)
-            if count >= args.max_restarts:
-                return f'{name} died {count + 1} times (last exit {code}): not restarted again'
-            delay = min(RESTART_DELAY * 2 ** count, MAX_RESTART_DELAY)
-            monitor.restarts[name] = count + 1
-            restart_at[name] = now + delay
-            report.event(monitor.steps, name, 'died', f'exit {code}')
-            log(f'{name} died (exit {code}) at step {monitor.steps}: restart {count + 1} of '
-                f'{args.max_restarts} in {delay:.1f} s')
-        for name in [n for n, t in restart_at.items() if now >= t]:
-            del restart_at[name]
-            children.start(name)
-            report.event(monitor.steps, name, 'restarted')
-            monitor.last_record_at = now
-        if now - monitor.last_record_at > args.stall_timeout:
-            missing = missing_nodes(monitor)
-            return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'
-                    + (f'; gone: {", ".join(missing)}' if missing else ''))
-        if args.progress and now >= next_progress:
-            next_progress = now + args.progress
-            log(performance_text(monitor.steps, monitor.program.summary()))
-    deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
-    while time.monotonic() < deadline and not (
-            monitor.trainer_performance
-            and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1):
-        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-    return None
 
 
 def main(argv=None):

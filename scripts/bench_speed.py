@@ -31,7 +31,6 @@ import os
 import platform
 import re
 import shlex
-import signal
 import statistics
 import subprocess
 import sys
@@ -119,17 +118,10 @@ class MemoryWatch:
         return self.proc.returncode
 
 
-def stop(proc, waits=(5.0, 3.0)):
-    """Stop a process this script started: SIGINT, then SIGTERM, then SIGKILL."""
-    for sig, wait in ((signal.SIGINT, waits[0]), (signal.SIGTERM, waits[1]),
-                      (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            return
-        proc.send_signal(sig)
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            pass
+def stop(proc):
+    """Stop a process this script started: SIGINT, SIGTERM, SIGKILL (rmlgs_ros.processes)."""
+    from rmlgs_ros.processes import stop_popens
+    stop_popens({'proc': proc}, group=False)
 
 
 # --- (i) the pure core ---------------------------------------------------------------------
@@ -175,8 +167,8 @@ def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, tim
     """Run the supervisor once; return (steps/s, {process: VmHWM KiB})."""
     exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
     with tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
-        argv = [exe, '--steps', str(steps), '--env-type', str(env_type), '--seed', str(seed),
-                '--report-dir', tmp, '--progress', '0',
+        argv = [exe, '--isolated', '--steps', str(steps), '--env-type', str(env_type),
+                '--seed', str(seed), '--report-dir', tmp, '--progress', '0',
                 '--params-file', params_file(tmp, env_type, steps, lcs)]
         if in_process:
             argv.append('--in-process')

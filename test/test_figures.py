@@ -23,13 +23,15 @@ def write_report(folder, env_type, steps, seed, parameters_yaml=None, **world):
     Run the pure core and write its report folder as the supervisor does.
 
     ``parameters_yaml`` is written as the folder's ``parameters.yaml`` (the run's parameter
-    file, as the supervisor keeps it); ``world`` are WorldConfig values. Return the records.
+    file, as the supervisor keeps it; default config/rmlgs.yaml); ``world`` are WorldConfig
+    values. Return the records.
     """
     experiment = Experiment(WorldConfig(env_type=env_type, **world), seed=seed)
-    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
-        parameters = f.read()
+    if parameters_yaml is None:
+        with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
+            parameters_yaml = f.read()
     report = RunReport(str(folder), {'env_type': env_type, 'steps': steps, 'seed': seed,
-                                     'mode': 'pure core', 'parameters': parameters})
+                                     'mode': 'pure core'})
     records, end = [], -1
     for _ in range(steps):
         record = experiment.step()
@@ -42,9 +44,8 @@ def write_report(folder, env_type, steps, seed, parameters_yaml=None, **world):
             end = record['step']
     for name, lcs in experiment.lcs.items():
         lcs.system.save(report.path('rules', name + '.json'))
-    if parameters_yaml is not None:
-        with open(report.path('parameters.yaml'), 'w') as f:
-            f.write(parameters_yaml)
+    with open(report.path('parameters.yaml'), 'w') as f:
+        f.write(parameters_yaml)
     report.finish(experiment.program.summary())
     return records
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import sys
+import time
 from typing import Callable, Dict, Optional, Tuple
 
 from builtin_interfaces.msg import Time
@@ -13,6 +15,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rmlgs_ros.processes import die_with_parent, StopRequest
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
@@ -47,6 +51,8 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
+GRAPH_WAIT = 1.5  # seconds a node started by hand watches the graph for its name taken
+GRAPH_CHECK_PERIOD = 5.0  # seconds between later looks for a node of the same name
 SPIN_TIMEOUT = 0.1  # seconds; nothing spins without a timeout (rclpy 9.1.2's EventsExecutor)
 WARN_PERIOD = 5.0  # seconds between repeats of a warning about bad input
 FRAME = 'grid'
@@ -174,25 +180,82 @@ class ConfigError(Exception):
     """A parameter is invalid at start: reported in one line, and the node exits non-zero."""
 
 
+def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None) -> list:
+    """
+    Return which of ``names`` (default: the node's own) other nodes of its namespace hold.
+
+    Discovery takes a moment: the graph is watched for up to ``wait`` seconds (no spinning
+    needed), ``until()`` called between looks (it may raise to give up).
+    """
+    names = list(names or [node.get_name()])
+    own, namespace = node.get_name(), node.get_namespace()
+    deadline = time.monotonic() + wait
+    while True:
+        present = collections.Counter(n for n, ns in node.get_node_names_and_namespaces()
+                                      if ns == namespace)
+        taken = [n for n in names if present[n] > (n == own)]
+        if taken or time.monotonic() >= deadline:
+            return taken
+        if until is not None:
+            until()
+        time.sleep(0.05)
+
+
+def refuse_duplicate(node: Node) -> None:
+    """Raise ConfigError if a node of the same name runs in this domain and namespace."""
+    if names_taken(node):
+        raise ConfigError(
+            f'a node named {node.get_fully_qualified_name()} is running already in ROS domain '
+            f'{node.context.get_domain_id()}: stop it, or start this one in another namespace '
+            '(--ros-args -r __ns:=/other) or domain (ROS_DOMAIN_ID)')
+
+
 def run(make_node: Callable[[], Node], args=None) -> int:
-    """Run one node until Ctrl-C or shutdown; report a bad parameter in one line (exit 2)."""
-    rclpy.init(args=args)
-    node = None
+    """
+    Run one node until Ctrl-C, SIGTERM or shutdown; return the exit status.
+
+    SIGINT and SIGTERM only set a flag (``StopRequest``): the callback that runs finishes, and
+    the node is closed and destroyed between two spins, so a stop never lands in the middle of a
+    checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
+    name runs already; a supervised one leaves that to its supervisor and dies with it. A bad
+    parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 1.
+    """
     code = 0
-    try:
-        node = make_node()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and not getattr(node, 'finished', False):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as e:
-        print(f'error: {e}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    node = None
+    with StopRequest() as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            supervised = die_with_parent()
+            node = make_node()
+            if not supervised:
+                refuse_duplicate(node)
+            executor = make_executor()
+            executor.add_node(node)
+            next_check = time.monotonic() + GRAPH_CHECK_PERIOD
+            while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+                if not supervised and time.monotonic() >= next_check:
+                    next_check = time.monotonic() + GRAPH_CHECK_PERIOD
+                    if names_taken(node, wait=0):
+                        node.get_logger().warning(
+                            f'another node named {node.get_fully_qualified_name()} appeared in '
+                            'this domain: it should refuse to start; if it does not, stop it',
+                            throttle_duration_sec=60.0)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass  # a Ctrl-C before the handler was in place; a shutdown from elsewhere
+        except ConfigError as e:
+            print(f'error: {e}', file=sys.stderr)
+            code = 2
+        except OSError as e:  # a checkpoint that cannot be written (a full disk, ...)
+            print(f'error: {node.get_name() if node else "node"}: {e}', file=sys.stderr)
+            code = 1
+        finally:
+            if node is not None:
+                try:
+                    node.close()
+                except OSError as e:
+                    print(f'error: {node.get_name()}: {e}', file=sys.stderr)
+                    code = code or 1
+                node.destroy_node()
+            rclpy.try_shutdown()
     return code

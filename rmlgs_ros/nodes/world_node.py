@@ -44,6 +44,7 @@ NODE_DOCS = {
     'checkpoint.path': 'journal the world is saved to after each step (empty: none)',
     'checkpoint.resume': 'start from the checkpoint if there is one (after a crash)',
 }
+WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still waits for
 TO_ROS = {'goal': list, 'robot_starts': lambda starts: [v for cell in starts for v in cell]}
 
 
@@ -107,17 +108,31 @@ class WorldNode(RmlgsNode):
                 self.create_subscription(TwistStamped, lcs_topic(lcs, 'cmd_move'), self.on_move,
                                          STEP_QOS)
         self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
+        self._born = time.monotonic()
         self.create_timer(0.05, self._tick)
 
     def ready(self) -> bool:
         """Whether every endpoint of the step loop is discovered."""
         return all(getattr(self, count)(topic) >= n for count, topic, n in self._endpoints)
 
+    def waiting_for(self) -> str:
+        """Say which nodes and endpoints of the step loop are not discovered yet."""
+        ns = self.get_namespace()
+        present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
+        nodes = [n for n in ('trainer', *LCS_NAMES) if n not in present]
+        ends = [f'{topic} {count[6:-1]} ({have} of {n})' for count, topic, n in self._endpoints
+                if (have := getattr(self, count)(topic)) < n]
+        return (f'nodes {", ".join(nodes)}; ' if nodes else '') + 'endpoints ' + ', '.join(ends)
+
     def _tick(self) -> None:
         if self.done:
             return
         if not self.started:
-            if self.ready():
+            if not self.ready():
+                if time.monotonic() - self._born > WAIT_LOG_PERIOD:
+                    self.get_logger().info(f'waiting for {self.waiting_for()}',
+                                           throttle_duration_sec=WAIT_LOG_PERIOD)
+            else:
                 self.started = True
                 self.get_logger().info(f'all nodes discovered: step 0 of env type '
                                        f'{self.world.config.env_type}')

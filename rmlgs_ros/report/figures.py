@@ -1,8 +1,9 @@
 """
 The figures of a run's report folder (the paper's Figures 6 to 9, and the strongest rules).
 
-``make_figures(folder)`` reads only the folder's CSV and JSON files (``config.json``,
-``steps.csv``, ``episodes.csv``, ``summary.json``, ``rules/<lcs>.json``) and writes PNGs with
+``make_figures(folder)`` reads only the folder's files (``config.json``, ``parameters.yaml``,
+``steps.csv``, ``episodes.csv``, ``summary.json``, ``rules/<lcs>.json``, with
+``rmlgs_ros.report.reader``) and writes PNGs with
 matplotlib's Agg canvas (no display, no pyplot, no ROS):
 
 - ``fig6_cumulative.png``: each LCS's proportion of correct responses from the start;
@@ -16,8 +17,6 @@ matplotlib's Agg canvas (no display, no pyplot, no ROS):
 """
 
 import argparse
-import csv
-import json
 import os
 import sys
 from typing import Dict, List, NamedTuple, Optional, Tuple
@@ -28,7 +27,7 @@ from matplotlib.patches import Rectangle
 import numpy as np
 from rmlgs_ros.core.hierarchy import SPECS
 from rmlgs_ros.core.world import ENV_TYPES, move_of
-from rmlgs_ros.report.live import file_parameters, grid_size
+from rmlgs_ros.report.reader import Cell, load_report, Report, ReportError
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
          'lcs_2': 'LCS-2 (approach, 2 cells)', 'system': 'system (every LCS of the step)'}
@@ -40,153 +39,6 @@ ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
              3: 'three robots, fixed starts', 4: 'three robots, random starts'}
 TOP_RULES = 12
 DPI = 100
-# The columns the figures read (steps.csv and episodes.csv may have more).
-STEP_FIELDS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
-               'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
-EPISODE_FIELDS = ('episode', 'outcome', 'steps', 'end_step')
-
-Cell = Tuple[int, int]
-
-
-class ReportError(ValueError):
-    """The folder is not a report folder (or one too damaged to draw)."""
-
-
-class Report(NamedTuple):
-    """What the figures need from a report folder."""
-
-    folder: str
-    config: dict
-    steps: Dict[str, np.ndarray]   # one array per STEP_FIELDS name; robots as (n, k, 2) ints
-    episodes: List[dict]           # complete episodes whose steps are all in steps.csv
-    summary: Optional[dict]
-    rules: Dict[str, dict]         # lcs name -> the engine's saved state
-    width: int
-    height: int
-    goal: Cell
-    emergency_distance: int
-    block: int
-
-
-def _read_json(path: str, required: bool):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except FileNotFoundError:
-        if required:
-            raise ReportError(f'no {os.path.basename(path)}') from None
-        return None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
-
-
-def read_steps(path: str) -> Dict[str, np.ndarray]:
-    """Read ``steps.csv`` into one numpy array per column (``robots``: shape (steps, k, 2))."""
-    try:
-        with open(path, newline='') as f:
-            rows = list(csv.reader(f))
-    except FileNotFoundError:
-        raise ReportError('no steps.csv') from None
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ReportError(f'steps.csv is unreadable: {e}') from None
-    header = rows[0] if rows else []
-    missing = [c for c in STEP_FIELDS if c not in header]
-    if missing:
-        raise ReportError('steps.csv does not start with the step columns '
-                          f'({",".join(STEP_FIELDS[:3])},...; missing {",".join(missing)})')
-    rows = [r for r in rows[1:] if len(r) == len(header)]  # a cut last line is dropped
-    if not rows:
-        raise ReportError('steps.csv has no steps')
-    cols = dict(zip(header, zip(*rows)))
-    try:
-        steps = {name: np.array(cols[name], dtype=np.int64)
-                 for name in ('step', 'light_x', 'light_y', 'active', 'lcs_c_correct',
-                              'lcs_correct')}
-        steps.update({name: np.array(cols[name], dtype=np.float64)
-                      for name in ('lcs_c_reward', 'lcs_reward')})
-        steps.update({name: np.array(cols[name], dtype=str)
-                      for name in ('observation', 'lcs_c_action', 'lcs', 'action')})
-        steps['robots'] = np.array([[cell.split(':') for cell in text.split(';')]
-                                    for text in cols['robots']], dtype=np.int64)
-    except ValueError as e:
-        raise ReportError(f'steps.csv has a malformed value: {e}') from None
-    # In step order, each step once, as far as the steps follow each other without a gap.
-    _, order = np.unique(steps['step'], return_index=True)
-    gaps = np.flatnonzero(np.diff(steps['step'][order]) != 1)
-    if len(gaps):
-        order = order[:gaps[0] + 1]
-    return {name: values[order] for name, values in steps.items()}
-
-
-def read_episodes(path: str, first: int, last: int) -> List[dict]:
-    """Read ``episodes.csv``: the episodes that ended within steps ``first`` to ``last``."""
-    episodes = []
-    try:
-        with open(path, newline='') as f:
-            reader = csv.DictReader(f)
-            if not set(EPISODE_FIELDS) <= set(reader.fieldnames or ()):
-                raise ReportError('episodes.csv does not have the episode columns')
-            for row in reader:
-                episode = {'episode': int(row['episode']), 'outcome': row['outcome'],
-                           'steps': int(row['steps']), 'end_step': int(row['end_step'])}
-                if first <= episode['end_step'] <= last:
-                    episodes.append(episode)
-    except FileNotFoundError:
-        return []
-    except (OSError, UnicodeDecodeError, csv.Error, ValueError, TypeError) as e:
-        raise ReportError(f'episodes.csv is unreadable: {e}') from None
-    episodes.sort(key=lambda e: e['end_step'])
-    return episodes
-
-
-def parameters_text(folder: str, config: dict) -> str:
-    """Return the run's parameter file: ``parameters.yaml`` of the folder, else config.json's."""
-    try:
-        with open(os.path.join(folder, 'parameters.yaml')) as f:
-            return f.read()
-    except (OSError, UnicodeDecodeError):
-        text = config.get('parameters')
-        return text if isinstance(text, str) else ''
-
-
-def run_geometry(folder: str, config: dict):
-    """Return the run's grid width, height, goal, emergency distance and block size."""
-    text = parameters_text(folder, config)
-    width, height, goal = grid_size(text)
-    values = file_parameters(text)
-    world = config.get('world') if isinstance(config.get('world'), dict) else {}
-    try:
-        width, height = int(world.get('width', width)), int(world.get('height', height))
-        goal = tuple(int(v) for v in world.get('goal', goal))[:2]
-        emergency = int(world.get('emergency_distance',
-                                  values.get('world.emergency_distance', 4)))
-        block = int(values.get('trainer.block', 50))
-    except (TypeError, ValueError) as e:
-        raise ReportError(f'the world parameters are invalid: {e}') from None
-    if width < 1 or height < 1 or len(goal) != 2 or block < 1:
-        raise ReportError('the world parameters are invalid')
-    return width, height, goal, emergency, block
-
-
-def load_report(folder: str) -> Report:
-    """Read a report folder; raise ``ReportError`` if it is not one."""
-    if not os.path.isdir(folder):
-        raise ReportError('not a folder')
-    config = _read_json(os.path.join(folder, 'config.json'), required=True)
-    if not isinstance(config, dict):
-        raise ReportError('config.json is not an object')
-    steps = read_steps(os.path.join(folder, 'steps.csv'))
-    episodes = read_episodes(os.path.join(folder, 'episodes.csv'), int(steps['step'][0]),
-                             int(steps['step'][-1]))
-    summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
-    rules = {}
-    for name in SPECS:
-        data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
-        if isinstance(data, dict) and isinstance(data.get('rules'), list):
-            rules[name] = data
-    width, height, goal, emergency, block = run_geometry(folder, config)
-    return Report(folder, config, steps, episodes, summary, rules, width, height, goal,
-                  emergency, block)
 
 
 # --- the data of the figures -------------------------------------------------------------------

@@ -9,67 +9,14 @@ passed through too). ``LiveView`` keeps the trail from the step records (positio
 step's move, as the trainer publishes them) and redraws at most every ``every`` steps.
 """
 
-import re
 import sys
 from typing import Iterable, Optional, Tuple
+
+from rmlgs_ros.report.reader import DEFAULT_GRID
 
 CLEAR = '\x1b[H\x1b[2J'
 MARKS = {'light': '+', 'lcs_1': '_', 'lcs_2': '^'}
 LEGEND = 'G goal  L light  R/1-3 robot (* active)  + light moved  _ LCS-1 move  ^ LCS-2 move'
-DEFAULT_GRID = (20, 20, (10, 10))
-
-
-def file_parameters(text: Optional[str]) -> dict:
-    """
-    Return ``{name: value}`` of every node's parameters in the text of a ROS 2 parameter file.
-
-    Later sections win (``/**`` first, then ``world:`` or ``/**/world:`` ...). Without PyYAML, or
-    for a file it cannot read, the ``name: value`` lines with a number or a flow list
-    ``[x, y]`` are read instead.
-    """
-    values = {}
-    try:
-        import yaml
-    except ImportError:  # pragma: no cover - PyYAML comes with ROS 2
-        yaml = None
-    if yaml is not None:
-        try:
-            data = yaml.safe_load(text or '')
-        except yaml.YAMLError:
-            data = None
-        if isinstance(data, dict):
-            for section in data.values():
-                params = section.get('ros__parameters') if isinstance(section, dict) else None
-                if isinstance(params, dict):
-                    values.update(params)
-            if values:
-                return values
-    for match in re.finditer(r'^\s*([\w.]+):\s*(\[[\d\s,]*\]|-?\d+(?:\.\d*)?)\s*(?:#.*)?$',
-                             text or '', re.M):
-        value = match[2]
-        values[match[1]] = [int(v) for v in value.strip('[]').split(',') if v.strip()] \
-            if value.startswith('[') else (float(value) if '.' in value else int(value))
-    return values
-
-
-def grid_size(parameters: Optional[str]) -> Tuple[int, int, Tuple[int, int]]:
-    """
-    Return ``(width, height, goal)`` from the text of a parameter file.
-
-    Its ``world.width``, ``world.height`` and ``world.goal`` (the report folder's
-    ``parameters.yaml``); a value that is missing or invalid keeps the default
-    (20, 20, (10, 10)).
-    """
-    values = file_parameters(parameters)
-    width, height, goal = DEFAULT_GRID
-    if isinstance(values.get('world.width'), int) and values['world.width'] > 0:
-        width = values['world.width']
-    if isinstance(values.get('world.height'), int) and values['world.height'] > 0:
-        height = values['world.height']
-    cell = values.get('world.goal')
-    if isinstance(cell, list) and len(cell) == 2 and all(isinstance(v, int) for v in cell):
-        goal = (cell[0], cell[1])
-    return width, height, goal
 
 
 def _cell(value) -> Tuple[int, int]:

@@ -4,7 +4,10 @@ The report folder of one run, written as the run goes (so a long run does not gr
 ``config.json`` (the configuration and versions), ``steps.csv`` (one row a step),
 ``episodes.csv`` (one row an episode), ``events.csv`` (nodes that died, restarts),
 ``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final rule store in the
-engine's save format), ``state/`` (the world's and trainer's checkpoints) and ``logs/``.
+engine's save format), ``state/`` (the world's and trainer's checkpoints), ``logs/`` and, with
+``--record``, ``bag/`` (a rosbag2 bag). Each row is flushed to the file as it is written, so a
+supervisor killed with SIGKILL loses at most the step it was writing. The reader of these files
+is ``rmlgs_ros.report.reader``.
 """
 
 import csv
@@ -17,11 +20,16 @@ import time
 import numpy as np
 
 import rmlgs_ros
+from rmlgs_ros.core.files import write_text
 
 STEP_COLUMNS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
                 'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
 EPISODE_COLUMNS = ('episode', 'outcome', 'steps', 'end_step')
 EVENT_COLUMNS = ('time_s', 'step', 'node', 'event', 'detail')
+
+
+class ReportWriteError(OSError):
+    """A report file could not be written (a full disk, a folder that went away)."""
 
 
 def versions() -> dict:
@@ -51,47 +59,74 @@ def step_row(record: dict) -> list:
             record['lcs_reward'], int(record['lcs_c_correct']), int(record['lcs_correct'])]
 
 
+class _Table:
+    """One CSV file of the report, flushed after every row."""
+
+    def __init__(self, path: str, columns):
+        self.path = path
+        self.file = open(path, 'w', newline='')
+        self.csv = csv.writer(self.file)
+        self.write(columns)
+
+    def write(self, row) -> None:
+        self.csv.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
 class RunReport:
-    """Writes one run's report folder."""
+    """
+    Writes one run's report folder.
+
+    Creating it raises ``OSError`` when the folder cannot be written; afterwards a failed write
+    raises :class:`ReportWriteError` naming the file.
+    """
 
     def __init__(self, folder: str, config: dict):
         self.folder = folder
+        self._tables = {}
         os.makedirs(os.path.join(folder, 'rules'), exist_ok=True)
         os.makedirs(os.path.join(folder, 'logs'), exist_ok=True)
         with open(self.path('config.json'), 'w') as f:
             json.dump({**config, 'versions': versions()}, f, indent=1)
-        self._steps = open(self.path('steps.csv'), 'w', newline='')
-        self._episodes = open(self.path('episodes.csv'), 'w', newline='')
-        self._step_csv = csv.writer(self._steps)
-        self._episode_csv = csv.writer(self._episodes)
-        self._events = open(self.path('events.csv'), 'w', newline='')
-        self._event_csv = csv.writer(self._events)
-        self._step_csv.writerow(STEP_COLUMNS)
-        self._episode_csv.writerow(EPISODE_COLUMNS)
-        self._event_csv.writerow(EVENT_COLUMNS)
+        for name, columns in (('steps.csv', STEP_COLUMNS), ('episodes.csv', EPISODE_COLUMNS),
+                              ('events.csv', EVENT_COLUMNS)):
+            self._tables[name] = _Table(self.path(name), columns)
         self._started = time.monotonic()
 
     def path(self, *parts) -> str:
         """Return a path inside the report folder."""
         return os.path.join(self.folder, *parts)
 
+    def _write(self, name: str, row) -> None:
+        try:
+            self._tables[name].write(row)
+        except OSError as e:
+            raise ReportWriteError(e.errno, f'{name}: {e.strerror or e}') from None
+
     def step(self, record: dict) -> None:
         """Append one step."""
-        self._step_csv.writerow(step_row(record))
+        self._write('steps.csv', step_row(record))
 
     def episode(self, episode: dict) -> None:
         """Append one ended episode."""
-        self._episode_csv.writerow([episode[k] for k in EPISODE_COLUMNS])
+        self._write('episodes.csv', [episode[k] for k in EPISODE_COLUMNS])
 
     def event(self, step: int, node: str, event: str, detail: str = '') -> None:
         """Append one event of the run (a node died, was restarted, ...)."""
-        self._event_csv.writerow([f'{time.monotonic() - self._started:.3f}', step, node, event,
-                                  detail])
-        self._events.flush()
+        self._write('events.csv', [f'{time.monotonic() - self._started:.3f}', step, node, event,
+                                   detail])
 
     def finish(self, summary: dict) -> None:
-        """Write the summary and close the logs."""
-        for f in (self._steps, self._episodes, self._events):
-            f.close()
-        with open(self.path('summary.json'), 'w') as f:
-            json.dump(summary, f, indent=1)
+        """Close the tables and write the summary (``ReportWriteError`` if it cannot be)."""
+        for table in self._tables.values():
+            try:
+                table.close()
+            except OSError:
+                pass  # its last row was refused already (and reported)
+        try:
+            write_text(self.path('summary.json'), json.dumps(summary, indent=1))
+        except OSError as e:
+            raise ReportWriteError(e.errno, f'summary.json: {e.strerror or e}') from None

@@ -1,0 +1,256 @@
+"""
+Child processes: start them, respawn them when they die, stop them; and stop signals as flags.
+
+As ros2/launch keeps the respawn policy on the process (``ExecuteLocal``: ``respawn``,
+``respawn_delay``, ``respawn_max_retries``, ``sigterm_timeout``, ``sigkill_timeout``), a
+:class:`Process` owns one child's whole life: its command, its log, its :class:`Respawn` policy
+and its counts. Stopping escalates SIGINT -> SIGTERM -> SIGKILL with the named timeouts of
+:class:`StopTimeouts`, sent to the child's process group (as a terminal does). The supervisor
+and the benchmarks use this module; it imports no rclpy.
+
+A supervised child finds the supervisor's pid in ``RMLGS_SUPERVISOR_PID``:
+:func:`die_with_parent` makes it receive SIGTERM when the supervisor dies (Linux
+``PR_SET_PDEATHSIG``), so no node outlives its supervisor, even one that was SIGKILLed.
+"""
+
+import ctypes
+import dataclasses
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Dict, Iterable, List, Optional
+
+SUPERVISOR_ENV = 'RMLGS_SUPERVISOR_PID'
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+@dataclasses.dataclass(frozen=True)
+class StopTimeouts:
+    """Seconds to wait after each signal of a stop before the next one."""
+
+    sigint: float = 5.0   # after SIGINT, before SIGTERM (a node saves its rule store)
+    sigterm: float = 3.0  # after SIGTERM, before SIGKILL
+    sigkill: float = 5.0  # after SIGKILL, for the process to be reaped
+
+
+@dataclasses.dataclass(frozen=True)
+class Respawn:
+    """What to do when a process dies: respawn it after a delay doubled each time, or not."""
+
+    respawn: bool = False
+    delay: float = 0.5        # seconds before the first respawn
+    max_delay: float = 8.0    # the delay doubles with each respawn up to this
+    max_retries: int = 5      # respawns before giving up
+
+    def delay_of(self, retry: int) -> float:
+        """Return the delay before respawn number ``retry`` (0 for the first)."""
+        return min(self.delay * 2 ** retry, self.max_delay)
+
+
+@dataclasses.dataclass
+class Event:
+    """Something that happened to a process: ``died``, ``respawned`` or ``gave up``."""
+
+    what: str
+    code: Optional[int] = None
+    delay: float = 0.0
+
+
+def stop_popens(procs: Dict[str, subprocess.Popen], timeouts: StopTimeouts = StopTimeouts(),
+                group: bool = True) -> Dict[str, str]:
+    """
+    Stop processes: SIGINT, then SIGTERM, then SIGKILL; return the last signal each was sent.
+
+    With ``group`` each signal goes to the process's group (started with
+    ``start_new_session=True``), as a terminal sends Ctrl-C. Processes that had ended already are
+    not in the result.
+    """
+    how = {}
+    for sig, wait in ((signal.SIGINT, timeouts.sigint), (signal.SIGTERM, timeouts.sigterm),
+                      (signal.SIGKILL, timeouts.sigkill)):
+        running = [n for n, p in procs.items() if p.poll() is None]
+        for name in running:
+            try:
+                if group:
+                    os.killpg(procs[name].pid, sig)
+                else:
+                    procs[name].send_signal(sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+            how[name] = sig.name
+        deadline = time.monotonic() + wait
+        for name in running:
+            try:
+                procs[name].wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    return how
+
+
+class Process:
+    """One child process, in a process group of its own, with its respawn policy and counts."""
+
+    def __init__(self, name: str, argv: List[str], env: Optional[dict] = None,
+                 log_path: Optional[str] = None, respawn: Respawn = Respawn(),
+                 supervised: bool = True):
+        self.name, self.argv, self.log_path, self.respawn = name, list(argv), log_path, respawn
+        self.env = dict(os.environ if env is None else env)
+        if supervised:
+            self.env[SUPERVISOR_ENV] = str(os.getpid())
+        self.popen: Optional[subprocess.Popen] = None
+        self.retries = 0                         # respawns so far
+        self.respawn_at: Optional[float] = None  # when the next respawn is due
+        self.gave_up = False
+
+    def start(self) -> None:
+        """Start (or start again) the process; its output goes to its log (appended)."""
+        out = open(self.log_path, 'ab') if self.log_path else subprocess.DEVNULL
+        try:
+            self.popen = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL,
+                                          stdout=out, stderr=subprocess.STDOUT,
+                                          start_new_session=True)
+        finally:
+            if self.log_path:
+                out.close()
+
+    @property
+    def returncode(self) -> Optional[int]:
+        """Return the exit status, or None while it runs (or before it started)."""
+        return None if self.popen is None else self.popen.poll()
+
+    def update(self, now: Optional[float] = None) -> Optional[Event]:
+        """
+        Watch the process: note its death, respawn it when due; return what happened, if anything.
+
+        A death gives ``died`` (with the respawn delay) or ``gave up`` (no respawn, or too many);
+        a respawn gives ``respawned``.
+        """
+        now = time.monotonic() if now is None else now
+        if self.respawn_at is not None:
+            if now < self.respawn_at:
+                return None
+            self.respawn_at = None
+            self.retries += 1
+            self.start()
+            return Event('respawned')
+        code = self.returncode
+        if self.popen is None or code is None or self.gave_up:
+            return None
+        if not self.respawn.respawn or self.retries >= self.respawn.max_retries:
+            self.gave_up = True
+            return Event('gave up', code)
+        delay = self.respawn.delay_of(self.retries)
+        self.respawn_at = now + delay
+        return Event('died', code, delay)
+
+    def stop(self, timeouts: StopTimeouts = StopTimeouts()) -> Optional[str]:
+        """Stop it: SIGINT, SIGTERM, SIGKILL; return the last signal sent (None: it ended)."""
+        self.respawn_at = None
+        if self.popen is None:
+            return None
+        return stop_popens({self.name: self.popen}, timeouts).get(self.name)
+
+
+def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts()) -> dict:
+    """Stop every process at once (each signal to all, then the wait); return how each ended."""
+    processes = list(processes)
+    for p in processes:
+        p.respawn_at = None
+    return stop_popens({p.name: p.popen for p in processes if p.popen is not None}, timeouts)
+
+
+class StopRequest:
+    """
+    SIGINT and SIGTERM set a flag instead of raising where the program happens to be.
+
+    ``with StopRequest() as stop: while not stop.requested: ...``: a callback that is running
+    finishes (a checkpoint is written whole, no publish after shutdown), and the loop ends
+    between two spins. Outside the main thread, where no handler can be installed, it does
+    nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum: Optional[int] = None
+        self._previous = {}
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop signal came."""
+        return self.signum is not None
+
+    def _on_signal(self, signum, frame) -> None:
+        self.signum = signum
+
+    def __enter__(self) -> 'StopRequest':
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+def supervisor_pid() -> Optional[int]:
+    """Return the pid of this process's supervisor (``RMLGS_SUPERVISOR_PID``), or None."""
+    try:
+        return int(os.environ[SUPERVISOR_ENV])
+    except (KeyError, ValueError):
+        return None
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """
+    In a supervised child: receive ``sig`` when the supervisor dies; return whether supervised.
+
+    If the supervisor is gone already (it died between the fork and this call), ``sig`` is sent
+    at once.
+    """
+    pid = supervisor_pid()
+    if pid is None:
+        return False
+    if sys.platform.startswith('linux'):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != pid and not _alive(pid):
+        os.kill(os.getpid(), sig)
+    return True
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def find_executable(package: str, name: str) -> str:
+    """Return the executable ``name`` of ``package``: lib/<package>/ (ROS), else a sibling."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        candidates.append(os.path.join(get_package_prefix(package), 'lib', package, name))
+    except (ImportError, LookupError, ValueError, OSError):
+        pass
+    candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
+                   os.path.join(os.path.dirname(sys.executable), name)]
+    for path in candidates:
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    found = shutil.which(name)
+    if found:
+        return found
+    raise FileNotFoundError(f'executable {name} not found in {candidates}')

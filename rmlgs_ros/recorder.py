@@ -1,0 +1,115 @@
+"""
+The supervisor's recorder: the run's topics as a rosbag2 bag in MCAP storage (``--record``).
+
+It records every topic of the wire contract (``rmlgs_ros.contract.topics()``: name and QoS) by
+subscribing with ``raw=True``: the serialized CDR bytes go into the bag as they came, with the
+type the publisher announces on the graph (so the recorder does not care which message types
+the step loop uses), and the real message definitions of std_msgs and geometry_msgs from the
+``rosbags`` library's type store of the running distribution. ``ros2 bag info``, ``ros2 bag
+play`` and Foxglove open the folder; ``rosbags.rosbag2.Reader`` reads it back.
+
+The step loop's topics are volatile: a message sent before the recorder matched its publisher
+is not recorded. So the recorder subscribes to ``step_record`` (which the world counts before
+step 0, ``recorders``) only once it is matched on every other topic that has a publisher.
+"""
+
+import importlib
+import os
+import time
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rmlgs_ros.contract import STEP_RECORD, topics
+
+SETTLE = 1.0  # seconds, after the nodes of the run are all seen, for their endpoints to appear
+
+
+def typestore():
+    """Return the rosbags type store of the running ROS 2 distribution (its std message types)."""
+    from rosbags.typesys import get_typestore, Stores
+    distro = os.environ.get('ROS_DISTRO', '')
+    if not distro:
+        from rmlgs_ros.report.writer import versions
+        major = (versions()['rclpy'] or '7').split('.')[0]
+        distro = {'3': 'humble', '7': 'jazzy', '9': 'kilted'}.get(major, 'jazzy')
+    store = getattr(Stores, f'ROS2_{distro.upper()}', Stores.ROS2_JAZZY)
+    return get_typestore(store)
+
+
+def bag_qos(qos: QoSProfile):
+    """Return a rclpy QoS profile as the rosbags ``Qos`` that the bag's metadata lists."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+    never = QosTime(0x7FFFFFFF, 0xFFFFFFFF)  # rmw's "infinite" duration, as rosbag2 writes it
+    return Qos(QosHistory[HistoryPolicy(qos.history).name],
+               qos.depth, QosReliability[ReliabilityPolicy(qos.reliability).name],
+               QosDurability[DurabilityPolicy(qos.durability).name], never, never,
+               QosLiveliness.AUTOMATIC, never, False)
+
+
+def message_class(type_name: str):
+    """Return the Python class of a ROS 2 message type name (``std_msgs/msg/String``)."""
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class Recorder(Node):
+    """A node that writes every topic of the run to a rosbag2 bag (MCAP storage)."""
+
+    def __init__(self, path: str, nodes=(), **kwargs):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        super().__init__('recorder', **kwargs)
+        self.path = path
+        self.typestore = typestore()
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.counts = {}
+        self._wanted = {self.resolve_topic_name(name): qos for name, (_, qos) in topics().items()}
+        self._subscriptions = {}
+        self._nodes, self._all_seen_at = tuple(nodes), None
+        self._record_topic = self.resolve_topic_name(STEP_RECORD)
+        self._timer = self.create_timer(0.05, self._subscribe)
+
+    @property
+    def ready(self) -> bool:
+        """Whether it records ``step_record`` (and so every other topic with a publisher)."""
+        return self._record_topic in self._subscriptions
+
+    def _subscribe(self) -> None:
+        """Subscribe to each topic of the run that has appeared; step_record last."""
+        types = dict(self.get_topic_names_and_types())
+        for topic, qos in self._wanted.items():
+            if topic not in self._subscriptions and types.get(topic) and \
+                    topic != self._record_topic:
+                self._add(topic, types[topic][0], qos)
+        if self.ready:
+            if len(self._subscriptions) == len(self._wanted):
+                self._timer.cancel()
+            return
+        ns = self.get_namespace()
+        present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
+        if any(n not in present for n in self._nodes):
+            return
+        self._all_seen_at = self._all_seen_at or time.monotonic()
+        matched = all(sub.get_publisher_count() >= 1 for sub in self._subscriptions.values())
+        if matched and time.monotonic() - self._all_seen_at >= SETTLE \
+                and types.get(self._record_topic):
+            self._add(self._record_topic, types[self._record_topic][0],
+                      self._wanted[self._record_topic])
+
+    def _add(self, topic: str, type_name: str, qos: QoSProfile) -> None:
+        connection = self.writer.add_connection(topic, type_name, typestore=self.typestore,
+                                                offered_qos_profiles=[bag_qos(qos)])
+        self.counts[topic] = 0
+
+        def write(data: bytes, connection=connection, topic=topic) -> None:
+            self.writer.write(connection, time.time_ns(), data)
+            self.counts[topic] += 1
+        self._subscriptions[topic] = self.create_subscription(
+            message_class(type_name), topic, write, qos, raw=True)
+
+    def close(self) -> None:
+        """Close the bag (writes its metadata.yaml): ``ros2 bag info`` can read it."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None

@@ -1,0 +1,197 @@
+"""
+The reader of a run's report folder (the files ``rmlgs_ros.report.writer`` writes), validated.
+
+``load_report(folder)`` reads ``config.json``, ``parameters.yaml``, ``steps.csv``,
+``episodes.csv``, ``summary.json`` and ``rules/<lcs>.json`` into a :class:`Report`, or raises
+:class:`ReportError` saying what is wrong. A cut last line (a run that was killed) is dropped;
+the steps are kept in order, each once, as far as they follow each other without a gap.
+"""
+
+import csv
+import json
+import os
+from typing import Dict, List, NamedTuple, Optional, Tuple
+
+import numpy as np
+from rmlgs_ros.core.hierarchy import SPECS
+from rmlgs_ros.report.writer import EPISODE_COLUMNS, STEP_COLUMNS
+import yaml
+
+DEFAULT_GRID = (20, 20, (10, 10))
+
+Cell = Tuple[int, int]
+
+
+def file_parameters(text: Optional[str]) -> dict:
+    """
+    Return ``{name: value}`` of every node's parameters in the text of a ROS 2 parameter file.
+
+    Later sections win (``/**`` first, then ``world:`` or ``/**/world:`` ...); a text that is
+    no parameter file gives ``{}``.
+    """
+    try:
+        data = yaml.safe_load(text or '')
+    except yaml.YAMLError:
+        return {}
+    values = {}
+    for section in data.values() if isinstance(data, dict) else ():
+        params = section.get('ros__parameters') if isinstance(section, dict) else None
+        if isinstance(params, dict):
+            values.update(params)
+    return values
+
+
+def grid_size(parameters: Optional[str]) -> Tuple[int, int, Tuple[int, int]]:
+    """
+    Return ``(width, height, goal)`` from the text of a parameter file.
+
+    Its ``world.width``, ``world.height`` and ``world.goal`` (the report folder's
+    ``parameters.yaml``); a value that is missing or invalid keeps the default
+    (20, 20, (10, 10)).
+    """
+    values = file_parameters(parameters)
+    width, height, goal = DEFAULT_GRID
+    if isinstance(values.get('world.width'), int) and values['world.width'] > 0:
+        width = values['world.width']
+    if isinstance(values.get('world.height'), int) and values['world.height'] > 0:
+        height = values['world.height']
+    cell = values.get('world.goal')
+    if isinstance(cell, list) and len(cell) == 2 and all(isinstance(v, int) for v in cell):
+        goal = (cell[0], cell[1])
+    return width, height, goal
+
+
+class ReportError(ValueError):
+    """The folder is not a report folder (or one too damaged to draw)."""
+
+
+class Report(NamedTuple):
+    """What the figures need from a report folder."""
+
+    folder: str
+    config: dict
+    steps: Dict[str, np.ndarray]   # one array per STEP_COLUMNS name; robots as (n, k, 2) ints
+    episodes: List[dict]           # complete episodes whose steps are all in steps.csv
+    summary: Optional[dict]
+    rules: Dict[str, dict]         # lcs name -> the engine's saved state
+    width: int
+    height: int
+    goal: Cell
+    emergency_distance: int
+    block: int
+
+
+def _read_json(path: str, required: bool):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        if required:
+            raise ReportError(f'no {os.path.basename(path)}') from None
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
+
+
+def read_steps(path: str) -> Dict[str, np.ndarray]:
+    """Read ``steps.csv`` into one numpy array per column (``robots``: shape (steps, k, 2))."""
+    try:
+        with open(path, newline='') as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise ReportError('no steps.csv') from None
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise ReportError(f'steps.csv is unreadable: {e}') from None
+    header = rows[0] if rows else []
+    missing = [c for c in STEP_COLUMNS if c not in header]
+    if missing:
+        raise ReportError('steps.csv does not start with the step columns '
+                          f'({",".join(STEP_COLUMNS[:3])},...; missing {",".join(missing)})')
+    rows = [r for r in rows[1:] if len(r) == len(header)]  # a cut last line is dropped
+    if not rows:
+        raise ReportError('steps.csv has no steps')
+    cols = dict(zip(header, zip(*rows)))
+    try:
+        steps = {name: np.array(cols[name], dtype=np.int64)
+                 for name in ('step', 'light_x', 'light_y', 'active', 'lcs_c_correct',
+                              'lcs_correct')}
+        steps.update({name: np.array(cols[name], dtype=np.float64)
+                      for name in ('lcs_c_reward', 'lcs_reward')})
+        steps.update({name: np.array(cols[name], dtype=str)
+                      for name in ('observation', 'lcs_c_action', 'lcs', 'action')})
+        steps['robots'] = np.array([[cell.split(':') for cell in text.split(';')]
+                                    for text in cols['robots']], dtype=np.int64)
+    except ValueError as e:
+        raise ReportError(f'steps.csv has a malformed value: {e}') from None
+    # In step order, each step once, as far as the steps follow each other without a gap.
+    _, order = np.unique(steps['step'], return_index=True)
+    gaps = np.flatnonzero(np.diff(steps['step'][order]) != 1)
+    if len(gaps):
+        order = order[:gaps[0] + 1]
+    return {name: values[order] for name, values in steps.items()}
+
+
+def read_episodes(path: str, first: int, last: int) -> List[dict]:
+    """Read ``episodes.csv``: the episodes that ended within steps ``first`` to ``last``."""
+    episodes = []
+    try:
+        with open(path, newline='') as f:
+            reader = csv.DictReader(f)
+            if not set(EPISODE_COLUMNS) <= set(reader.fieldnames or ()):
+                raise ReportError('episodes.csv does not have the episode columns')
+            for row in reader:
+                episode = {'episode': int(row['episode']), 'outcome': row['outcome'],
+                           'steps': int(row['steps']), 'end_step': int(row['end_step'])}
+                if first <= episode['end_step'] <= last:
+                    episodes.append(episode)
+    except FileNotFoundError:
+        return []
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError, TypeError) as e:
+        raise ReportError(f'episodes.csv is unreadable: {e}') from None
+    episodes.sort(key=lambda e: e['end_step'])
+    return episodes
+
+
+def parameters_text(folder: str) -> str:
+    """Return the run's parameter file, ``parameters.yaml`` ('' if there is none)."""
+    try:
+        with open(os.path.join(folder, 'parameters.yaml')) as f:
+            return f.read()
+    except (OSError, UnicodeDecodeError):
+        return ''
+
+
+def run_geometry(folder: str):
+    """Return the run's grid width, height, goal, emergency distance and block size."""
+    text = parameters_text(folder)
+    width, height, goal = grid_size(text)
+    values = file_parameters(text)
+    try:
+        emergency = int(values.get('world.emergency_distance', 4))
+        block = int(values.get('trainer.block', 50))
+    except (TypeError, ValueError) as e:
+        raise ReportError(f'the world parameters are invalid: {e}') from None
+    if width < 1 or height < 1 or len(goal) != 2 or block < 1:
+        raise ReportError('the world parameters are invalid')
+    return width, height, goal, emergency, block
+
+
+def load_report(folder: str) -> Report:
+    """Read a report folder; raise ``ReportError`` if it is not one."""
+    if not os.path.isdir(folder):
+        raise ReportError('not a folder')
+    config = _read_json(os.path.join(folder, 'config.json'), required=True)
+    if not isinstance(config, dict):
+        raise ReportError('config.json is not an object')
+    steps = read_steps(os.path.join(folder, 'steps.csv'))
+    episodes = read_episodes(os.path.join(folder, 'episodes.csv'), int(steps['step'][0]),
+                             int(steps['step'][-1]))
+    summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
+    rules = {}
+    for name in SPECS:
+        data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
+        if isinstance(data, dict) and isinstance(data.get('rules'), list):
+            rules[name] = data
+    width, height, goal, emergency, block = run_geometry(folder)
+    return Report(folder, config, steps, episodes, summary, rules, width, height, goal,
+                  emergency, block)
