@@ -1,0 +1,209 @@
+"""ROS-native behaviour: the user's domain, Ctrl-C on every executable, names taken, orphans."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rmlgs_ros.contract import PERFORMANCE, STATUS_QOS  # noqa: E402
+from rmlgs_ros.isolation import DomainLock, isolated_env  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from test_supervisor import leftovers, supervisor  # noqa: E402
+
+BIN = os.path.dirname(sys.executable)
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
+NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
+
+
+@pytest.fixture
+def domain():
+    """Yield (domain, environment) of a domain this test holds, as a user's ROS_DOMAIN_ID."""
+    with DomainLock() as domain_id:
+        env = isolated_env(domain_id)
+        env.pop('RMLGS_SUPERVISOR_PID', None)
+        yield domain_id, env
+
+
+def start(name, env, *ros_args, namespace='/'):
+    """Start a node by hand (a session of its own, as from a terminal); output in a pipe."""
+    return subprocess.Popen([os.path.join(BIN, name), '--ros-args', '-r', f'__ns:={namespace}',
+                             '--params-file', CONFIG, *ros_args], env=env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+class Probe:
+    """A node of the test in the run's domain: what another terminal would see."""
+
+    def __init__(self, domain_id, topic='/' + PERFORMANCE):
+        self.context = rclpy.Context()
+        self.context.init(domain_id=domain_id)
+        self.node = rclpy.create_node('probe', context=self.context)
+        self.lines = []
+        self.node.create_subscription(String, topic, lambda m: self.lines.append(m.data),
+                                      STATUS_QOS)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, done, timeout):
+        """Spin until ``done()`` or the deadline; return ``done()``."""
+        deadline = time.monotonic() + timeout
+        while not done() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        return done()
+
+    def nodes(self):
+        """Return the full names of the nodes on the graph."""
+        return {ns.rstrip('/') + '/' + n for n, ns in self.node.get_node_names_and_namespaces()}
+
+    def close(self):
+        """Destroy the probe."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def stop_group(proc, timeout=20):
+    """SIGINT to the process group (a terminal's Ctrl-C); return (exit code, output)."""
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=timeout)
+    return proc.returncode, out
+
+
+def test_the_run_is_in_the_users_domain_and_root_namespace(domain, tmp_path):
+    """No --isolated: /performance, /world, ... in ROS_DOMAIN_ID; a second run is refused."""
+    domain_id, env = domain
+    cmd = [os.path.join(BIN, 'supervisor'), '--steps', '100000', '--progress', '0',
+           '--no-figures', '--report-dir', str(tmp_path / 'a')]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    probe = Probe(domain_id)
+    try:
+        hint = proc.stdout.readline() + proc.stdout.readline()
+        assert f'domain {domain_id}, processes' in hint
+        assert f'ROS_DOMAIN_ID={domain_id} ' in hint and 'ros2 topic echo /performance' in hint
+        assert probe.spin_until(lambda: len(probe.lines) >= 5, 60), 'no /performance'
+        assert probe.lines[-1].startswith('step=')
+        assert {'/world', '/trainer', '/lcs_c', '/lcs_1', '/lcs_2', '/supervisor'} <= \
+            probe.nodes()
+        second = subprocess.run(cmd[:-1] + [str(tmp_path / 'b')], env=env, capture_output=True,
+                                text=True, timeout=60)
+        assert second.returncode == 2, second.stdout + second.stderr
+        errors = second.stderr.strip().splitlines()
+        assert len(errors) == 1 and 'already on the graph' in errors[0]
+        assert '--isolated' in errors[0] and '--namespace' in errors[0]
+        assert 'Traceback' not in second.stdout + second.stderr
+    finally:
+        probe.close()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    assert 'Traceback' not in out
+
+
+@pytest.mark.parametrize('name', NODES)
+def test_ctrl_c_while_busy_is_clean(domain, name):
+    """The five nodes by hand; SIGINT to one while the steps run: exit 0, no traceback, FATAL."""
+    domain_id, env = domain
+    procs = {n: start(n, env) for n in NODES}
+    probe = Probe(domain_id)
+    try:
+        # Busy: steps going round (the performance line every step).
+        assert probe.spin_until(lambda: len(probe.lines) >= 200, 90), \
+            f'{len(probe.lines)} steps'
+        code, out = stop_group(procs.pop(name))
+    finally:
+        probe.close()
+        for proc in procs.values():
+            stop_group(proc)
+    assert code == 0, out
+    assert 'Traceback' not in out and 'FATAL' not in out, out
+
+
+def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
+    """A second world in the same domain and namespace refuses; the first says what it lacks."""
+    _, env = domain
+    first = start('world', env)
+    try:
+        time.sleep(2.0)
+        second = start('world', env)
+        out, _ = second.communicate(timeout=30)
+        assert second.returncode == 2, out
+        lines = out.strip().splitlines()
+        assert len(lines) == 1 and '/world' in lines[0] and 'running already' in lines[0]
+        other = start('world', env, namespace='/elsewhere')  # another namespace is fine
+        time.sleep(4.0)
+        assert other.poll() is None
+        assert stop_group(other)[0] == 0
+        time.sleep(2.5)
+    finally:
+        code, out = stop_group(first)
+    assert code == 0, out
+    waiting = [line for line in out.splitlines() if 'waiting for' in line]
+    assert len(waiting) >= 2, out  # every few seconds
+    assert 'trainer' in waiting[0] and 'lcs_c' in waiting[0] and 'observation' in waiting[0]
+
+
+def test_no_node_outlives_a_killed_supervisor_and_the_report_is_flushed(tmp_path):
+    """SIGKILL of the supervisor: every node ends by itself; steps.csv has whole rows only."""
+    proc, tag = supervisor(tmp_path, '--steps', '10000000')
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and 'all 5 nodes discovered' not in proc.stdout.readline():
+        pass
+    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
+    while time.monotonic() < deadline and (folder / 'steps.csv').stat().st_size < 20000:
+        time.sleep(0.1)
+    proc.kill()
+    proc.communicate(timeout=10)
+    deadline = time.monotonic() + 20
+    while leftovers(tag) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert leftovers(tag) == []
+    with open(folder / 'steps.csv', newline='') as f:
+        text = f.read()
+    assert text.endswith('\n')  # no row cut short: each was flushed whole
+    rows = list(csv.reader(text.splitlines()))
+    assert [int(r[0]) for r in rows[1:]] == list(range(len(rows) - 1))
+    assert len(rows) > 200
+
+
+def test_a_report_dir_that_cannot_be_written_is_one_line(tmp_path):
+    """--report-dir under a file: one line, exit 2, no traceback."""
+    (tmp_path / 'file').write_text('')
+    proc, tag = supervisor(tmp_path / 'file' / 'runs', '--steps', '10')
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert out.strip().splitlines() == [out.strip()] and 'report' in out, out
+    assert 'Traceback' not in out
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """Yield a 400 KiB tmpfs (root only), unmounted afterwards."""
+    mount = tmp_path / 'disk'
+    mount.mkdir()
+    done = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=400k', 'tmpfs', str(mount)],
+                          capture_output=True)
+    if done.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {done.stderr.decode().strip()}')
+    try:
+        yield mount
+    finally:
+        subprocess.run(['umount', '-l', str(mount)], check=False)
+
+
+def test_a_full_disk_stops_the_run_cleanly(small_disk):
+    """The report's disk fills: every node stops, the reason is said, no traceback."""
+    proc, tag = supervisor(small_disk, '--steps', '10000000', '--no-figures')
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 1, out
+    assert 'Traceback' not in out, out
+    assert 'No space left on device' in out, out
+    assert leftovers(tag) == []
+    assert 'RMLGS run: env type 1' in out  # the summary, printed when it cannot be written
