@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rmlgs_ros.contract import STEP_RECORD, topics
 
 SETTLE = 1.0  # seconds, after the nodes of the run are all seen, for their endpoints to appear
+DEPTH = 10000  # messages the recorder's subscriptions keep while it is busy (it loses none)
 
 
 def typestore():
@@ -65,7 +66,7 @@ class Recorder(Node):
         self.writer.open()
         self.counts = {}
         self._wanted = {self.resolve_topic_name(name): qos for name, (_, qos) in topics().items()}
-        self._subscriptions = {}
+        self._recording = {}
         self._nodes, self._all_seen_at = tuple(nodes), None
         self._record_topic = self.resolve_topic_name(STEP_RECORD)
         self._timer = self.create_timer(0.05, self._subscribe)
@@ -73,17 +74,17 @@ class Recorder(Node):
     @property
     def ready(self) -> bool:
         """Whether it records ``step_record`` (and so every other topic with a publisher)."""
-        return self._record_topic in self._subscriptions
+        return self._record_topic in self._recording
 
     def _subscribe(self) -> None:
         """Subscribe to each topic of the run that has appeared; step_record last."""
         types = dict(self.get_topic_names_and_types())
         for topic, qos in self._wanted.items():
-            if topic not in self._subscriptions and types.get(topic) and \
+            if topic not in self._recording and types.get(topic) and \
                     topic != self._record_topic:
                 self._add(topic, types[topic][0], qos)
         if self.ready:
-            if len(self._subscriptions) == len(self._wanted):
+            if len(self._recording) == len(self._wanted):
                 self._timer.cancel()
             return
         ns = self.get_namespace()
@@ -91,7 +92,7 @@ class Recorder(Node):
         if any(n not in present for n in self._nodes):
             return
         self._all_seen_at = self._all_seen_at or time.monotonic()
-        matched = all(sub.get_publisher_count() >= 1 for sub in self._subscriptions.values())
+        matched = all(sub.get_publisher_count() >= 1 for sub in self._recording.values())
         if matched and time.monotonic() - self._all_seen_at >= SETTLE \
                 and types.get(self._record_topic):
             self._add(self._record_topic, types[self._record_topic][0],
@@ -105,8 +106,10 @@ class Recorder(Node):
         def write(data: bytes, connection=connection, topic=topic) -> None:
             self.writer.write(connection, time.time_ns(), data)
             self.counts[topic] += 1
-        self._subscriptions[topic] = self.create_subscription(
-            message_class(type_name), topic, write, qos, raw=True)
+        deep = QoSProfile(depth=max(qos.depth, DEPTH), reliability=qos.reliability,
+                          durability=qos.durability, history=qos.history)
+        self._recording[topic] = self.create_subscription(
+            message_class(type_name), topic, write, deep, raw=True)
 
     def close(self) -> None:
         """Close the bag (writes its metadata.yaml): ``ros2 bag info`` can read it."""

@@ -207,3 +207,21 @@ def test_a_full_disk_stops_the_run_cleanly(small_disk):
     assert 'No space left on device' in out, out
     assert leftovers(tag) == []
     assert 'RMLGS run: env type 1' in out  # the summary, printed when it cannot be written
+
+
+def test_a_supervisor_that_lags_loses_no_record(tmp_path):
+    """The supervisor stopped for 5 s while the nodes run on: it catches up on every step."""
+    proc, tag = supervisor(tmp_path, '--steps', '4000', '--no-figures')
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and 'all 5 nodes discovered' not in proc.stdout.readline():
+        pass
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGSTOP)  # as a starved process: the step loop goes on meanwhile
+    time.sleep(5.0)
+    os.kill(proc.pid, signal.SIGCONT)
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out
+    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
+    with open(folder / 'steps.csv', newline='') as f:
+        assert [int(r['step']) for r in csv.DictReader(f)] == list(range(4000))
+    assert leftovers(tag) == []

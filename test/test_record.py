@@ -1,0 +1,115 @@
+"""supervisor --record: a rosbag2 bag in MCAP storage, read back with rosbags, equals steps.csv."""
+
+import collections
+import csv
+import json
+import os
+
+import pytest
+import yaml
+
+pytest.importorskip('rclpy')
+rosbag2 = pytest.importorskip('rosbags.rosbag2')
+
+from rmlgs_ros.contract import topics  # noqa: E402
+from rmlgs_ros.core.protocol import parse_bits, parse_episode, parse_reward  # noqa: E402
+from rmlgs_ros.recorder import typestore  # noqa: E402
+from rmlgs_ros.report.writer import step_row  # noqa: E402
+from test_supervisor import leftovers, supervisor  # noqa: E402
+
+STEPS = 300
+# The types of the step loop on this branch (std_msgs/String texts; the wire contract's typed
+# messages replace them).
+TYPES = {'observation': 'std_msgs/msg/String', 'world_state': 'geometry_msgs/msg/PoseArray',
+         'episode': 'std_msgs/msg/String', 'step_record': 'std_msgs/msg/String',
+         'performance': 'std_msgs/msg/String',
+         **{f'{n}/{t}': 'std_msgs/msg/String' for n in ('lcs_c', 'lcs_1', 'lcs_2')
+            for t in ('action', 'reward')},
+         **{f'{n}/input': 'std_msgs/msg/String' for n in ('lcs_1', 'lcs_2')},
+         **{f'{n}/cmd_move': 'geometry_msgs/msg/TwistStamped' for n in ('lcs_1', 'lcs_2')}}
+
+
+def read_bag(path):
+    """Return ({topic: type}, {topic: [message, ...]}) of a bag, deserialized by rosbags."""
+    store = typestore()
+    types, messages = {}, collections.defaultdict(list)
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['storage_identifier'] == 'mcap' and info['version'] == 9
+    with rosbag2.Reader(path) as reader:
+        for connection in reader.connections:
+            types[connection.topic] = connection.msgtype
+        for connection, _, data in reader.messages():
+            messages[connection.topic].append(store.deserialize_cdr(data, connection.msgtype))
+    return types, messages
+
+
+def by_step(messages, step_of):
+    """Return {step: message}; a re-sent message (same step) must be the same message."""
+    steps = {}
+    for msg in messages:
+        step = step_of(msg)
+        if step in steps:
+            assert repr(steps[step]) == repr(msg), (steps[step], msg)
+        steps.setdefault(step, msg)
+    return steps
+
+
+def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
+    """Every topic with its type; one message per step where the step loop sends one; = csv."""
+    proc, tag = supervisor(tmp_path, '--record', '--steps', str(STEPS), '--seed', '2',
+                           '--env-type', '4', '--no-figures')
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out
+    assert leftovers(tag) == []
+    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
+    with open(folder / 'steps.csv', newline='') as f:
+        rows = list(csv.DictReader(f))
+    with open(folder / 'episodes.csv', newline='') as f:
+        episodes = list(csv.DictReader(f))
+    assert len(rows) == STEPS
+    assert (folder / 'bag' / 'metadata.yaml').is_file()
+    assert list((folder / 'bag').glob('*.mcap'))
+    types, messages = read_bag(folder / 'bag')
+    namespace = json.loads((folder / 'config.json').read_text())['namespace']
+    name = {t: f'{namespace}/{t}' for t in topics()}
+    # Every topic of the contract that has a publisher on this branch, with its real type.
+    for topic, msgtype in TYPES.items():
+        assert types.get(name[topic]) == msgtype, (topic, types.get(name[topic]))
+    assert set(types) <= set(name.values())
+
+    def text_step(msg):
+        return int(msg.data.split()[0].split('=')[1])
+
+    def stamp_step(msg):
+        return msg.header.stamp.sec
+
+    obs = by_step(messages[name['observation']], text_step)
+    state = by_step(messages[name['world_state']], stamp_step)
+    records = by_step(messages[name['step_record']], lambda m: json.loads(m.data)['step'])
+    performance = by_step(messages[name['performance']], text_step)
+    for topic, got in (('observation', obs), ('world_state', state), ('step_record', records),
+                       ('performance', performance)):
+        assert sorted(got) == list(range(STEPS)), topic
+    sent = {t: by_step(messages[name[t]], stamp_step if t.endswith('cmd_move') else text_step)
+            for t in TYPES if t.startswith('lcs_')}
+    for row in rows:
+        k = int(row['step'])
+        lcs = row['lcs']
+        assert parse_bits(obs[k].data, 5) == (k, row['observation'])
+        light, *robots = [(int(p.position.x), int(p.position.y)) for p in state[k].poses[1:]]
+        assert light == (int(row['light_x']), int(row['light_y']))
+        assert ';'.join(f'{x}:{y}' for x, y in robots) == row['robots']
+        assert [str(v) for v in step_row(json.loads(records[k].data))] == list(row.values())
+        assert parse_bits(sent['lcs_c/action'][k].data, 1) == (k, row['lcs_c_action'])
+        assert parse_bits(sent[f'{lcs}/input'][k].data, 4) == (k, row['observation'][1:])
+        assert parse_bits(sent[f'{lcs}/action'][k].data, 4) == (k, row['action'])
+        assert parse_reward(sent['lcs_c/reward'][k].data) == (k, float(row['lcs_c_reward']))
+        assert parse_reward(sent[f'{lcs}/reward'][k].data) == (k, float(row['lcs_reward']))
+        assert k in sent[f'{lcs}/cmd_move']
+    # The LCS that was not chosen sent nothing for that step.
+    for lcs in ('lcs_1', 'lcs_2'):
+        chosen = {int(r['step']) for r in rows if r['lcs'] == lcs}
+        for what in ('input', 'action', 'reward', 'cmd_move'):
+            assert set(sent[f'{lcs}/{what}']) == chosen, (lcs, what)
+    ended = [parse_episode(m.data) for m in messages[name['episode']]]
+    assert [str(e['end_step']) for e in ended] == [e['end_step'] for e in episodes]
