@@ -16,6 +16,7 @@ Step loop (one step, ``k``)::
     trainer --step_done (k)-------------------> world     (k is recorded: the world goes on)
     trainer --step_record (JSON, for reports)-> supervisor
     world   --episode (episode, outcome, ...)-> trainer, supervisor
+    supervisor --recorded (reader, last step allowed)--> world   (flow control of the recorders)
     trainer --performance (a line for people), performance_data (labelled numbers)
 """
 
@@ -35,6 +36,10 @@ STEP_DONE = 'step_done'
 STEP_RECORD = 'step_record'
 PERFORMANCE = 'performance'
 PERFORMANCE_DATA = 'performance_data'
+# The supervisor's readers (its monitor, its bag recorder) tell the world how far it may run
+# ahead of them: UInt32MultiArray [reader, last step allowed]. A reader that lags (a starved
+# process) holds the world back instead of losing messages past its publishers' depth.
+RECORDED = 'recorded'
 
 
 def lcs_topic(lcs: str, what: str) -> str:
@@ -55,6 +60,11 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST)
 STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+# The latest grants of each reader, kept for a restarted world (deep enough that the grants of
+# several readers, arriving at once, are all kept).
+GRANT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                       history=HistoryPolicy.KEEP_LAST)
 
 
 def topics() -> dict:
@@ -67,6 +77,7 @@ def topics() -> dict:
         STEP_RECORD: (String, RECORD_QOS),
         PERFORMANCE: (String, STATUS_QOS),
         PERFORMANCE_DATA: (Float64MultiArray, STATUS_QOS),
+        RECORDED: (UInt32MultiArray, GRANT_QOS),
     }
     for lcs in LCS_NAMES:
         table[lcs_topic(lcs, 'action')] = (UInt32MultiArray, STEP_QOS)

@@ -10,7 +10,8 @@ play`` and Foxglove open the folder; ``rosbags.rosbag2.Reader`` reads it back.
 
 The step loop's topics are volatile: a message sent before the recorder matched its publisher
 is not recorded. So the recorder subscribes to ``step_record`` (which the world counts before
-step 0, ``recorders``) only once it is matched on every other topic that has a publisher.
+step 0, ``recorders``) only once it is matched on every other topic that has a publisher, and
+it tells the world how far it may run ahead of it (``contract.RECORDED``).
 """
 
 import importlib
@@ -19,10 +20,14 @@ import time
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.contract import STEP_RECORD, topics
+from rmlgs_ros.contract import GRANT_QOS, RECORDED, STEP_RECORD, topics
+from std_msgs.msg import UInt32MultiArray
 
 SETTLE = 1.0  # seconds, after the nodes of the run are all seen, for their endpoints to appear
 DEPTH = 10000  # messages the recorder's subscriptions keep while it is busy (it loses none)
+# The world runs at most GRANT_WINDOW steps ahead of the records the bag holds (the step topics
+# keep 50), renewed every GRANT_EVERY records: a recorder that lags holds the run back.
+GRANT_WINDOW, GRANT_EVERY, READER = 25, 5, 1
 
 
 def typestore():
@@ -69,12 +74,19 @@ class Recorder(Node):
         self._recording = {}
         self._nodes, self._all_seen_at = tuple(nodes), None
         self._record_topic = self.resolve_topic_name(STEP_RECORD)
+        self._grants = self.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
+        self._grants.publish(UInt32MultiArray(data=[READER, GRANT_WINDOW]))
         self._timer = self.create_timer(0.05, self._subscribe)
 
     @property
     def ready(self) -> bool:
         """Whether it records ``step_record`` (and so every other topic with a publisher)."""
         return self._record_topic in self._recording
+
+    @property
+    def records(self) -> int:
+        """Return how many step records the bag holds."""
+        return self.counts.get(self._record_topic, 0)
 
     def _subscribe(self) -> None:
         """Subscribe to each topic of the run that has appeared; step_record last."""
@@ -106,6 +118,9 @@ class Recorder(Node):
         def write(data: bytes, connection=connection, topic=topic) -> None:
             self.writer.write(connection, time.time_ns(), data)
             self.counts[topic] += 1
+            if topic == self._record_topic and self.counts[topic] % GRANT_EVERY == 0:
+                self._grants.publish(UInt32MultiArray(
+                    data=[READER, self.counts[topic] - 1 + GRANT_WINDOW]))
         deep = QoSProfile(depth=max(qos.depth, DEPTH), reliability=qos.reliability,
                           durability=qos.durability, history=qos.history)
         self._recording[topic] = self.create_subscription(

@@ -26,6 +26,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from rmlgs_ros.contract import GRANT_QOS, RECORDED
 from rmlgs_ros.core.protocol import parse_episode, parse_performance, performance_text
 from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
@@ -35,12 +36,16 @@ from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, 
                                     STATUS_QOS, STEP_RECORD)
 from rmlgs_ros.processes import find_executable, Process, Respawn, stop_all, StopRequest
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt32MultiArray
 import yaml
 
 PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
+# The monitor lets the world run at most GRANT_WINDOW steps ahead of the records it logged (the
+# record topic keeps 1000), renewed every GRANT_EVERY steps: a starved supervisor holds the run
+# back instead of losing a record and stalling.
+GRANT_WINDOW, GRANT_EVERY = 500, 50
 DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
 
 
@@ -358,6 +363,9 @@ class Run:
                                          world_params.get('world.height', defaults.height),
                                          every=args.live)
         executor.add_node(self.monitor)
+        self._grants = self.monitor.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
+        self._granted = -GRANT_EVERY
+        self._grant()
         self._refuse_if_taken()
         if args.record:
             from rmlgs_ros.recorder import Recorder
@@ -414,9 +422,16 @@ class Run:
                 env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn)
             self.processes[name].start()
 
+    def _grant(self) -> None:
+        """Let the world run GRANT_WINDOW steps past the last record logged (reader 0)."""
+        if self.monitor.steps >= self._granted + GRANT_EVERY:
+            self._granted = self.monitor.steps
+            self._grants.publish(UInt32MultiArray(data=[0, self._granted + GRANT_WINDOW]))
+
     def _spin(self) -> None:
         self._check_stop()
         self.executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        self._grant()
 
     def _wait_for_nodes(self):
         """Spin until every node is in the graph; return None, or why not."""
@@ -467,7 +482,8 @@ class Run:
         deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
         while time.monotonic() < deadline and not (
                 monitor.trainer_performance
-                and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1):
+                and parse_performance(monitor.trainer_performance)['step'] >= args.steps - 1
+                and (self.recorder is None or self.recorder.records >= args.steps)):
             self._spin()
         return None
 

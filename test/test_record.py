@@ -6,10 +6,10 @@ import json
 import os
 
 import pytest
-import yaml
 
 pytest.importorskip('rclpy')
 rosbag2 = pytest.importorskip('rosbags.rosbag2')
+yaml = pytest.importorskip('yaml')
 
 from rmlgs_ros.contract import topics  # noqa: E402
 from rmlgs_ros.core.protocol import parse_bits, parse_episode, parse_reward  # noqa: E402

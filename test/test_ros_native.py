@@ -90,8 +90,8 @@ def test_the_run_is_in_the_users_domain_and_root_namespace(domain, tmp_path):
         assert f'ROS_DOMAIN_ID={domain_id} ' in hint and 'ros2 topic echo /performance' in hint
         assert probe.spin_until(lambda: len(probe.lines) >= 5, 60), 'no /performance'
         assert probe.lines[-1].startswith('step=')
-        assert {'/world', '/trainer', '/lcs_c', '/lcs_1', '/lcs_2', '/supervisor'} <= \
-            probe.nodes()
+        expected = {'/world', '/trainer', '/lcs_c', '/lcs_1', '/lcs_2', '/supervisor'}
+        assert probe.spin_until(lambda: expected <= probe.nodes(), 30), probe.nodes()
         second = subprocess.run(cmd[:-1] + [str(tmp_path / 'b')], env=env, capture_output=True,
                                 text=True, timeout=60)
         assert second.returncode == 2, second.stdout + second.stderr
@@ -225,3 +225,24 @@ def test_a_supervisor_that_lags_loses_no_record(tmp_path):
     with open(folder / 'steps.csv', newline='') as f:
         assert [int(r['step']) for r in csv.DictReader(f)] == list(range(4000))
     assert leftovers(tag) == []
+
+
+def run_many(tmp_path, seeds, steps):
+    """Start one supervisor per seed at once; assert each has every step once, in order."""
+    procs = [(tmp_path / f'seed{seed}', *supervisor(tmp_path / f'seed{seed}', '--steps',
+                                                    str(steps), '--no-figures', '--seed',
+                                                    str(seed))) for seed in seeds]
+    for folder, proc, tag in procs:
+        out, _ = proc.communicate(timeout=240)
+        assert proc.returncode == 0, out
+        (report,) = [folder / d for d in os.listdir(folder)]
+        with open(report / 'steps.csv', newline='') as f:
+            assert [int(r['step']) for r in csv.DictReader(f)] == list(range(steps)), out
+        assert leftovers(tag) == []
+
+
+def test_ten_runs_back_to_back_and_three_at_once_are_all_complete(tmp_path):
+    """The monitor never misses the records: 10 short runs one after the other, then 3 at once."""
+    for seed in range(10):
+        run_many(tmp_path, [seed], 150)
+    run_many(tmp_path, [10, 11, 12], 300)

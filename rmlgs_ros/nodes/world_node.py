@@ -17,6 +17,7 @@ import time
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rmlgs_ros.contract import GRANT_QOS, RECORDED
 from rmlgs_ros.core.files import Journal, read_journal
 from rmlgs_ros.core.hierarchy import SPECS, stream_seed
 from rmlgs_ros.core.protocol import bits_text, episode_text
@@ -25,7 +26,7 @@ from rmlgs_ros.nodes.common import (ConfigError, declare_params, EPISODE, EVENT_
                                     lcs_topic, msg_to_move, OBSERVATION, RECORD_QOS, RmlgsNode,
                                     run, state_to_msg, STEP_QOS, STEP_RECORD, WARN_PERIOD,
                                     WORLD_STATE)
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt32MultiArray
 
 PARAM_DOCS = {
     'env_type': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
@@ -108,6 +109,8 @@ class WorldNode(RmlgsNode):
                 self.create_subscription(TwistStamped, lcs_topic(lcs, 'cmd_move'), self.on_move,
                                          STEP_QOS)
         self.create_subscription(String, STEP_RECORD, self.on_record, RECORD_QOS)
+        self._grants, self._granters = {}, 0  # reader -> the last step it allows; how many
+        self.create_subscription(UInt32MultiArray, RECORDED, self.on_grant, GRANT_QOS)
         self._born = time.monotonic()
         self.create_timer(0.05, self._tick)
 
@@ -124,7 +127,21 @@ class WorldNode(RmlgsNode):
                 if (have := getattr(self, count)(topic)) < n]
         return (f'nodes {", ".join(nodes)}; ' if nodes else '') + 'endpoints ' + ', '.join(ends)
 
+    def on_grant(self, msg: UInt32MultiArray) -> None:
+        """Note how far a recorder lets the world run (flow control, ``contract.RECORDED``)."""
+        if len(msg.data) == 2:
+            self._grants[int(msg.data[0])] = int(msg.data[1])
+            self._advance()
+
+    def _held_back(self) -> bool:
+        """Whether a recorder has not allowed the pending step yet."""
+        if not self._granters:
+            return False
+        allowed = min(self._grants.values()) if len(self._grants) >= self._granters else -1
+        return self.world.step > allowed
+
     def _tick(self) -> None:
+        self._granters = self.count_publishers(RECORDED)
         if self.done:
             return
         if not self.started:
@@ -137,7 +154,8 @@ class WorldNode(RmlgsNode):
                 self.get_logger().info(f'all nodes discovered: step 0 of env type '
                                        f'{self.world.config.env_type}')
                 self._publish()
-        elif time.monotonic() - self._sent_at > self.resend_timeout:
+        elif time.monotonic() - self._sent_at > self.resend_timeout and not (
+                self._awaiting == 'record' and self.recorded >= self.world.step - 1):
             self.resends += 1
             self.get_logger().warning(f'no {self._awaiting} for step {self._sent_step}: re-sent',
                                       throttle_duration_sec=WARN_PERIOD)
@@ -167,7 +185,8 @@ class WorldNode(RmlgsNode):
             self._advance()
 
     def _advance(self) -> None:
-        if self._awaiting != 'record' or self.recorded < self.world.step - 1:
+        if self._awaiting != 'record' or self.recorded < self.world.step - 1 \
+                or self._held_back():
             return
         if self.steps and self.world.step >= self.steps:
             self.done = True
