@@ -25,6 +25,7 @@ import time
 from typing import Dict, Iterable, List, Optional
 
 SUPERVISOR_ENV = 'RMLGS_SUPERVISOR_PID'
+EXIT_CONFIG, EXIT_IO = 2, 74  # a node's exit status: a bad parameter; a file it cannot write
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
@@ -45,6 +46,7 @@ class Respawn:
     delay: float = 0.5        # seconds before the first respawn
     max_delay: float = 8.0    # the delay doubles with each respawn up to this
     max_retries: int = 5      # respawns before giving up
+    fatal: tuple = ()         # exit statuses that are not respawned (a respawn would fail too)
 
     def delay_of(self, retry: int) -> float:
         """Return the delay before respawn number ``retry`` (0 for the first)."""
@@ -140,12 +142,23 @@ class Process:
         code = self.returncode
         if self.popen is None or code is None or self.gave_up:
             return None
-        if not self.respawn.respawn or self.retries >= self.respawn.max_retries:
+        if not self.respawn.respawn or self.retries >= self.respawn.max_retries \
+                or code in self.respawn.fatal:
             self.gave_up = True
             return Event('gave up', code)
         delay = self.respawn.delay_of(self.retries)
         self.respawn_at = now + delay
         return Event('died', code, delay)
+
+    def last_line(self) -> str:
+        """Return the last line of its log ('' if none)."""
+        try:
+            with open(self.log_path, 'rb') as f:
+                f.seek(max(0, os.path.getsize(self.log_path) - 4096))
+                lines = f.read().decode(errors='replace').strip().splitlines()
+        except (OSError, TypeError):
+            return ''
+        return lines[-1] if lines else ''
 
     def stop(self, timeouts: StopTimeouts = StopTimeouts()) -> Optional[str]:
         """Stop it: SIGINT, SIGTERM, SIGKILL; return the last signal sent (None: it ended)."""

@@ -34,7 +34,8 @@ from rmlgs_ros.isolation import DomainLock, isolated_env
 from rmlgs_ros.nodes.common import (ConfigError, EPISODE, EVENT_QOS, LCS_NAMES, make_executor,
                                     names_taken, PERFORMANCE, RECORD_QOS, SPIN_TIMEOUT,
                                     STATUS_QOS, STEP_RECORD)
-from rmlgs_ros.processes import find_executable, Process, Respawn, stop_all, StopRequest
+from rmlgs_ros.processes import (EXIT_CONFIG, EXIT_IO, find_executable, Process, Respawn,
+                                 stop_all, StopRequest)
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
 from std_msgs.msg import String, UInt32MultiArray
 import yaml
@@ -414,7 +415,8 @@ class Run:
                 stack.callback(self._destroy, node, close=True)
                 self.executor.add_node(node)
             return
-        respawn = Respawn(respawn=True, max_retries=args.max_restarts)
+        respawn = Respawn(respawn=True, max_retries=args.max_restarts,
+                          fatal=(EXIT_CONFIG, EXIT_IO))
         for name in args.nodes:
             self.processes[name] = Process(
                 name, [find_executable(PACKAGE, name),
@@ -461,6 +463,8 @@ class Run:
                 event = process.update(now)
                 if event is None:
                     continue
+                if event.what == 'gave up' and event.code in (EXIT_CONFIG, EXIT_IO):
+                    return f'{name} exited {event.code}: {process.last_line()}'
                 if event.what == 'gave up':
                     return (f'{name} died {process.retries + 1} times (last exit {event.code}): '
                             'not restarted again')

@@ -3,6 +3,7 @@
 import configparser
 import importlib.metadata
 import importlib.util
+import json
 import os
 from pathlib import Path
 import shutil
@@ -132,3 +133,25 @@ def test_executable_starts_from_install(workspace):
     proc = _sourced(workspace, '%s --help' % exe)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'usage' in proc.stdout.lower(), proc.stdout
+
+
+def test_installed_supervisor_runs_from_install(workspace):
+    """
+    The installed supervisor, with only install/setup.bash sourced, outside the checkout.
+
+    It finds the installed config file and starts the installed node executables (their
+    lib/rmlgs_ros/ paths come from the ament index); the run completes.
+    """
+    install = (workspace / 'install').resolve()
+    report = workspace / 'runs'
+    proc = _sourced(workspace, '%s --isolated --steps 30 --no-figures --progress 0 --report-dir %s'
+                    % (install / PACKAGE / 'lib' / PACKAGE / 'supervisor', report))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'RMLGS run: env type 1, 30/30 steps' in proc.stdout
+    (folder,) = list(report.iterdir())
+    config = json.loads((folder / 'config.json').read_text())
+    share = install / PACKAGE / 'share' / PACKAGE / 'config' / 'rmlgs.yaml'
+    assert config['params_file'] == str(share)
+    for name in ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2'):
+        log = (folder / 'logs' / f'{name}.log').read_text()
+        assert 'Traceback' not in log, log

@@ -16,7 +16,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rmlgs_ros.processes import die_with_parent, StopRequest
+from rmlgs_ros.processes import die_with_parent, EXIT_CONFIG, EXIT_IO, StopRequest
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
@@ -218,7 +218,7 @@ def run(make_node: Callable[[], Node], args=None) -> int:
     the node is closed and destroyed between two spins, so a stop never lands in the middle of a
     checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
     name runs already; a supervised one leaves that to its supervisor and dies with it. A bad
-    parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 1.
+    parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 74.
     """
     code = 0
     node = None
@@ -245,17 +245,17 @@ def run(make_node: Callable[[], Node], args=None) -> int:
             pass  # a Ctrl-C before the handler was in place; a shutdown from elsewhere
         except ConfigError as e:
             print(f'error: {e}', file=sys.stderr)
-            code = 2
+            code = EXIT_CONFIG
         except OSError as e:  # a checkpoint that cannot be written (a full disk, ...)
             print(f'error: {node.get_name() if node else "node"}: {e}', file=sys.stderr)
-            code = 1
+            code = EXIT_IO
         finally:
             if node is not None:
                 try:
                     node.close()
                 except OSError as e:
                     print(f'error: {node.get_name()}: {e}', file=sys.stderr)
-                    code = code or 1
+                    code = code or EXIT_IO
                 node.destroy_node()
             rclpy.try_shutdown()
     return code

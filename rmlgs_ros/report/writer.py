@@ -32,6 +32,12 @@ class ReportWriteError(OSError):
     """A report file could not be written (a full disk, a folder that went away)."""
 
 
+def _write_error(name: str, e: OSError) -> ReportWriteError:
+    error = ReportWriteError(f'{name}: {e.strerror or e}')
+    error.errno = e.errno
+    return error
+
+
 def versions() -> dict:
     """Return the versions of rmlgs_ros, rclpy (as installed) and numpy."""
     rclpy_version = None
@@ -104,7 +110,7 @@ class RunReport:
         try:
             self._tables[name].write(row)
         except OSError as e:
-            raise ReportWriteError(e.errno, f'{name}: {e.strerror or e}') from None
+            raise _write_error(name, e) from None
 
     def step(self, record: dict) -> None:
         """Append one step."""
@@ -129,4 +135,4 @@ class RunReport:
         try:
             write_text(self.path('summary.json'), json.dumps(summary, indent=1))
         except OSError as e:
-            raise ReportWriteError(e.errno, f'summary.json: {e.strerror or e}') from None
+            raise _write_error('summary.json', e) from None
