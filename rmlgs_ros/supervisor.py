@@ -364,10 +364,10 @@ class Run:
                                          world_params.get('world.height', defaults.height),
                                          every=args.live)
         executor.add_node(self.monitor)
+        self._refuse_if_taken()  # before it publishes anything where another run may be
         self._grants = self.monitor.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
         self._granted = -GRANT_EVERY
         self._grant()
-        self._refuse_if_taken()
         if args.record:
             from rmlgs_ros.recorder import Recorder
             try:

@@ -131,7 +131,7 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
     _, env = domain
     first = start('world', env)
     try:
-        time.sleep(2.0)
+        time.sleep(7.0)  # the first is established (older than NEWCOMER_AGE)
         second = start('world', env)
         out, _ = second.communicate(timeout=30)
         assert second.returncode == 2, out

@@ -51,8 +51,9 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
-GRAPH_WAIT = 1.5  # seconds a node started by hand watches the graph for its name taken
-GRAPH_CHECK_PERIOD = 5.0  # seconds between later looks for a node of the same name
+GRAPH_WAIT = 1.5  # seconds a node started by hand watches the graph for its name, before spinning
+NEWCOMER_AGE = 6.0  # seconds: a node this young that meets its name refuses (discovery is slow)
+GRAPH_CHECK_PERIOD = 0.5  # seconds between later looks for a node of the same name
 SPIN_TIMEOUT = 0.1  # seconds; nothing spins without a timeout (rclpy 9.1.2's EventsExecutor)
 WARN_PERIOD = 5.0  # seconds between repeats of a warning about bad input
 FRAME = 'grid'
@@ -201,9 +202,9 @@ def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None) ->
         time.sleep(0.05)
 
 
-def refuse_duplicate(node: Node) -> None:
+def refuse_duplicate(node: Node, wait: float = GRAPH_WAIT) -> None:
     """Raise ConfigError if a node of the same name runs in this domain and namespace."""
-    if names_taken(node):
+    if names_taken(node, wait=wait):
         raise ConfigError(
             f'a node named {node.get_fully_qualified_name()} is running already in ROS domain '
             f'{node.context.get_domain_id()}: stop it, or start this one in another namespace '
@@ -217,7 +218,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
     SIGINT and SIGTERM only set a flag (``StopRequest``): the callback that runs finishes, and
     the node is closed and destroyed between two spins, so a stop never lands in the middle of a
     checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
-    name runs already; a supervised one leaves that to its supervisor and dies with it. A bad
+    name runs already (seen within GRAPH_WAIT before it spins, or while it is younger than
+    NEWCOMER_AGE); a supervised one leaves that to its supervisor and dies with it. A bad
     parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 74.
     """
     code = 0
@@ -231,12 +233,14 @@ def run(make_node: Callable[[], Node], args=None) -> int:
                 refuse_duplicate(node)
             executor = make_executor()
             executor.add_node(node)
-            next_check = time.monotonic() + GRAPH_CHECK_PERIOD
+            born = next_check = time.monotonic()
             while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT)
                 if not supervised and time.monotonic() >= next_check:
                     next_check = time.monotonic() + GRAPH_CHECK_PERIOD
-                    if names_taken(node, wait=0):
+                    if time.monotonic() - born < NEWCOMER_AGE:
+                        refuse_duplicate(node, wait=0)  # it was there first
+                    elif names_taken(node, wait=0):
                         node.get_logger().warning(
                             f'another node named {node.get_fully_qualified_name()} appeared in '
                             'this domain: it should refuse to start; if it does not, stop it',
