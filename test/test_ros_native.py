@@ -113,15 +113,17 @@ def test_ctrl_c_while_busy_is_clean(domain, name):
     domain_id, env = domain
     procs = {n: start(n, env) for n in NODES}
     probe = Probe(domain_id)
+    outs = {}
     try:
         # Busy: steps going round (the performance line every step).
-        assert probe.spin_until(lambda: len(probe.lines) >= 200, 90), \
-            f'{len(probe.lines)} steps'
+        busy = probe.spin_until(lambda: len(probe.lines) >= 200, 90)
         code, out = stop_group(procs.pop(name))
     finally:
         probe.close()
-        for proc in procs.values():
-            stop_group(proc)
+        for other, proc in procs.items():
+            outs[other] = stop_group(proc)[1]
+    assert busy, f'{len(probe.lines)} steps; {name}: {out}; ' + \
+        '; '.join(f'{n}: {o}' for n, o in outs.items())
     assert code == 0, out
     assert 'Traceback' not in out and 'FATAL' not in out, out
 
