@@ -137,8 +137,9 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
         second = start('world', env)
         out, _ = second.communicate(timeout=30)
         assert second.returncode == 2, out
-        lines = out.strip().splitlines()
-        assert len(lines) == 1 and '/world' in lines[0] and 'running already' in lines[0]
+        errors = [line for line in out.splitlines() if 'error' in line.lower()]
+        assert len(errors) == 1 and errors[0].startswith('error: ') and '/world' in errors[0]
+        assert 'running already' in errors[0] and 'Traceback' not in out, out
         other = start('world', env, namespace='/elsewhere')  # another namespace is fine
         time.sleep(4.0)
         assert other.poll() is None
