@@ -28,7 +28,8 @@ except ImportError:  # no ROS 2 here: only the pure tests run
     rclpy = None
     collect_ignore = ['test_checkpoints.py', 'test_config.py', 'test_conversions.py',
                       'test_faults.py', 'test_forgery.py', 'test_nodes.py',
-                      'test_parameters.py', 'test_supervisor.py', 'test_two_hosts.py']
+                      'test_parameters.py', 'test_record.py', 'test_ros_native.py',
+                      'test_supervisor.py', 'test_two_hosts.py']
 else:
     from rmlgs_ros import contract as c
     from rmlgs_ros.contract import LCS_NAMES
@@ -179,8 +180,8 @@ def supervisor(tmp_path, *args, **popen):
     """Start the installed supervisor with a tag in its environment; return (process, tag)."""
     tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
     env = {**os.environ, tag.split('=')[0]: tag.split('=')[1]}
-    cmd = [os.path.join(BIN, 'supervisor'), '--report-dir', str(tmp_path), '--progress', '0',
-           *args]
+    cmd = [os.path.join(BIN, 'supervisor'), '--isolated', '--report-dir', str(tmp_path),
+           '--progress', '0', *args]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, **popen)
     return proc, tag

@@ -20,6 +20,9 @@ from rmlgs_ros.core.hierarchy import MOVERS, SPECS, stream_seed
 from rmlgs_ros.core.world import World
 from rmlgs_ros.nodes.common import ConfigError, Parameters, RmlgsNode, run, WARN_PERIOD
 from rmlgs_ros.nodes.params import groups
+from std_msgs.msg import UInt32MultiArray
+
+WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still waits for
 
 
 def _endpoints(recorders: int):
@@ -59,29 +62,60 @@ class WorldNode(RmlgsNode):
         self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
         self._sent = ()           # the messages of the pending step, re-sent on a timeout
         self._sent_step = self.world.step
-        self._recorded_early = None  # a step_done for the pending step that came before its move
+        self._done_step = None    # the step the trainer last said was recorded (step_done)
         self.obs_pub = c.advertise(self, c.OBSERVATION)
         self.state_pub = c.advertise(self, c.WORLD_STATE)
         self.episode_pub = c.advertise(self, c.EPISODE)
         for lcs in MOVERS:
             c.subscribe(self, c.lcs_topic(lcs, 'cmd_move'), self.on_move)
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
+        self._grants, self._granters = {}, 0  # reader -> the last step it allows; how many
+        self.create_subscription(UInt32MultiArray, c.RECORDED, self.on_grant, c.GRANT_QOS)
+        self._born = time.monotonic()
         self.create_timer(0.05, self._tick)
 
     def ready(self) -> bool:
         """Whether every endpoint of the step loop is discovered."""
         return all(getattr(self, count)(topic) >= n for count, topic, n in self._endpoints)
 
+    def waiting_for(self) -> str:
+        """Say which nodes and endpoints of the step loop are not discovered yet."""
+        ns = self.get_namespace()
+        present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
+        nodes = [n for n in ('trainer', *SPECS) if n not in present]
+        ends = [f'{topic} {count[6:-1]} ({have} of {n})' for count, topic, n in self._endpoints
+                if (have := getattr(self, count)(topic)) < n]
+        return (f'nodes {", ".join(nodes)}; ' if nodes else '') + 'endpoints ' + ', '.join(ends)
+
+    def on_grant(self, msg: UInt32MultiArray) -> None:
+        """Note how far a recorder lets the world run (flow control, ``contract.RECORDED``)."""
+        if len(msg.data) == 2:
+            self._grants[int(msg.data[0])] = int(msg.data[1])
+            self._advance()
+
+    def _held_back(self) -> bool:
+        """Whether a recorder has not allowed the pending step yet."""
+        if not self._granters:
+            return False
+        allowed = min(self._grants.values()) if len(self._grants) >= self._granters else -1
+        return self.world.step > allowed
+
     def _tick(self) -> None:
+        self._granters = self.count_publishers(c.RECORDED)
         if self.done:
             return
         if not self.started:
-            if self.ready():
+            if not self.ready():
+                if time.monotonic() - self._born > WAIT_LOG_PERIOD:
+                    self.get_logger().info(f'waiting for {self.waiting_for()}',
+                                           throttle_duration_sec=WAIT_LOG_PERIOD)
+            else:
                 self.started = True
                 self.get_logger().info(f'all nodes discovered: step 0 of env type '
                                        f'{self.world.config.env_type}')
                 self._publish()
-        elif time.monotonic() - self._sent_at > self.resend_timeout:
+        elif time.monotonic() - self._sent_at > self.resend_timeout and not (
+                self._awaiting == 'record' and self._done_step == self._sent_step):
             self.resends += 1
             self.get_logger().warning(f'no {self._awaiting} for step {self._sent_step}: re-sent',
                                       throttle_duration_sec=WARN_PERIOD)
@@ -106,15 +140,18 @@ class WorldNode(RmlgsNode):
             step = step_done_from_ros(msg)
         except ValueError as e:
             return self._drop(f'step_done dropped: {e}')
-        if step == self._sent_step and self._awaiting == 'record':
+        if step == self._sent_step:  # it may come before the move comes here
+            self._done_step = step
             self._advance()
-        elif step == self._sent_step:  # the trainer may record it before the move comes here
-            self._recorded_early = step
         elif step > self._sent_step:  # not the pending step: a forgery or a stray, no effect
             self._drop(f'step_done for step {step} dropped: the pending step is '
                        f'{self._sent_step}')
 
     def _advance(self) -> None:
+        """Go on to the next step once the pending one is applied, recorded and allowed."""
+        if self.done or self._awaiting != 'record' or self._done_step != self._sent_step \
+                or self._held_back():
+            return
         if self.steps and self.world.step >= self.steps:
             self.done = True
             world = self.world  # the last word: every ended episode was published before it
@@ -142,8 +179,7 @@ class WorldNode(RmlgsNode):
             self.episode_pub.publish(episode_to_ros(episode, result.outcome,
                                                     result.episode_steps, step))
         self._awaiting = 'record'
-        if self._recorded_early == step:
-            self._advance()
+        self._advance()
 
     def close(self) -> None:
         """Close the checkpoint journal."""
