@@ -5,27 +5,26 @@ import csv
 import json
 import os
 
-import pytest
-
-pytest.importorskip('rclpy')
-rosbag2 = pytest.importorskip('rosbags.rosbag2')
-yaml = pytest.importorskip('yaml')
-
-from rmlgs_ros.contract import topics  # noqa: E402
-from rmlgs_ros.core.protocol import parse_bits, parse_episode, parse_reward  # noqa: E402
-from rmlgs_ros.recorder import typestore  # noqa: E402
-from rmlgs_ros.report.writer import step_row  # noqa: E402
-from test_supervisor import leftovers, supervisor  # noqa: E402
+from conftest import leftovers, supervisor
+from rmlgs_ros.contract import topics
+from rmlgs_ros.conversions import (bits_from_ros, episode_from_ros, performance_from_ros,
+                                   reward_from_ros, step_done_from_ros)
+from rmlgs_ros.recorder import typestore
+from rmlgs_ros.report.writer import step_row
+from rosbags import rosbag2
+import yaml
 
 STEPS = 300
-# The types of the step loop on this branch (std_msgs/String texts; the wire contract's typed
-# messages replace them).
-TYPES = {'observation': 'std_msgs/msg/String', 'world_state': 'geometry_msgs/msg/PoseArray',
-         'episode': 'std_msgs/msg/String', 'step_record': 'std_msgs/msg/String',
-         'performance': 'std_msgs/msg/String',
-         **{f'{n}/{t}': 'std_msgs/msg/String' for n in ('lcs_c', 'lcs_1', 'lcs_2')
-            for t in ('action', 'reward')},
-         **{f'{n}/input': 'std_msgs/msg/String' for n in ('lcs_1', 'lcs_2')},
+ARRAY = 'std_msgs/msg/UInt32MultiArray'
+FLOATS = 'std_msgs/msg/Float64MultiArray'
+TEXT = 'std_msgs/msg/String'
+# The types of the step loop (the wire contract's), by topic.
+TYPES = {'observation': ARRAY, 'world_state': 'geometry_msgs/msg/PoseArray', 'episode': ARRAY,
+         'step_done': ARRAY, 'step_record': TEXT, 'performance': TEXT,
+         'performance_data': FLOATS, 'recorded': ARRAY,
+         **{f'{n}/action': ARRAY for n in ('lcs_c', 'lcs_1', 'lcs_2')},
+         **{f'{n}/reward': FLOATS for n in ('lcs_c', 'lcs_1', 'lcs_2')},
+         **{f'{n}/input': ARRAY for n in ('lcs_1', 'lcs_2')},
          **{f'{n}/cmd_move': 'geometry_msgs/msg/TwistStamped' for n in ('lcs_1', 'lcs_2')}}
 
 
@@ -77,39 +76,42 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
         assert types.get(name[topic]) == msgtype, (topic, types.get(name[topic]))
     assert set(types) <= set(name.values())
 
-    def text_step(msg):
-        return int(msg.data.split()[0].split('=')[1])
+    def array_step(msg):
+        return int(msg.data[0])
 
     def stamp_step(msg):
         return msg.header.stamp.sec
 
-    obs = by_step(messages[name['observation']], text_step)
+    obs = by_step(messages[name['observation']], array_step)
     state = by_step(messages[name['world_state']], stamp_step)
     records = by_step(messages[name['step_record']], lambda m: json.loads(m.data)['step'])
-    performance = by_step(messages[name['performance']], text_step)
+    performance = by_step(messages[name['performance_data']],
+                          lambda m: performance_from_ros(m)['step'])
+    done = by_step(messages[name['step_done']], step_done_from_ros)
     for topic, got in (('observation', obs), ('world_state', state), ('step_record', records),
-                       ('performance', performance)):
+                       ('performance_data', performance), ('step_done', done)):
         assert sorted(got) == list(range(STEPS)), topic
-    sent = {t: by_step(messages[name[t]], stamp_step if t.endswith('cmd_move') else text_step)
+    sent = {t: by_step(messages[name[t]], stamp_step if t.endswith('cmd_move') else array_step)
             for t in TYPES if t.startswith('lcs_')}
     for row in rows:
         k = int(row['step'])
         lcs = row['lcs']
-        assert parse_bits(obs[k].data, 5) == (k, row['observation'])
+        assert bits_from_ros(obs[k], 5) == (k, row['observation'])
         light, *robots = [(int(p.position.x), int(p.position.y)) for p in state[k].poses[1:]]
         assert light == (int(row['light_x']), int(row['light_y']))
         assert ';'.join(f'{x}:{y}' for x, y in robots) == row['robots']
         assert [str(v) for v in step_row(json.loads(records[k].data))] == list(row.values())
-        assert parse_bits(sent['lcs_c/action'][k].data, 1) == (k, row['lcs_c_action'])
-        assert parse_bits(sent[f'{lcs}/input'][k].data, 4) == (k, row['observation'][1:])
-        assert parse_bits(sent[f'{lcs}/action'][k].data, 4) == (k, row['action'])
-        assert parse_reward(sent['lcs_c/reward'][k].data) == (k, float(row['lcs_c_reward']))
-        assert parse_reward(sent[f'{lcs}/reward'][k].data) == (k, float(row['lcs_reward']))
+        assert bits_from_ros(sent['lcs_c/action'][k], 1) == (k, row['lcs_c_action'])
+        assert bits_from_ros(sent[f'{lcs}/input'][k], 4) == (k, row['observation'][1:])
+        assert bits_from_ros(sent[f'{lcs}/action'][k], 4) == (k, row['action'])
+        assert reward_from_ros(sent['lcs_c/reward'][k]) == (k, float(row['lcs_c_reward']))
+        assert reward_from_ros(sent[f'{lcs}/reward'][k]) == (k, float(row['lcs_reward']))
         assert k in sent[f'{lcs}/cmd_move']
     # The LCS that was not chosen sent nothing for that step.
     for lcs in ('lcs_1', 'lcs_2'):
         chosen = {int(r['step']) for r in rows if r['lcs'] == lcs}
         for what in ('input', 'action', 'reward', 'cmd_move'):
             assert set(sent[f'{lcs}/{what}']) == chosen, (lcs, what)
-    ended = [parse_episode(m.data) for m in messages[name['episode']]]
+    ended = [e for e in map(episode_from_ros, messages[name['episode']])
+             if e['outcome'] != 'stopped']
     assert [str(e['end_step']) for e in ended] == [e['end_step'] for e in episodes]
