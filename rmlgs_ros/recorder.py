@@ -70,6 +70,7 @@ class Recorder(Node):
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.counts = {}
+        self.last_write_at = time.monotonic()
         self._wanted = {self.resolve_topic_name(name): qos for name, (_, qos) in topics().items()}
         self._recording = {}
         self._nodes, self._all_seen_at = tuple(nodes), None
@@ -87,6 +88,10 @@ class Recorder(Node):
     def records(self) -> int:
         """Return how many step records the bag holds."""
         return self.counts.get(self._record_topic, 0)
+
+    def quiet(self, seconds: float) -> bool:
+        """Whether nothing came for ``seconds`` (after the last step: the bag is whole)."""
+        return time.monotonic() - self.last_write_at >= seconds
 
     def _subscribe(self) -> None:
         """Subscribe to each topic of the run that has appeared; step_record last."""
@@ -118,6 +123,7 @@ class Recorder(Node):
         def write(data: bytes, connection=connection, topic=topic) -> None:
             self.writer.write(connection, time.time_ns(), data)
             self.counts[topic] += 1
+            self.last_write_at = time.monotonic()
             if topic == self._record_topic and self.counts[topic] % GRANT_EVERY == 0:
                 self._grants.publish(UInt32MultiArray(
                     data=[READER, self.counts[topic] - 1 + GRANT_WINDOW]))

@@ -39,6 +39,7 @@ import yaml
 
 PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)
+BAG_QUIET = 0.5  # seconds without a message after the last step: the bag holds it all
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
 # The monitor lets the world run at most GRANT_WINDOW steps ahead of the records it logged (the
 # record topic keeps 1000), renewed every GRANT_EVERY steps: a starved supervisor holds the run
@@ -170,8 +171,6 @@ def node_arguments(name: str, params_file: str, namespace: str) -> list:
     """Return the ROS arguments of one node of the run."""
     return ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
             '--params-file', params_file]
-
-
 
 
 def print_summary(summary: dict, out=sys.stdout) -> None:
@@ -425,9 +424,11 @@ class Run:
                 next_progress = now + args.progress
                 self.log(performance_line(monitor.steps, monitor.program.summary()))
         deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
-        def drained():
+
+        def drained():  # the bag too: its last messages come after the monitor's
             return monitor.drained(args.steps) and (
-                self.recorder is None or self.recorder.records >= args.steps)
+                self.recorder is None or (self.recorder.records >= args.steps
+                                          and self.recorder.quiet(BAG_QUIET)))
         while time.monotonic() < deadline and not drained():
             self._spin()
         if not drained():

@@ -14,8 +14,10 @@ from rmlgs_ros.core.reinforcement import flat_correct, FLAT_MEASURES, move_corre
 from rmlgs_ros.core.world import World, WorldConfig
 
 # Hand-built stores: no noise, no taxes, no GA, no covering, no removal.
+# One rule per store, the arithmetic by hand: issue 8's removal of a punished general rule off.
 EXACT = Params(initial_size=0, sigma_bid=0.0, tax_life=0.0, tax_bid=0.0, ga_period=0,
-               covering=False, strength_floor=-1e9, c_bid=0.1, bid1=1.0, bid2=0.0)
+               covering=False, strength_floor=-1e9, c_bid=0.1, bid1=1.0, bid2=0.0,
+               remove_punished_general=False)
 
 
 # --- the flat architecture -----------------------------------------------------------------------
@@ -249,7 +251,9 @@ def test_population_rows():
 def test_offspring_flag_and_winners():
     """GA children are flagged until replaced; a winner is counted when it is one."""
     params = Params(initial_size=30, max_size=60, ga_period=10, ga_fraction=0.4,
-                    offspring_strength=1.0, covering=True, strength_floor=-1e9)
+                    offspring_strength=1.0, covering=True, strength_floor=-1e9,
+                    cover_all_actions=False, remove_punished_general=False,
+                    protect_experienced=False)
     responder = Responder(ClassifierSystem(4, 4, params, seed=3))
     system = responder.system
     wins = 0

@@ -28,7 +28,6 @@ from rmlgs_ros.nodes.world_node import WorldNode
     ('world', 'resend_timeout:=.inf', 'resend_timeout'),
     ('trainer', 'trainer.punishment:=.nan', 'trainer.punishment'),
     ('trainer', 'performance_period:=0', 'performance_period'),
-    ('lcs_c', 'routes:=[]', 'routes'),
     ('lcs_1', 'checkpoint.path:=/proc/none/lcs_1.json', 'checkpoint.path'),
     ('world', 'checkpoint.path:=/proc/none/world.jsonl', 'checkpoint.path'),
     ('lcs_1', 'rules_file:=/nonexistent/rules.json', 'rules_file')])

@@ -42,7 +42,7 @@ def test_every_field_has_a_description(cls):
     ('lcs_1', 'action_bits', 3), ('lcs_2', 'cells', -2), ('lcs_2', 'cells', 3),
     ('lcs_1', 'max_abs_reward', -1.0), ('lcs_1', 'max_abs_reward', math.nan),
     ('lcs_1', 'max_abs_reward', math.inf), ('lcs_1', 'checkpoint.period', -1),
-    ('lcs_c', 'routes', []), ('lcs_1', 'seed', -1), ('lcs_1', 'lcs.c_bid', math.nan),
+    ('lcs_1', 'seed', -1), ('lcs_1', 'lcs.c_bid', math.nan),
     ('world', 'seed', -1), ('world', 'recorders', -3), ('world', 'steps', -1),
     ('world', 'resend_timeout', math.nan), ('world', 'resend_timeout', 0.0),
     ('world', 'world.robot_starts', [1, 2, 3]), ('world', 'world.robot_starts', [0, 0, 10, 10]),

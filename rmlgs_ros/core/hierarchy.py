@@ -44,6 +44,7 @@ class LcsSpec:
 
 
 SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
+MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
 # The flat architecture's one LCS: the cells it moves come from its action's speed bit.
 FLAT = 'flat'
 FLAT_SPECS = {FLAT: LcsSpec(5, 5, 0)}
@@ -82,7 +83,6 @@ def population_row(name: str, system: ClassifierSystem, step: int,
             'mean_specificity': round(spec, 6), 'covered': c['covered'],
             'offspring': c['offspring'], 'offspring_winners': offspring_winners,
             'removed': c['removed']}
-MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
 
 
 def route(decision: str) -> str:
