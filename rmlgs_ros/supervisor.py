@@ -16,6 +16,7 @@ once, in reverse order, however the run ends.
 """
 
 import argparse
+import collections
 import contextlib
 import os
 import sys
@@ -45,6 +46,7 @@ DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last
 # record topic keeps 1000), renewed every GRANT_EVERY steps: a starved supervisor holds the run
 # back instead of losing a record and stalling.
 GRANT_WINDOW, GRANT_EVERY = 500, 50
+GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
 DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
 
 
@@ -327,8 +329,10 @@ class Run:
         """Refuse to start where an RMLGS run is on the graph already (same domain, namespace)."""
         if self.args.isolated and self.args.namespace is None:
             return  # a domain held by a lock and a namespace of its own pid
-        taken = names_taken(self.monitor, [*self.args.nodes, 'supervisor'],
-                            until=self._check_stop)
+        self._refuse(names_taken(self.monitor, [*self.args.nodes, 'supervisor'],
+                                 wait=GRAPH_WAIT, until=self._check_stop))
+
+    def _refuse(self, taken) -> None:
         if taken:
             raise SetupError(
                 f'an RMLGS run is already on the graph in ROS domain {self.domain}, namespace '
@@ -381,6 +385,14 @@ class Run:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self._spin()
+            if not (self.args.isolated and self.args.namespace is None):
+                # Discovery under load can be slower than the first look: a name twice now is
+                # another run's (before this run's world sends its first step).
+                ns = self.monitor.get_namespace()
+                count = collections.Counter(n for n, node_ns in
+                                            self.monitor.get_node_names_and_namespaces()
+                                            if node_ns == ns)
+                self._refuse([n for n in (*self.args.nodes, 'supervisor') if count[n] > 1])
             missing = missing_nodes(self.monitor)
             if not missing:
                 return None
