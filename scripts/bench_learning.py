@@ -89,8 +89,16 @@ ABLATIONS = {
 }
 
 
+class NoSystem:
+    """Stands for a responder's classifier system: no cycles, so Experiment samples no rows."""
+
+    counters = {'cycles': 0}
+
+
 class Table:
     """Greedy lookup table: sample-average reward per (input, action); untried counts 0."""
+
+    system = NoSystem
 
     def __init__(self, action_bits, seed):
         self.actions = 1 << action_bits
@@ -118,6 +126,8 @@ class Table:
 class Xcs:
     """XCS (``xcsf``): ternary conditions, integer actions, one-step, greedy, always learning."""
 
+    system = NoSystem
+
     def __init__(self, condition_bits, action_bits, seed):
         self.bits = action_bits
         self.xcs = xcsf.XCS(x_dim=condition_bits, y_dim=1, n_actions=1 << action_bits,
@@ -139,6 +149,8 @@ class Xcs:
 
 class Fixed:
     """A controller that does not learn: ``random`` or ``optimal``."""
+
+    system = NoSystem
 
     def __init__(self, name, kind, seed):
         self.name, self.kind = name, kind
@@ -343,7 +355,8 @@ def main(argv=None):
           'Targets (default row):')
     print('\n'.join(targets(runs, args.envs, 'default' if args.ablation else 'rmlgs')))
     rate = median([r['steps_per_second'] for r in runs if r['learner'] == 'rmlgs'])
-    print(f'\n{len(runs)} runs in {wall:.0f} s; rmlgs median {rate:.0f} steps/s per run')
+    rate = 'no' if rate is None else f'{rate:.0f}'
+    print(f'\n{len(runs)} runs in {wall:.0f} s; rmlgs median {rate} steps/s per run')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump({'steps': args.steps, 'seeds': seeds, 'env_types': args.envs,
