@@ -11,7 +11,7 @@
     lcs.bid1: 1.0
     lcs.bid2: 0.25
     lcs.sigma_bid: 0.075
-    lcs.tax_life: 0.0001
+    lcs.tax_life: 0.0
     lcs.tax_bid: 0.01
     lcs.initial_strength: 10.0
     lcs.initial_size: 50

@@ -101,7 +101,7 @@ class Params:
         default=0.25, metadata={'doc': 'bid per specific (non-#) condition position'})
     sigma_bid: float = dataclasses.field(
         default=0.075, metadata={'doc': 'standard deviation of the Gaussian noise on the bid'})
-    tax_life: float = dataclasses.field(default=0.0001, metadata={
+    tax_life: float = dataclasses.field(default=0.0, metadata={
         'doc': 'life tax: fraction of strength taken from every rule every cycle'})
     tax_bid: float = dataclasses.field(
         default=0.01, metadata={'doc': 'bid tax: fraction of strength taken from every bidder'})
