@@ -58,6 +58,7 @@ FIELDS = {
     'reward': ('step', 'reward'),
     'episode': ('episode', 'outcome', 'steps', 'end_step'),
     'step_done': ('step',),
+    'grant': ('reader', 'allowed'),
     'performance': ('step', *(f'{m}_{k}' for m in MEASURES for k in ('all', 'last50')),
                     'episodes', 'caught', 'catch_rate'),
 }
@@ -169,6 +170,25 @@ def step_done_from_ros(msg: UInt32MultiArray) -> int:
         raise ValueError(f'{len(msg.data)} elements: expected [step]')
     _check_layout(msg, LAYOUTS['step_done'], 'step_done')
     return _step(msg.data[0], 'step_done')
+
+
+# --- grant (flow control: how far a reader lets the world run) ---------------------------------
+
+def grant_to_ros(reader: int, allowed: int) -> UInt32MultiArray:
+    """Return the message of ``reader`` allowing the world to run up to step ``allowed``."""
+    _check_step_arg(allowed)
+    msg = UInt32MultiArray()
+    msg.layout = LAYOUTS['grant']
+    msg.data = array('I', (reader, allowed))
+    return msg
+
+
+def grant_from_ros(msg: UInt32MultiArray) -> Tuple[int, int]:
+    """Return ``(reader, allowed)``; raise ``ValueError`` if malformed."""
+    if len(msg.data) != 2:
+        raise ValueError(f'{len(msg.data)} elements: expected [reader, allowed]')
+    _check_layout(msg, LAYOUTS['grant'], 'grant')
+    return int(msg.data[0]), _step(msg.data[1], 'grant')
 
 
 # --- episode ------------------------------------------------------------------------------------

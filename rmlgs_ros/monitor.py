@@ -31,7 +31,6 @@ class Monitor(Node):
         self.program = ReinforcementProgram()
         self.steps = 0
         self.live = None
-        self.restarts = {}
         self.refused = 0          # records and episodes refused
         self.previous = None      # the last record taken
         self.world_stopped = None  # the world's last word: (episode, end_step)

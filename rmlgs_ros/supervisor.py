@@ -16,7 +16,6 @@ once, in reverse order, however the run ends.
 """
 
 import argparse
-import collections
 import contextlib
 import os
 import sys
@@ -26,7 +25,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
 from rmlgs_ros.contract import GRANT_QOS, LCS_NAMES, PERFORMANCE, RECORDED
-from rmlgs_ros.conversions import performance_line
+from rmlgs_ros.conversions import grant_to_ros, performance_line
 from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
@@ -372,7 +371,7 @@ class Run:
         """Let the world run GRANT_WINDOW steps past the last record logged (reader 0)."""
         if self.monitor.steps >= self._granted + GRANT_EVERY:
             self._granted = self.monitor.steps
-            self._grants.publish(UInt32MultiArray(data=[0, self._granted + GRANT_WINDOW]))
+            self._grants.publish(grant_to_ros(0, self._granted + GRANT_WINDOW))
 
     def _spin(self) -> None:
         self._check_stop()
@@ -388,11 +387,8 @@ class Run:
             if not (self.args.isolated and self.args.namespace is None):
                 # Discovery under load can be slower than the first look: a name twice now is
                 # another run's (before this run's world sends its first step).
-                ns = self.monitor.get_namespace()
-                count = collections.Counter(n for n, node_ns in
-                                            self.monitor.get_node_names_and_namespaces()
-                                            if node_ns == ns)
-                self._refuse([n for n in (*self.args.nodes, 'supervisor') if count[n] > 1])
+                ours = (*self.args.nodes, 'supervisor')
+                self._refuse(names_taken(self.monitor, ours, wait=0, ours=ours))
             missing = missing_nodes(self.monitor)
             if not missing:
                 return None

@@ -116,3 +116,14 @@ def test_contract_types_match_the_conversions():
     assert isinstance(cv.step_done_to_ros(0), t[contract.STEP_DONE][0])
     assert isinstance(cv.performance_to_ros(0, ReinforcementProgram().summary()),
                       t[contract.PERFORMANCE_DATA][0])
+
+
+def test_grant_round_trip_and_refusals():
+    """A flow-control grant comes back as it went; a wrong length or step is refused."""
+    assert cv.grant_from_ros(cv.grant_to_ros(1, 525)) == (1, 525)
+    assert cv.grant_from_ros(UInt32MultiArray(data=[0, 7])) == (0, 7)  # no layout (topic pub)
+    for data in ([1], [1, 2, 3]):
+        with pytest.raises(ValueError):
+            cv.grant_from_ros(UInt32MultiArray(data=data))
+    with pytest.raises(ValueError):
+        cv.grant_to_ros(0, cv.MAX_STEP + 1)

@@ -137,12 +137,13 @@ class ConfigError(Exception):
     """A parameter is invalid at start: reported in one line, and the node exits non-zero."""
 
 
-def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None) -> list:
+def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None, ours=()) -> list:
     """
     Return which of ``names`` (default: the node's own) other nodes of its namespace hold.
 
     Discovery takes a moment: the graph is watched for up to ``wait`` seconds (no spinning
-    needed), ``until()`` called between looks (it may raise to give up).
+    needed), ``until()`` called between looks (it may raise to give up). A name in ``ours``
+    (nodes this process started) is taken only when it is there twice.
     """
     names = list(names or [node.get_name()])
     own, namespace = node.get_name(), node.get_namespace()
@@ -150,7 +151,7 @@ def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None) ->
     while True:
         present = collections.Counter(n for n, ns in node.get_node_names_and_namespaces()
                                       if ns == namespace)
-        taken = [n for n in names if present[n] > (n == own)]
+        taken = [n for n in names if present[n] > (n == own or n in ours)]
         if taken or time.monotonic() >= deadline:
             return taken
         if until is not None:

@@ -13,8 +13,8 @@ from __future__ import annotations
 import time
 
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_to_ros, episode_to_ros, move_from_ros, state_to_ros,
-                                   step_done_from_ros)
+from rmlgs_ros.conversions import (bits_to_ros, episode_to_ros, grant_from_ros, move_from_ros,
+                                   state_to_ros, step_done_from_ros)
 from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
 from rmlgs_ros.core.hierarchy import MOVERS, SPECS, stream_seed
 from rmlgs_ros.core.world import World
@@ -89,9 +89,12 @@ class WorldNode(RmlgsNode):
 
     def on_grant(self, msg: UInt32MultiArray) -> None:
         """Note how far a recorder lets the world run (flow control, ``contract.RECORDED``)."""
-        if len(msg.data) == 2:
-            self._grants[int(msg.data[0])] = int(msg.data[1])
-            self._advance()
+        try:
+            reader, allowed = grant_from_ros(msg)
+        except ValueError as e:
+            return self._drop(f'grant dropped: {e}')
+        self._grants[reader] = allowed
+        self._advance()
 
     def _held_back(self) -> bool:
         """Whether a recorder has not allowed the pending step yet."""
