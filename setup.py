@@ -14,6 +14,7 @@ CONSOLE_SCRIPTS = {
     'lcs_c': 'rmlgs_ros.nodes.lcs_node:main_lcs_c',
     'lcs_1': 'rmlgs_ros.nodes.lcs_node:main_lcs_1',
     'lcs_2': 'rmlgs_ros.nodes.lcs_node:main_lcs_2',
+    'flat': 'rmlgs_ros.nodes.lcs_node:main_flat',
     'trainer': 'rmlgs_ros.nodes.trainer_node:main',
     'supervisor': 'rmlgs_ros.supervisor:main',
     'demo': 'rmlgs_ros.demo:main',

@@ -6,12 +6,18 @@
 /**:
   ros__parameters:
     seed: 0                       # the run's seed; each node derives its own stream from it
+    # The run's instruments (issue 9): every node reads them (the supervisor's --architecture, ...).
+    experiment.architecture: hierarchy   # or flat: the world, the trainer and the node flat
+    experiment.schedule: holistic        # or modular: LCS-1 and LCS-2 first, then LCS-C
+    experiment.credit: immediate         # or bucket_brigade: lcs_c/payment
+    experiment.pretrain_steps: 1000      # the modular schedule's first phase
+    experiment.population_period: 100    # cycles between population samples
     # The classifier-system engine: LCS-C, LCS-1 and LCS-2 share these (other nodes ignore them).
     lcs.c_bid: 0.1
     lcs.bid1: 1.0
     lcs.bid2: 0.25
     lcs.sigma_bid: 0.075
-    lcs.tax_life: 0.0
+    lcs.tax_life: 0.0001
     lcs.tax_bid: 0.01
     lcs.initial_strength: 10.0
     lcs.initial_size: 50
@@ -38,6 +44,7 @@
     lcs.remove_punished_general: true
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
+    lcs.remove_known_wrong: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
@@ -64,7 +71,7 @@
     trainer.reward: 3.0
     trainer.punishment: -20.0
     trainer.block: 50
-    performance_period: 1         # steps between performance messages
+    performance_period: 10        # steps between performance messages (and after the last)
     checkpoint.path: ''           # the counters saved after each step
     checkpoint.resume: false
 
@@ -85,3 +92,9 @@
     condition_bits: 4
     action_bits: 4
     cells: 2
+
+/**/flat:
+  ros__parameters:
+    condition_bits: 5
+    action_bits: 5                # the 4 move flags and the speed bit (1: two cells)
+    cells: 0                      # the speed bit says

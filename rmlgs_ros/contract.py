@@ -12,12 +12,18 @@ Step loop (one step, ``k``)::
     lcs_c   --lcs_1/input | lcs_2/input (k, 4 bits)--> lcs_1 | lcs_2
     lcs_*   --<lcs>/action (k, bits)----------> trainer
     lcs_1/2 --<lcs>/cmd_move (TwistStamped @ k)--> world
+    world   --applied (k, move, robot and light after)--> trainer   (the record gets it)
     trainer --<lcs>/reward (k, reward)--------> lcs_*
     trainer --step_done (k)-------------------> world     (k is recorded: the world goes on)
     trainer --step_record (JSON, for reports)-> supervisor
     world   --episode (episode, outcome, ...)-> trainer, supervisor
     supervisor --recorded (reader, last step allowed)--> world   (flow control of the recorders)
     trainer --performance (a line for people), performance_data (labelled numbers)
+
+The instruments (``experiment.*``): the flat architecture's one LCS ``flat`` reads the
+observation and publishes ``flat/action`` and ``flat/cmd_move``, rewarded on ``flat/reward``;
+with the bucket brigade LCS-1 or LCS-2 pays LCS-C on ``lcs_c/payment`` (k, amount); every LCS
+publishes a sample of its population every 100 cycles on ``<lcs>/population`` (supervisor).
 """
 
 from __future__ import annotations
@@ -26,10 +32,13 @@ from typing import Optional
 
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.core.hierarchy import SPECS
-from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
+from rmlgs_ros.core.hierarchy import FLAT, FLAT_SPECS, SPECS
+from std_msgs.msg import Float64MultiArray, Int32MultiArray, String, UInt32MultiArray
 
 LCS_NAMES = tuple(SPECS)  # the names (and shapes) of the LCS are defined by the core
+# The bucket brigade's payment, from the acting LCS's winner to LCS-C's: Float64MultiArray
+# [step, amount] (the bid that winner paid).
+PAYMENT = 'lcs_c/payment'
 
 # Topics of the world and the trainer.
 OBSERVATION = 'observation'
@@ -37,16 +46,18 @@ WORLD_STATE = 'world_state'
 EPISODE = 'episode'
 STEP_DONE = 'step_done'
 STEP_RECORD = 'step_record'
+APPLIED = 'applied'  # what the world applied in a step; the trainer puts it in the record
 PERFORMANCE = 'performance'
 PERFORMANCE_DATA = 'performance_data'
 # The supervisor's readers (its monitor, its bag recorder) tell the world how far it may run
 # ahead of them: UInt32MultiArray [reader, last step allowed]. A reader that lags (a starved
 # process) holds the world back instead of losing messages past its publishers' depth.
 RECORDED = 'recorded'
+GRANT_REPEAT = 1.0  # seconds: a reader sends its last grant again (one lost would hold the run)
 
 
 def lcs_topic(lcs: str, what: str) -> str:
-    """Return one LCS's topic: ``input``, ``action``, ``reward`` or ``cmd_move``."""
+    """Return one LCS's topic: ``input``, ``action``, ``reward``, ``cmd_move``, ``population``."""
     return f'{lcs}/{what}'
 
 
@@ -71,10 +82,11 @@ GRANT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def topics() -> dict:
-    """Return every topic of a hierarchical run: ``{name: (message type, QoS)}``."""
+    """Return every topic of a run, either architecture: ``{name: (message type, QoS)}``."""
     table = {
         OBSERVATION: (UInt32MultiArray, STEP_QOS),
         WORLD_STATE: (PoseArray, STEP_QOS),
+        APPLIED: (Int32MultiArray, STEP_QOS),
         EPISODE: (UInt32MultiArray, EVENT_QOS),
         STEP_DONE: (UInt32MultiArray, RECORD_QOS),
         STEP_RECORD: (String, RECORD_QOS),
@@ -88,6 +100,12 @@ def topics() -> dict:
         if SPECS[lcs].cells:
             table[lcs_topic(lcs, 'input')] = (UInt32MultiArray, STEP_QOS)
             table[lcs_topic(lcs, 'cmd_move')] = (TwistStamped, STEP_QOS)
+    table[lcs_topic(FLAT, 'action')] = (UInt32MultiArray, STEP_QOS)
+    table[lcs_topic(FLAT, 'reward')] = (Float64MultiArray, STEP_QOS)
+    table[lcs_topic(FLAT, 'cmd_move')] = (TwistStamped, STEP_QOS)
+    table[PAYMENT] = (Float64MultiArray, STEP_QOS)
+    for lcs in (*LCS_NAMES, *FLAT_SPECS):  # off the step's path, kept for a late subscriber
+        table[lcs_topic(lcs, 'population')] = (Float64MultiArray, EVENT_QOS)
     return table
 
 

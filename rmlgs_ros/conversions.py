@@ -12,7 +12,12 @@ The step is one integer, 0 to ``MAX_STEP`` (2**31 - 1), everywhere:
 - ``std_msgs/UInt32MultiArray`` (observation, ``<lcs>/input``, ``<lcs>/action``, step_done):
   element 0 is the step, then the bits, one element each (0 or 1).
 - ``std_msgs/Float64MultiArray`` (``<lcs>/reward``): ``[step, reward]``, the step an exact
-  integer; performance_data: element 0 is the step.
+  integer; ``lcs_c/payment`` (the bucket brigade): ``[step, amount]``; performance_data:
+  element 0 is the step (the hierarchy's measures, or the flat run's ``flat`` and ``system``);
+  ``<lcs>/population``: ``[cycle, step, size, ...]`` (``POPULATION_FIELDS`` without ``lcs``:
+  the topic names it), the counts exact integers.
+- applied (``Int32MultiArray``): ``[step, dx, dy, robot_x, robot_y, light_x, light_y]``, the
+  move the world applied in cells and where the active robot and the light ended.
 - episode (``UInt32MultiArray``): ``[episode, outcome, steps, end_step]``, ``end_step`` the step
   the episode ended in; ``outcome`` 0 goal, 1 caught, 2 stopped (``OUTCOMES``: the world's
   last message, the run ended in this episode).
@@ -29,13 +34,15 @@ from __future__ import annotations
 
 from array import array
 import math
+import os
 from typing import Dict, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, TwistStamped
-from rmlgs_ros.core.reinforcement import MEASURES
-from std_msgs.msg import (Float64MultiArray, MultiArrayDimension, MultiArrayLayout,
-                          UInt32MultiArray)
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Twist, TwistStamped, Vector3
+from rmlgs_ros.core.hierarchy import POPULATION_FIELDS
+from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES
+from std_msgs.msg import (Float64MultiArray, Header, Int32MultiArray, MultiArrayDimension,
+                          MultiArrayLayout, UInt32MultiArray)
 
 MAX_STEP = 2 ** 31 - 1
 FRAME = 'grid'
@@ -43,6 +50,27 @@ FRAME = 'grid'
 # run ended in this episode (so a reader knows it has every ended episode before it).
 OUTCOMES = ('goal', 'caught', 'stopped')
 DIRECTION_FIELDS = ('north', 'east', 'south', 'west')
+
+
+# rosidl's optional field checks (Jazzy and later): on or off as the generated classes have them.
+_CHECK_FIELDS = os.environ.get('ROS_PYTHON_CHECK_FIELDS', '') == '1'
+
+
+def _new(cls):
+    """
+    Return an empty message of ``cls``, for the caller to set every one of its fields.
+
+    The generated ``__init__`` builds a default for each field before taking the given value
+    (a ``MultiArrayLayout`` for each array, a ``Point`` and a ``Quaternion`` for each pose, an
+    import statement each): that was most of what a dozen messages a step cost. The fields are
+    then set through the class's own properties, which check them as the class does.
+    """
+    msg = cls.__new__(cls)
+    try:
+        msg._check_fields = _CHECK_FIELDS
+    except AttributeError:  # Humble's classes have no field checks
+        pass
+    return msg
 
 
 def _layout(fields: Sequence[str]) -> MultiArrayLayout:
@@ -59,19 +87,29 @@ FIELDS = {
     'episode': ('episode', 'outcome', 'steps', 'end_step'),
     'step_done': ('step',),
     'grant': ('reader', 'allowed'),
+    'applied': ('step', 'dx', 'dy', 'robot_x', 'robot_y', 'light_x', 'light_y'),
     'performance': ('step', *(f'{m}_{k}' for m in MEASURES for k in ('all', 'last50')),
                     'episodes', 'caught', 'catch_rate'),
+    'performance_flat': ('step', *(f'{m}_{k}' for m in FLAT_MEASURES for k in ('all', 'last50')),
+                         'episodes', 'caught', 'catch_rate'),
+    'payment': ('step', 'amount'),
+    'population': tuple(f for f in POPULATION_FIELDS if f != 'lcs'),
 }
+# The measures of each performance layout (the hierarchy's, the flat architecture's).
+PERFORMANCE_MEASURES = {'performance': MEASURES, 'performance_flat': FLAT_MEASURES}
 LAYOUTS = {name: _layout(fields) for name, fields in FIELDS.items()}
+
+
+_BITS_LAYOUTS = {5: 'observation', 4: 'direction', 1: 'switch'}  # bits -> layout name
 
 
 def bits_fields(length: int) -> str:
     """Return the name of the layout of a bit message of ``length`` bits."""
-    return {5: 'observation', 4: 'direction', 1: 'switch'}.get(length, f'bits{length}')
+    return _BITS_LAYOUTS.get(length, f'bits{length}')
 
 
 def _layout_for(length: int) -> MultiArrayLayout:
-    name = bits_fields(length)
+    name = _BITS_LAYOUTS.get(length) or bits_fields(length)
     if name not in LAYOUTS:
         LAYOUTS[name] = _layout(('step', *(f'b{i}' for i in range(length))))
     return LAYOUTS[name]
@@ -79,12 +117,13 @@ def _layout_for(length: int) -> MultiArrayLayout:
 
 def _check_layout(msg, expected: MultiArrayLayout, what: str) -> None:
     layout = msg.layout
-    if not layout.dim and not layout.data_offset:
+    dim = layout.dim
+    if not dim and not layout.data_offset:
         return
-    if layout.data_offset or len(layout.dim) != 1 or layout.dim[0].label != expected.dim[0].label \
-            or layout.dim[0].size != expected.dim[0].size:
-        raise ValueError(f'{what}: layout {[d.label for d in layout.dim]} is not '
-                         f'[{expected.dim[0].label!r}]')
+    want = expected.dim[0]
+    if layout.data_offset or len(dim) != 1 or dim[0].label != want.label \
+            or dim[0].size != want.size:
+        raise ValueError(f'{what}: layout {[d.label for d in dim]} is not [{want.label!r}]')
 
 
 def _step(value, what: str) -> int:
@@ -110,9 +149,9 @@ def bits_to_ros(step: int, bits: str) -> UInt32MultiArray:
     _check_step_arg(step)
     if not bits or bits.strip('01'):
         raise ValueError(f'bits {bits!r} are not 0/1')
-    msg = UInt32MultiArray()
+    msg = _new(UInt32MultiArray)
     msg.layout = _layout_for(len(bits))
-    msg.data = array('I', (step, *(c == '1' for c in bits)))
+    msg.data = array('I', (step, *map(int, bits)))
     return msg
 
 
@@ -122,35 +161,89 @@ def bits_from_ros(msg: UInt32MultiArray, length: int) -> Tuple[int, str]:
     if len(data) != length + 1:
         raise ValueError(f'{len(data)} elements: expected the step and {length} bits')
     _check_layout(msg, _layout_for(length), 'bits')
-    values = data[1:]
-    if any(v > 1 for v in values):
-        raise ValueError(f'bits {list(values)} are not 0/1')
-    return _step(data[0], 'bits'), ''.join('1' if v else '0' for v in values)
+    values = data.tolist()[1:]
+    if max(values, default=0) > 1:
+        raise ValueError(f'bits {values} are not 0/1')
+    return _step(data[0], 'bits'), ''.join(map(str, values))
 
 
-# --- reward -------------------------------------------------------------------------------------
+# --- reward and payment: [step, value] ----------------------------------------------------------
+
+def _value_to_ros(step: int, value: float, name: str) -> Float64MultiArray:
+    _check_step_arg(step)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} {value!r} is not finite')
+    msg = _new(Float64MultiArray)
+    msg.layout = LAYOUTS[name]
+    msg.data = array('d', (step, value))
+    return msg
+
+
+def _value_from_ros(msg: Float64MultiArray, limit: float, name: str) -> Tuple[int, float]:
+    data = msg.data
+    if len(data) != 2:
+        raise ValueError(f'{len(data)} elements: expected [{", ".join(FIELDS[name])}]')
+    _check_layout(msg, LAYOUTS[name], name)
+    step, value = _step(data[0], name), float(data[1])
+    if not math.isfinite(value) or abs(value) > limit:
+        raise ValueError(f'{name} {value!r} refused: not finite or above {limit}')
+    return step, value
+
 
 def reward_to_ros(step: int, reward: float) -> Float64MultiArray:
     """Return the message of the reward (> 0) or punishment (< 0) for ``step``."""
-    _check_step_arg(step)
-    if not math.isfinite(reward):
-        raise ValueError(f'reward {reward!r} is not finite')
-    msg = Float64MultiArray()
-    msg.layout = LAYOUTS['reward']
-    msg.data = array('d', (step, reward))
-    return msg
+    return _value_to_ros(step, reward, 'reward')
 
 
 def reward_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[int, float]:
     """Return ``(step, reward)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
-    data = msg.data
-    if len(data) != 2:
-        raise ValueError(f'{len(data)} elements: expected [step, reward]')
-    _check_layout(msg, LAYOUTS['reward'], 'reward')
-    step, reward = _step(data[0], 'reward'), float(data[1])
-    if not math.isfinite(reward) or abs(reward) > limit:
-        raise ValueError(f'reward {reward!r} refused: not finite or above {limit}')
-    return step, reward
+    return _value_from_ros(msg, limit, 'reward')
+
+
+def payment_to_ros(step: int, amount: float) -> Float64MultiArray:
+    """Return the message of what the acting LCS's winner pays LCS-C's for ``step``."""
+    return _value_to_ros(step, amount, 'payment')
+
+
+def payment_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[int, float]:
+    """Return ``(step, amount)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
+    return _value_from_ros(msg, limit, 'payment')
+
+
+# --- population (a sample of an LCS's store) ---------------------------------------------------
+
+def population_to_ros(row: dict) -> Float64MultiArray:
+    """Return the message of a ``hierarchy.population_row`` (its ``lcs`` is the topic's)."""
+    msg = Float64MultiArray()
+    msg.layout = LAYOUTS['population']
+    values = [row[f] for f in FIELDS['population']]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+               for v in values):
+        raise ValueError(f'population row {row!r:.80} has a value that is not a number')
+    msg.data = array('d', values)
+    return msg
+
+
+def population_from_ros(msg: Float64MultiArray, lcs: str) -> dict:
+    """Return the population row of ``lcs`` in a message; raise ``ValueError`` if malformed."""
+    fields = FIELDS['population']
+    data = list(msg.data)
+    if len(data) != len(fields):
+        raise ValueError(f'{len(data)} elements: expected {len(fields)} ({", ".join(fields)})')
+    _check_layout(msg, LAYOUTS['population'], 'population')
+    row: Dict[str, object] = {'lcs': lcs}
+    for name, value in zip(fields, data):
+        if name == 'mean_specificity':
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f'population: mean_specificity {value!r} is not 0 to 1')
+            row[name] = value
+        elif not (math.isfinite(value) and value.is_integer() and 0 <= value <= MAX_STEP):
+            raise ValueError(f'population: {name} {value!r} is not a count')
+        else:
+            row[name] = int(value)
+    if row['distinct'] > row['size']:
+        raise ValueError(f'population: {row["distinct"]} distinct rules of {row["size"]}')
+    return row
 
 
 # --- step_done ----------------------------------------------------------------------------------
@@ -158,7 +251,7 @@ def reward_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[in
 def step_done_to_ros(step: int) -> UInt32MultiArray:
     """Return the message saying that ``step`` is recorded."""
     _check_step_arg(step)
-    msg = UInt32MultiArray()
+    msg = _new(UInt32MultiArray)
     msg.layout = LAYOUTS['step_done']
     msg.data = array('I', (step,))
     return msg
@@ -177,7 +270,7 @@ def step_done_from_ros(msg: UInt32MultiArray) -> int:
 def grant_to_ros(reader: int, allowed: int) -> UInt32MultiArray:
     """Return the message of ``reader`` allowing the world to run up to step ``allowed``."""
     _check_step_arg(allowed)
-    msg = UInt32MultiArray()
+    msg = _new(UInt32MultiArray)
     msg.layout = LAYOUTS['grant']
     msg.data = array('I', (reader, allowed))
     return msg
@@ -191,12 +284,39 @@ def grant_from_ros(msg: UInt32MultiArray) -> Tuple[int, int]:
     return int(msg.data[0]), _step(msg.data[1], 'grant')
 
 
+# --- applied (what the world did in a step: the reference for the record) --------------------
+
+def applied_to_ros(step: int, applied: dict) -> Int32MultiArray:
+    """Return the message of what the world applied in ``step`` (``record.applied_fields``)."""
+    _check_step_arg(step)
+    values = (*applied['applied'], *applied['robot_after'], *applied['light_after'])
+    if len(values) != 6 or not all(-MAX_STEP <= v <= MAX_STEP for v in values):
+        raise ValueError(f'applied {applied!r:.80} is not a move and two cells')
+    msg = _new(Int32MultiArray)
+    msg.layout = LAYOUTS['applied']
+    msg.data = array('i', (step, *values))
+    return msg
+
+
+def applied_from_ros(msg: Int32MultiArray) -> Tuple[int, dict]:
+    """Return ``(step, {'applied', 'robot_after', 'light_after'})``; raise ``ValueError``."""
+    data = msg.data
+    if len(data) != len(FIELDS['applied']):
+        raise ValueError(f'{len(data)} elements: expected {list(FIELDS["applied"])}')
+    _check_layout(msg, LAYOUTS['applied'], 'applied')
+    step, dx, dy, rx, ry, lx, ly = (int(v) for v in data)
+    if min(rx, ry, lx, ly) < 0:
+        raise ValueError(f'applied: cell ({rx}, {ry}) or ({lx}, {ly}) is off the grid')
+    return _step(step, 'applied'), {'applied': [dx, dy], 'robot_after': [rx, ry],
+                                    'light_after': [lx, ly]}
+
+
 # --- episode ------------------------------------------------------------------------------------
 
 def episode_to_ros(episode: int, outcome: str, steps: int, end_step: int) -> UInt32MultiArray:
     """Return the message of an ended episode (``outcome`` 'goal' or 'caught')."""
     _check_step_arg(end_step)
-    msg = UInt32MultiArray()
+    msg = _new(UInt32MultiArray)
     msg.layout = LAYOUTS['episode']
     msg.data = array('I', (episode, OUTCOMES.index(outcome), steps, end_step))
     return msg
@@ -222,29 +342,43 @@ def episode_from_ros(msg: UInt32MultiArray) -> dict:
 
 # --- performance --------------------------------------------------------------------------------
 
+def _performance_layout(measures) -> str:
+    for name, known in PERFORMANCE_MEASURES.items():
+        if tuple(measures) == known:
+            return name
+    raise ValueError(f'measures {list(measures)}: expected {MEASURES} or {FLAT_MEASURES}')
+
+
 def performance_to_ros(step: int, summary: dict) -> Float64MultiArray:
     """Return the labelled numbers of a ``ReinforcementProgram.summary()`` (NaN: none yet)."""
     def number(v):
         return math.nan if v is None else float(v)
 
+    layout = _performance_layout(summary['performance'])
     values = [float(_check_step_arg(step))]
-    for name in MEASURES:
+    for name in PERFORMANCE_MEASURES[layout]:
         p = summary['performance'][name]
         values += [number(p['cumulative']), number(p['last_block'])]
     values += [summary['episodes'], summary['caught'], number(summary['catch_rate'])]
-    msg = Float64MultiArray()
-    msg.layout = LAYOUTS['performance']
+    msg = _new(Float64MultiArray)
+    msg.layout = LAYOUTS[layout]
     msg.data = array('d', values)
     return msg
 
 
 def performance_from_ros(msg: Float64MultiArray) -> dict:
-    """Return ``{'step', <measure>: (all, last50), 'episodes', 'caught', 'catch_rate'}``."""
-    fields = FIELDS['performance']
+    """
+    Return ``{'step', <measure>: (all, last50), 'episodes', 'caught', 'catch_rate'}``.
+
+    The measures are the hierarchy's or the flat architecture's (told by the length).
+    """
     data = list(msg.data)
-    if len(data) != len(fields):
-        raise ValueError(f'{len(data)} elements: expected {len(fields)} ({", ".join(fields)})')
-    _check_layout(msg, LAYOUTS['performance'], 'performance')
+    layout = next((n for n in PERFORMANCE_MEASURES if len(FIELDS[n]) == len(data)), None)
+    if layout is None:
+        fields = FIELDS['performance']
+        raise ValueError(f'{len(data)} elements: expected {len(fields)} ({", ".join(fields)}) '
+                         f'or {len(FIELDS["performance_flat"])} (a flat run)')
+    _check_layout(msg, LAYOUTS[layout], 'performance')
 
     def fraction(v):
         if math.isnan(v):
@@ -254,7 +388,7 @@ def performance_from_ros(msg: Float64MultiArray) -> dict:
         return v
 
     result: Dict[str, object] = {'step': _step(data[0], 'performance')}
-    for i, name in enumerate(MEASURES):
+    for i, name in enumerate(PERFORMANCE_MEASURES[layout]):
         result[name] = (fraction(data[1 + 2 * i]), fraction(data[2 + 2 * i]))
     episodes, caught = data[-3], data[-2]
     if not all(math.isfinite(v) and v.is_integer() and 0 <= v for v in (episodes, caught)) \
@@ -270,7 +404,7 @@ def performance_line(step: int, summary: dict) -> str:
         return '-' if value is None else f'{value:.3f}'
 
     parts = [f'step={step}']
-    for name in MEASURES:
+    for name in summary['performance']:
         p = summary['performance'][name]
         parts.append(f'{name}: all={fmt(p["cumulative"])} last50={fmt(p["last_block"])}')
     parts.append(f'episodes={summary["episodes"]} caught={summary["caught"]} '
@@ -282,7 +416,9 @@ def performance_line(step: int, summary: dict) -> str:
 
 def stamp(step: int) -> Time:
     """Return the simulated time of ``step``: one step is one second."""
-    return Time(sec=_check_step_arg(step), nanosec=0)
+    time = _new(Time)
+    time.sec, time.nanosec = _check_step_arg(step), 0
+    return time
 
 
 def step_of(header) -> int:
@@ -299,16 +435,29 @@ def _cell(x: float, y: float) -> Tuple[int, int]:
     return int(x), int(y)
 
 
+def _header(step: int) -> Header:
+    header = _new(Header)
+    header.stamp, header.frame_id = stamp(step), FRAME
+    return header
+
+
+def _vector(cls, x: float = 0.0, y: float = 0.0):
+    """Return a Point or a Vector3 (x, y, 0)."""
+    vector = _new(cls)
+    vector.x, vector.y, vector.z = x, y, 0.0
+    return vector
+
+
 def state_to_ros(step: int, state: dict) -> PoseArray:
     """Return a world state as a PoseArray: the goal, the light, then each robot."""
-    msg = PoseArray()
-    msg.header.stamp = stamp(step)
-    msg.header.frame_id = FRAME
+    msg = _new(PoseArray)
+    msg.header = _header(step)
     poses = []
     for x, y in [state['goal'], state['light'], *state['robots']]:
-        pose = Pose()
-        pose.position.x, pose.position.y = float(x), float(y)
-        pose.orientation.w = 1.0
+        pose = _new(Pose)
+        pose.position = _vector(Point, float(x), float(y))
+        pose.orientation = orientation = _new(Quaternion)
+        orientation.x, orientation.y, orientation.z, orientation.w = 0.0, 0.0, 0.0, 1.0
         poses.append(pose)
     msg.poses = poses
     return msg
@@ -324,11 +473,11 @@ def state_from_ros(msg: PoseArray) -> Tuple[int, dict]:
 
 def move_to_ros(step: int, move: Tuple[int, int], cells: int) -> TwistStamped:
     """Return a move (unit dx, dy) of ``cells`` cells as a TwistStamped, in cells per step."""
-    msg = TwistStamped()
-    msg.header.stamp = stamp(step)
-    msg.header.frame_id = FRAME
-    msg.twist.linear.x = float(move[0] * cells)
-    msg.twist.linear.y = float(move[1] * cells)
+    msg = _new(TwistStamped)
+    msg.header = _header(step)
+    msg.twist = twist = _new(Twist)
+    twist.linear = _vector(Vector3, float(move[0] * cells), float(move[1] * cells))
+    twist.angular = _vector(Vector3)
     return msg
 
 

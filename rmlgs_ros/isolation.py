@@ -20,13 +20,17 @@ class DomainLock:
         self.domain_id = domain_id
         self._file = None
 
+    @staticmethod
+    def path_of(domain_id: int) -> str:
+        """Return the lock file of a domain."""
+        return os.path.join(tempfile.gettempdir(), f'rmlgs_ros-domain-{domain_id}.lock')
+
     def acquire(self) -> int:
         """Take the requested domain, or the lowest free one; return its ID."""
         ids = [self.domain_id] if self.domain_id is not None else \
             range(FIRST_DOMAIN, LAST_DOMAIN + 1)
         for domain_id in ids:
-            path = os.path.join(tempfile.gettempdir(), f'rmlgs_ros-domain-{domain_id}.lock')
-            f = open(path, 'a')
+            f = open(self.path_of(domain_id), 'a')
             try:
                 fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -36,6 +40,12 @@ class DomainLock:
             return domain_id
         raise RuntimeError(f'no free ROS domain ID in {list(ids)}: other runs on this machine '
                            'hold them')
+
+    def fileno(self) -> int:
+        """Return the lock file's descriptor: a child that inherits it holds the domain too."""
+        if self._file is None:
+            raise ValueError('the domain lock is not held')
+        return self._file.fileno()
 
     def release(self) -> None:
         """Give the domain back."""

@@ -4,19 +4,31 @@ The supervisor's own node: it checks and records every step and episode, and mea
 Every step record is checked (``check_record``: its fields, types and ranges, its consistency,
 and that it follows the previous record) and only the record of the next step is taken; a
 malformed, inconsistent, repeated or out-of-order record is refused and counted, never written,
-and never stops the monitor. Episodes come from the world's typed ``episode`` messages, in order;
-the world's last one (outcome ``stopped``) says that every ended episode has arrived, which makes
-the summary's episode count exact. The trainer's figures come from ``performance_data``.
+and never stops the monitor. A record's parts that do not agree (``disagreements``: the move the
+world applied is not what the LCS's action means, the positions are not where the previous step
+left them) are counted (``disagreements`` in the summary) and the record is written as it is: it
+carries the world's truth beside the LCS's action. The episodes are the ones the records end
+(``record.Episodes``: where the robots and the light are after the step), so the summary's
+episode count is exact even if one of the world's ``episode`` messages is lost (they are for
+people and other tools; a starved supervisor once missed one). The trainer's figures come from
+``performance_data``.
+
+The run's options (``hierarchy.Options``) say what its records are (the flat LCS's, the modular
+schedule's, the bucket brigade's) and which LCS there are: each one's population samples
+(``<lcs>/population``, every 100 of its cycles, off the step's path) are written to
+``population.csv``, in order of their cycles.
 """
 
 import json
 import time
 
 from rclpy.node import Node
+from rclpy.task import Future
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import episode_from_ros, performance_from_ros
-from rmlgs_ros.core.record import check_record
-from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
+from rmlgs_ros.conversions import performance_from_ros, population_from_ros
+from rmlgs_ros.core.hierarchy import Options
+from rmlgs_ros.core.record import check_record, disagreements, Episodes
+from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES, ReinforcementProgram
 from rmlgs_ros.report.writer import RunReport
 
 WARN_PERIOD = 5.0
@@ -25,21 +37,39 @@ WARN_PERIOD = 5.0
 class Monitor(Node):
     """The supervisor's own node: it records every step and episode, and measures performance."""
 
-    def __init__(self, report: RunReport, **kwargs):
+    def __init__(self, report: RunReport, options: Options = Options(), **kwargs):
         super().__init__('supervisor', **kwargs)
         self.report = report
-        self.program = ReinforcementProgram()
+        self.options = options
+        self.flat = options.architecture == 'flat'
+        self.program = ReinforcementProgram(measures=FLAT_MEASURES if self.flat else MEASURES)
         self.steps = 0
         self.live = None
-        self.refused = 0          # records and episodes refused
+        self.refused = 0          # messages refused
+        self.disagreements = 0    # records whose parts disagree (written as they are)
         self.previous = None      # the last record taken
-        self.world_stopped = None  # the world's last word: (episode, end_step)
+        self.episodes = Episodes()  # the episodes the records end
         self.last_record_at = time.monotonic()
-        self.first_perfect = dict.fromkeys(MEASURES)
+        self.first_perfect = dict.fromkeys(self.program.performance)
         self.trainer_performance = None
+        self.sampled = {}  # lcs -> the cycle of its last population sample taken
+        self.cycles = dict.fromkeys(options.lcs_names, 0)  # each LCS's cycles, from the records
+        self._news = Future()     # done once a message was taken (the supervisor looks again)
         c.subscribe(self, c.STEP_RECORD, self.on_record)
-        c.subscribe(self, c.EPISODE, self.on_episode)
         c.subscribe(self, c.PERFORMANCE_DATA, self.on_performance)
+        for lcs in options.lcs_names:
+            c.subscribe(self, c.lcs_topic(lcs, 'population'),
+                        lambda msg, lcs=lcs: self.on_population(lcs, msg))
+
+    def news(self) -> Future:
+        """Return a future that is done once the monitor takes a record or figures."""
+        if self._news.done():
+            self._news = Future()
+        return self._news
+
+    def _taken(self) -> None:
+        if not self._news.done():
+            self._news.set_result(self.steps)
 
     def _refuse(self, why: str) -> None:
         self.refused += 1
@@ -50,7 +80,8 @@ class Monitor(Node):
         try:
             self.trainer_performance = performance_from_ros(msg)
         except ValueError as e:
-            self._refuse(f'performance_data refused: {e}')
+            return self._refuse(f'performance_data refused: {e}')
+        self._taken()
 
     def on_record(self, msg) -> None:
         """Take the record of the next step, if it is whole and consistent; refuse any other."""
@@ -62,44 +93,58 @@ class Monitor(Node):
             if type(step) is int and step > self.steps:
                 return self._refuse(f'step record for step {step} refused: the next is '
                                     f'{self.steps}')
-            check_record(record, self.previous)
+            check_record(record, self.previous, self.options)
         except (ValueError, TypeError, KeyError, RecursionError) as e:
             return self._refuse(f'step record refused: {e}'[:300])
         self._log(record)
 
     def _log(self, record: dict) -> None:
+        found = disagreements(record, self.previous)
+        if found:
+            self.disagreements += len(found)
+            self.get_logger().warning('; '.join(found), throttle_duration_sec=WARN_PERIOD)
         self.report.step(record)
         if self.live:
             self.live.update(record)
-        self.program.score(record['lcs_c_correct'], record['lcs'], record['lcs_correct'])
+        if self.flat:
+            self.program.score_flat(record['lcs_correct'])
+        else:
+            silent = record['lcs_c_action'] == ''  # the modular schedule's first phase
+            self.program.score(None if silent else record['lcs_c_correct'], record['lcs'],
+                               record['lcs_correct'])
+            self.cycles['lcs_c'] += not silent
+        self.cycles[record['lcs']] += 1
+        episode = self.episodes.note(record)
+        if episode:
+            self.report.episode(episode)
+            if self.live:
+                self.live.episode_end(episode['end_step'])
+            self.program.episode_end(episode['outcome'])
         for name, p in self.program.performance.items():
             if self.first_perfect[name] is None and p.last_block == 1.0:
                 self.first_perfect[name] = self.steps
         self.previous = record
         self.steps += 1
         self.last_record_at = time.monotonic()
+        self._taken()
 
-    def on_episode(self, msg) -> None:
-        """Log an ended episode (the next one only); note the world's last word."""
+    def on_population(self, lcs: str, msg) -> None:
+        """Write an LCS's next population sample; refuse a malformed one, skip a repeat."""
         try:
-            episode = episode_from_ros(msg)
+            row = population_from_ros(msg, lcs)
         except ValueError as e:
-            return self._refuse(f'episode refused: {e}')
-        if episode['episode'] != self.program.episodes:
-            if episode['episode'] > self.program.episodes:
-                self._refuse(f'episode {episode["episode"]} refused: the next is '
-                             f'{self.program.episodes}')
-            return
-        if episode['outcome'] == 'stopped':
-            self.world_stopped = (episode['episode'], episode['end_step'])
-            return
-        self.report.episode(episode)
-        if self.live:
-            self.live.episode_end(episode['end_step'])
-        self.program.episode_end(episode['outcome'])
+            return self._refuse(f'{lcs} population refused: {e}')
+        if row['cycle'] <= self.sampled.get(lcs, 0):
+            return  # a repeat (a restarted LCS samples again the cycles after its checkpoint)
+        self.sampled[lcs] = row['cycle']
+        self.report.population(row)
+
+    def populations_drained(self) -> bool:
+        """Whether every LCS's last sample due (by its cycles in the records) has arrived."""
+        period = self.options.population_period
+        return all(self.sampled.get(lcs, 0) >= n - n % period for lcs, n in self.cycles.items())
 
     def drained(self, steps: int) -> bool:
-        """Whether all of a run of ``steps`` steps arrived: records, episodes, figures."""
-        return self.steps >= steps and self.world_stopped is not None \
-            and self.trainer_performance is not None \
+        """Whether all of a run of ``steps`` steps arrived: the records, the trainer's figures."""
+        return self.steps >= steps and self.trainer_performance is not None \
             and self.trainer_performance['step'] >= steps - 1

@@ -10,7 +10,9 @@ and the benchmarks use this module; it imports no rclpy.
 
 A supervised child finds the supervisor's pid in ``RMLGS_SUPERVISOR_PID``:
 :func:`die_with_parent` makes it receive SIGTERM when the supervisor dies (Linux
-``PR_SET_PDEATHSIG``), so no node outlives its supervisor, even one that was SIGKILLed.
+``PR_SET_PDEATHSIG``, and a thread that watches the supervisor), so no node outlives its
+supervisor, even one that was SIGKILLed. A child may inherit the run's domain lock
+(``pass_fds``): the domain stays taken until the last process of the run has ended.
 """
 
 import ctypes
@@ -27,6 +29,7 @@ from typing import Dict, Iterable, List, Optional
 SUPERVISOR_ENV = 'RMLGS_SUPERVISOR_PID'
 EXIT_CONFIG, EXIT_IO = 2, 74  # a node's exit status: a bad parameter; a file it cannot write
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+ORPHAN_GRACE = 10.0  # seconds an orphaned node has to stop by itself before it is ended
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,8 +101,9 @@ class Process:
 
     def __init__(self, name: str, argv: List[str], env: Optional[dict] = None,
                  log_path: Optional[str] = None, respawn: Respawn = Respawn(),
-                 supervised: bool = True):
+                 supervised: bool = True, pass_fds: Iterable[int] = ()):
         self.name, self.argv, self.log_path, self.respawn = name, list(argv), log_path, respawn
+        self.pass_fds = tuple(pass_fds)  # inherited by the child (the run's domain lock)
         self.env = dict(os.environ if env is None else env)
         if supervised:
             self.env[SUPERVISOR_ENV] = str(os.getpid())
@@ -114,7 +118,7 @@ class Process:
         try:
             self.popen = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL,
                                           stdout=out, stderr=subprocess.STDOUT,
-                                          start_new_session=True)
+                                          start_new_session=True, pass_fds=self.pass_fds)
         finally:
             if self.log_path:
                 out.close()
@@ -220,12 +224,16 @@ def supervisor_pid() -> Optional[int]:
         return None
 
 
-def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
+                    period: float = 0.5) -> bool:
     """
     In a supervised child: receive ``sig`` when the supervisor dies; return whether supervised.
 
-    If the supervisor is gone already (it died between the fork and this call), ``sig`` is sent
-    at once.
+    Two ways, so that no node outlives its supervisor: the kernel sends ``sig`` when the parent
+    dies (``PR_SET_PDEATHSIG``), and a daemon thread looks every ``period`` seconds whether the
+    supervisor is still there. It sends ``sig`` too when it is gone (also when it died before the
+    ``prctl``, or is a zombie nobody reaped), and ends the process ``grace`` seconds later if
+    ``sig``'s handler did not (a main thread stuck in C code runs no Python handler).
     """
     pid = supervisor_pid()
     if pid is None:
@@ -235,19 +243,33 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
         except (OSError, AttributeError):
             pass
-    if os.getppid() != pid and not _alive(pid):
-        os.kill(os.getpid(), sig)
+    threading.Thread(target=_watch_parent, args=(pid, sig, grace, period), daemon=True,
+                     name='die_with_parent').start()
     return True
 
 
+def _watch_parent(pid: int, sig: int, grace: float, period: float) -> None:
+    while _alive(pid):
+        time.sleep(period)
+    os.kill(os.getpid(), sig)
+    time.sleep(grace)
+    os._exit(128 + int(sig))
+
+
 def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead but not reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            state = f.read().rsplit(')', 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True  # no /proc: as far as can be seen, it runs
+    return state not in ('Z', 'X')
 
 
 def find_executable(package: str, name: str) -> str:

@@ -20,7 +20,7 @@ import time
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.contract import GRANT_QOS, RECORDED, STEP_RECORD, topics
+from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, RECORDED, STEP_RECORD, topics
 from rmlgs_ros.conversions import grant_to_ros
 from std_msgs.msg import UInt32MultiArray
 
@@ -77,8 +77,13 @@ class Recorder(Node):
         self._nodes, self._all_seen_at = tuple(nodes), None
         self._record_topic = self.resolve_topic_name(STEP_RECORD)
         self._grants = self.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
-        self._grants.publish(grant_to_ros(READER, GRANT_WINDOW))
+        self._allowed = GRANT_WINDOW
+        self._grant()
+        self.create_timer(GRANT_REPEAT, self._grant)  # again: a grant lost must not hold the run
         self._timer = self.create_timer(0.05, self._subscribe)
+
+    def _grant(self) -> None:
+        self._grants.publish(grant_to_ros(READER, self._allowed))
 
     @property
     def ready(self) -> bool:
@@ -126,8 +131,8 @@ class Recorder(Node):
             self.counts[topic] += 1
             self.last_write_at = time.monotonic()
             if topic == self._record_topic and self.counts[topic] % GRANT_EVERY == 0:
-                self._grants.publish(grant_to_ros(READER,
-                                                  self.counts[topic] - 1 + GRANT_WINDOW))
+                self._allowed = self.counts[topic] - 1 + GRANT_WINDOW
+                self._grant()
         deep = QoSProfile(depth=max(qos.depth, DEPTH), reliability=qos.reliability,
                           durability=qos.durability, history=qos.history)
         self._recording[topic] = self.create_subscription(

@@ -10,6 +10,10 @@ with ``--in-process``), waits until all are discovered, shows progress, writes t
 (and with ``--record`` a rosbag2 bag of its topics), prints a summary and stops every node
 cleanly: SIGINT, then SIGTERM, then SIGKILL, on Ctrl-C too.
 
+``--architecture flat`` runs the world, the trainer and one LCS node, ``flat``, instead of the
+three; ``--schedule modular --pretrain-steps N`` and ``--credit bucket_brigade`` run the other
+instruments of issue 9 (every node reads them as its ``experiment.*`` parameters).
+
 Starting, respawning and stopping processes live in ``rmlgs_ros.processes``; here is the
 orchestration: every resource is entered on one ``contextlib.ExitStack``, so each is released
 once, in reverse order, however the run ends.
@@ -17,6 +21,8 @@ once, in reverse order, however the run ends.
 
 import argparse
 import contextlib
+import dataclasses
+import math
 import os
 import sys
 import time
@@ -24,13 +30,14 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
-from rmlgs_ros.contract import GRANT_QOS, LCS_NAMES, PERFORMANCE, RECORDED
+from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, LCS_NAMES, PERFORMANCE, RECORDED
 from rmlgs_ros.conversions import grant_to_ros, performance_line
-from rmlgs_ros.core.reinforcement import MEASURES, ReinforcementProgram
+from rmlgs_ros.core.hierarchy import ARCHITECTURES, CREDITS, FLAT, Options, SCHEDULES
+from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env
 from rmlgs_ros.monitor import Monitor
-from rmlgs_ros.nodes.common import ConfigError, make_executor, names_taken, SPIN_TIMEOUT
+from rmlgs_ros.nodes.common import ConfigError, make_executor, names_taken, spin_for
 from rmlgs_ros.processes import (EXIT_CONFIG, EXIT_IO, find_executable, Process, Respawn,
                                  stop_all, StopRequest)
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
@@ -38,7 +45,7 @@ from std_msgs.msg import UInt32MultiArray
 import yaml
 
 PACKAGE = 'rmlgs_ros'
-NODES = ('world', 'trainer', *LCS_NAMES)
+NODES = ('world', 'trainer', *LCS_NAMES)  # the hierarchy's run
 BAG_QUIET = 0.5  # seconds without a message after the last step: the bag holds it all
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
 # The monitor lets the world run at most GRANT_WINDOW steps ahead of the records it logged (the
@@ -101,9 +108,22 @@ def parse_args(argv):
     parser.add_argument('--discovery', choices=('localhost', 'subnet'),
                         help="DDS discovery range (default: the environment's; with "
                         '--isolated localhost)')
-    parser.add_argument('--nodes', default=','.join(NODES),
+    parser.add_argument('--nodes',
                         help='the nodes this supervisor starts; the others are expected from '
-                        'elsewhere, e.g. another host (default: all five)')
+                        'elsewhere, e.g. another host (default: all of the run, five; with '
+                        '--architecture flat world,trainer,flat)')
+    parser.add_argument('--architecture', choices=ARCHITECTURES, default='hierarchy',
+                        help='hierarchy: LCS-C, LCS-1, LCS-2 (default); flat: one LCS node, '
+                        '5-bit message -> 4 move flags and a speed bit')
+    parser.add_argument('--schedule', choices=SCHEDULES, default='holistic',
+                        help='holistic: all learn at once (default); modular: LCS-1 and LCS-2 '
+                        'learn alone for --pretrain-steps steps, then LCS-C with them frozen')
+    parser.add_argument('--pretrain-steps', type=int, default=1000,
+                        help="steps of the modular schedule's first phase (default 1000)")
+    parser.add_argument('--credit', choices=CREDITS, default='immediate',
+                        help='immediate: the trainer pays every LCS (default); bucket_brigade: '
+                        'LCS-1 or LCS-2 pays its bid to LCS-C, the trainer pays only the LCS '
+                        'that moved')
     parser.add_argument('--namespace', help="the run's ROS namespace (default /; with "
                         '--isolated /rmlgs_<pid>_<domain>); nodes started elsewhere must use '
                         'it too')
@@ -130,11 +150,22 @@ def parse_args(argv):
         args.namespace = '/' + args.namespace.strip('/')
     if args.live:
         args.progress = 0  # the live view shows the progress; lines would scroll it away
-    args.nodes = [n for n in args.nodes.split(',') if n]
-    unknown = sorted(set(args.nodes) - set(NODES))
+    try:
+        args.options = Options(args.architecture, args.schedule, args.credit,
+                               args.pretrain_steps)
+    except ValueError as e:
+        parser.error(str(e).replace('parameter ', '--', 1).replace('_', '-', 1))
+    nodes = run_nodes(args.options)
+    args.nodes = [n for n in (args.nodes or ','.join(nodes)).split(',') if n]
+    unknown = sorted(set(args.nodes) - set(nodes))
     if unknown:
-        parser.error(f'--nodes: unknown node(s) {", ".join(unknown)}; they are {", ".join(NODES)}')
+        parser.error(f'--nodes: unknown node(s) {", ".join(unknown)}; they are {", ".join(nodes)}')
     return args
+
+
+def run_nodes(options: Options = Options()) -> tuple:
+    """Return the nodes of a run: the world, the trainer and the LCS of its architecture."""
+    return ('world', 'trainer', *options.lcs_names)
 
 
 def run_parameters(args, params_file: str, report: RunReport) -> str:
@@ -152,15 +183,17 @@ def run_parameters(args, params_file: str, report: RunReport) -> str:
     def section(name):
         return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
     params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
+    options = {f'experiment.{k}': v for k, v in dataclasses.asdict(args.options).items()}
     # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
     section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
                              'recorders': 1 + bool(args.record)})
     # Checkpoints: a node that is restarted goes on from where it was.
-    for name in NODES:
-        folder = 'rules' if name in LCS_NAMES else 'state'
+    for name in run_nodes(args.options):
+        lcs = name not in ('world', 'trainer')
+        folder = 'rules' if lcs else 'state'
         section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
-                              'checkpoint.resume': True})
-        if name in LCS_NAMES:
+                              'checkpoint.resume': True, **options})  # the run's instruments
+        if lcs:
             section(name)['checkpoint.period'] = args.checkpoint_period
     path = report.path('parameters.yaml')
     with open(path, 'w') as f:
@@ -181,7 +214,7 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
           f'{summary["steps_per_second"]:.0f} steps/s', file=out)
     print(f'  {"":7} {"all":>7} {"last50":>7} {"responses":>10} {"first perfect block":>20}',
           file=out)
-    for name in MEASURES:
+    for name in summary['performance']:
         p = summary['performance'][name]
         first = summary['first_perfect_block'][name]
         print(f'  {name:7} {p["cumulative"] or 0:7.3f} {p["last_block"] or 0:7.3f} '
@@ -193,13 +226,14 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
 
 def ros_settings(args, stack: contextlib.ExitStack):
     """
-    Return the run's (domain, environment of the nodes, namespace, watch hint).
+    Return the run's (domain, environment of the nodes, namespace, watch hint, lock fds).
 
     By default the environment's domain and discovery range and the root namespace; with
-    ``--isolated`` a free domain held by a lock (released when ``stack`` closes), localhost
-    discovery and ``/rmlgs_<pid>_<domain>``.
+    ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
+    that inherits the lock fds when it ends), localhost discovery and ``/rmlgs_<pid>_<domain>``.
     """
     discovery = args.discovery or ('localhost' if args.isolated else None)
+    fds = ()
     if args.isolated:
         lock = DomainLock(args.domain_id)
         try:
@@ -207,6 +241,7 @@ def ros_settings(args, stack: contextlib.ExitStack):
         except RuntimeError as e:
             raise SetupError(str(e)) from None
         stack.callback(lock.release)
+        fds = (lock.fileno(),)
     elif args.domain_id is not None:
         domain = args.domain_id
     else:
@@ -219,7 +254,7 @@ def ros_settings(args, stack: contextlib.ExitStack):
     else:
         env = {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
     namespace = args.namespace or (f'/rmlgs_{os.getpid()}_{domain}' if args.isolated else '/')
-    return domain, env, namespace, watch_hint(domain, env, namespace)
+    return domain, env, namespace, watch_hint(domain, env, namespace), fds
 
 
 def watch_hint(domain: int, env: dict, namespace: str) -> str:
@@ -236,6 +271,7 @@ class Run:
     def __init__(self, args, log=print, stop: StopRequest = None):
         self.args, self.log, self.stop = args, log, stop or StopRequest()
         self.mode = 'in-process' if args.in_process else 'processes'
+        self.run_nodes = run_nodes(args.options)
         self.failure, self.status = None, 1
         self.domain = self.report = self.monitor = self.recorder = None
         self.folder = None
@@ -252,7 +288,7 @@ class Run:
             self._start_nodes(stack)
             self.failure = self._wait_for_nodes()
             if self.failure is None:
-                self.log(f'all {len(NODES)} nodes discovered')
+                self.log(f'all {len(self.run_nodes)} nodes discovered')
                 self.started = time.monotonic()
                 self.failure = self._follow()
             self.status = 0 if self.failure is None else 1
@@ -266,20 +302,28 @@ class Run:
             self.ended = time.monotonic()
         return self.status
 
+    def _variant(self) -> dict:
+        """Return the run's instruments, as config.json and summary.json name them."""
+        options = self.args.options
+        return {'architecture': options.architecture, 'schedule': options.schedule,
+                'credit': options.credit,
+                'pretrain_steps': options.pretrain_steps if options.schedule == 'modular' else 0}
+
     def _prepare(self, stack: contextlib.ExitStack) -> None:
         args = self.args
         try:
             params_file = args.params_file or share_file('config', 'rmlgs.yaml')
         except FileNotFoundError as e:
             raise SetupError(str(e)) from None
-        self.domain, self.env, self.namespace, hint = ros_settings(args, stack)
+        self.domain, self.env, self.namespace, hint, self.lock_fds = ros_settings(args, stack)
         os.environ.update({k: v for k, v in self.env.items() if k.startswith('ROS_')})
         self.folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
         try:
             self.report = RunReport(self.folder, {
                 'env_type': args.env_type, 'steps': args.steps, 'seed': args.seed,
                 'mode': self.mode, 'domain_id': self.domain, 'namespace': self.namespace,
-                'isolated': args.isolated, 'params_file': params_file})
+                'isolated': args.isolated, 'params_file': params_file,
+                **self._variant()})
         except OSError as e:
             raise SetupError(f'cannot write the report folder {self.folder}: '
                              f'{e.strerror or e}') from None
@@ -296,7 +340,8 @@ class Run:
             else SingleThreadedExecutor(context=context)
         stack.callback(executor.shutdown)
         self.executor = executor
-        self.monitor = Monitor(self.report, context=context, namespace=self.namespace)
+        self.monitor = Monitor(self.report, args.options, context=context,
+                               namespace=self.namespace)
         stack.callback(self._destroy, self.monitor)
         if args.live:
             from rmlgs_ros.report.live import LiveView
@@ -307,12 +352,12 @@ class Run:
         executor.add_node(self.monitor)
         self._refuse_if_taken()  # before it publishes anything where another run may be
         self._grants = self.monitor.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
-        self._granted = -GRANT_EVERY
+        self._granted, self._granted_at = -GRANT_EVERY, -math.inf
         self._grant()
         if args.record:
             from rmlgs_ros.recorder import Recorder
             try:
-                self.recorder = Recorder(self.report.path('bag'), nodes=NODES,
+                self.recorder = Recorder(self.report.path('bag'), nodes=self.run_nodes,
                                          context=context, namespace=self.namespace)
             except (ImportError, OSError) as e:
                 raise SetupError(f'--record: {e}') from None
@@ -349,7 +394,8 @@ class Run:
             from rmlgs_ros.nodes.trainer_node import TrainerNode
             from rmlgs_ros.nodes.world_node import WorldNode
             make = {'world': WorldNode, 'trainer': TrainerNode,
-                    **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in LCS_NAMES}}
+                    **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n)
+                       for n in (*LCS_NAMES, FLAT)}}
             for name in args.nodes:
                 argv = node_arguments(name, self.params_file, self.namespace)
                 node = make[name](context=self.executor.context, use_global_arguments=False,
@@ -364,18 +410,29 @@ class Run:
             self.processes[name] = Process(
                 name, [find_executable(PACKAGE, name),
                        *node_arguments(name, self.params_file, self.namespace)],
-                env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn)
+                env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn,
+                pass_fds=self.lock_fds)
             self.processes[name].start()
 
     def _grant(self) -> None:
-        """Let the world run GRANT_WINDOW steps past the last record logged (reader 0)."""
+        """
+        Let the world run GRANT_WINDOW steps past the last record logged (reader 0).
+
+        The last grant goes out again every GRANT_REPEAT seconds: the world only ever takes the
+        highest, and a grant lost (or sent before the world listened) must not hold the run.
+        """
+        now = time.monotonic()
         if self.monitor.steps >= self._granted + GRANT_EVERY:
             self._granted = self.monitor.steps
-            self._grants.publish(grant_to_ros(0, self._granted + GRANT_WINDOW))
+        elif now - self._granted_at < GRANT_REPEAT:
+            return
+        self._granted_at = now
+        self._grants.publish(grant_to_ros(0, self._granted + GRANT_WINDOW))
 
     def _spin(self) -> None:
+        """Spin until the monitor takes a message (or SPIN_TIMEOUT), then look at the run."""
         self._check_stop()
-        self.executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        spin_for(self.executor, until=self.monitor.news())
         self._grant()
 
     def _wait_for_nodes(self):
@@ -389,8 +446,10 @@ class Run:
                 # another run's (before this run's world sends its first step).
                 ours = (*self.args.nodes, 'supervisor')
                 self._refuse(names_taken(self.monitor, ours, wait=0, ours=ours))
-            missing = missing_nodes(self.monitor)
-            if not missing:
+            missing = missing_nodes(self.monitor, self.run_nodes)
+            if not missing or self.monitor.steps:
+                # A record came: the step loop runs, whatever the graph shows so far (a node's
+                # name can take seconds longer to be seen than its topics, on Kilted).
                 return None
             dead = {n: p.returncode for n, p in self.processes.items()
                     if p.returncode is not None}
@@ -425,7 +484,7 @@ class Run:
                     report.event(monitor.steps, name, 'restarted')
                     monitor.last_record_at = now
             if now - monitor.last_record_at > args.stall_timeout:
-                missing = missing_nodes(monitor)
+                missing = missing_nodes(monitor, self.run_nodes)
                 return (f'no step for {args.stall_timeout:.0f} s at step {monitor.steps}'
                         + (f'; gone: {", ".join(missing)}' if missing else ''))
             if args.progress and now >= next_progress:
@@ -434,7 +493,10 @@ class Run:
         deadline = time.monotonic() + DRAIN_WAIT  # the trainer's last line, the last episodes
 
         def drained():  # the bag too: its last messages come after the monitor's
+            # The last population samples, unless an LCS was restarted (its cycles differ then).
+            restarted = any(p.retries for p in self.processes.values())
             return monitor.drained(args.steps) and (
+                restarted or monitor.populations_drained()) and (
                 self.recorder is None or (self.recorder.records >= args.steps
                                           and self.recorder.quiet(BAG_QUIET)))
         while time.monotonic() < deadline and not drained():
@@ -462,7 +524,8 @@ class Run:
         steps = monitor.steps if monitor else 0
         self.summary = {
             'env_type': self.args.env_type, 'steps': self.args.steps, 'steps_done': steps,
-            'seed': self.args.seed, 'mode': self.mode, 'domain_id': self.domain,
+            'seed': self.args.seed, 'mode': self.mode, **self._variant(),
+            'domain_id': self.domain,
             'namespace': self.namespace if self.domain is not None else None,
             'report': self.folder, 'elapsed_s': elapsed,
             'steps_per_second': steps / max(elapsed, 1e-9),
@@ -471,6 +534,7 @@ class Run:
             'restarts': {n: p.retries for n, p in self.processes.items() if p.retries},
             'trainer_performance': monitor.trainer_performance if monitor else None,
             'refused_messages': monitor.refused if monitor else 0,
+            'disagreements': monitor.disagreements if monitor else 0,
             **(monitor.program if monitor else ReinforcementProgram()).summary()}
         if self.recorder is not None:
             self.summary['bag'] = self.recorder.path
@@ -514,11 +578,11 @@ def draw_figures(folder: str) -> None:
           f'{os.path.dirname(paths[0]) if paths else folder}')
 
 
-def missing_nodes(monitor) -> list:
+def missing_nodes(monitor, nodes=NODES) -> list:
     """Return the nodes of the run that are not in the graph."""
     ns = monitor.get_namespace()
     present = {n for n, node_ns in monitor.get_node_names_and_namespaces() if node_ns == ns}
-    return [n for n in NODES if n not in present]
+    return [n for n in nodes if n not in present]
 
 
 def main(argv=None):

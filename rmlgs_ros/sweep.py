@@ -32,6 +32,7 @@ from typing import Dict, List, NamedTuple, Optional
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.hierarchy import (ARCHITECTURES, check_options, CREDITS, Experiment,
                                       FLAT_SPECS, SCHEDULES, SPECS)
+from rmlgs_ros.core.record import Episodes
 from rmlgs_ros.core.reinforcement import Performance, TrainerConfig
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.report.writer import RunReport
@@ -102,19 +103,16 @@ def run_one(job: Job) -> dict:
             'trainer': dataclasses.asdict(trainer),
             'lcs_params': {n: r.system.params.to_dict() for n, r in experiment.lcs.items()}})
     tracker = Tracker(experiment.program.performance)
-    sampled, episode_end = 0, -1
+    sampled, episodes = 0, Episodes()
     started = time.perf_counter()
     for _ in range(job.steps):
         record = experiment.step()
         tracker.update(record['step'])
         if report is not None:
             report.step(record)
-            if 'outcome' in record:
-                report.episode({'episode': experiment.program.episodes - 1,
-                                'outcome': record['outcome'],
-                                'steps': record['step'] - episode_end,
-                                'end_step': record['step']})
-                episode_end = record['step']
+            episode = episodes.note(record)
+            if episode:
+                report.episode(episode)
             for row in experiment.population[sampled:]:
                 report.population(row)
             sampled = len(experiment.population)

@@ -20,17 +20,22 @@ identical to it); only the three responders (LCS-C, LCS-1, LCS-2) are swapped:
 Figures per run and LCS: mistakes (wrong responses), the first perfect block (a block of 50
 responses of that LCS all correct), the step at which all three have had one, forgetting (a
 mistake, after that LCS's first perfect block, on an input it had answered correctly before),
-P (correct / responses) at 1k / 5k / 20k steps, the catch rate. Tables give the median and
+P (correct / responses) at 1k / 5k / 20k steps, the catch rate, and for the classifier
+systems the kind of rule that won each mistake (a general rule, a GA offspring or a specific
+one; tried or not; on a message new to that LCS or not). Tables give the median and
 interquartile range over seeds. ``--ablation`` runs the default against each mechanism switched
 off instead.
 
   scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
                             [--learners rmlgs table xcs random optimal] [--json PATH]
+                            [--workers N]
 
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
 
 import argparse
+import collections
+import concurrent.futures
 import json
 import os
 import platform
@@ -79,11 +84,12 @@ ABLATIONS = {
     'no bid noise (sigma_bid 0)': {'sigma_bid': 0.0},
     'winner alone reinforced (no action set)': {'action_set': False},
     'no punishment for the others': {'others_punishment': 0.0},
-    'punished rules removed at once': {'punish_removes': True},
     'punished general rules kept': {'remove_punished_general': False},
     'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
+    'no removal of known-wrong general rules': {'remove_known_wrong': False},
     'no initial random rules': {'initial_size': 0},
+    'no initial random rules, no GA': {'initial_size': 0, 'ga_period': 0},
     'no life tax': {'tax_life': 0.0},
     'no bid tax': {'tax_bid': 0.0},
 }
@@ -182,9 +188,35 @@ def make_experiment(env_type, seed, learner, overrides):
     return experiment
 
 
+def winner_kind(responder) -> str:
+    """Return what kind of rule won the responder's last cycle (rmlgs), or '' (other learners)."""
+    system = getattr(responder, 'system', None)
+    rule = getattr(system, 'pending_winner', None)
+    if rule is None:
+        return ''
+    kind = 'offspring' if system.winner_is_offspring else \
+        'specific' if rule.specificity == system.condition_bits else 'general'
+    return f'{kind} {"untried" if rule.rewarded == rule.punished == 0 else "tried"}'
+
+
+def watch_winners(experiment) -> dict:
+    """Make each responder note the kind of its winner; return name -> the latest kind."""
+    kinds = {}
+    for name, responder in experiment.lcs.items():
+        def respond(message, respond=responder.respond, responder=responder, name=name):
+            action = respond(message)
+            kinds[name] = winner_kind(responder)
+            return action
+        responder.respond = respond
+    return kinds
+
+
 def one_run(env_type, seed, steps, learner, overrides=None):
     """Run one learner on one (environment type, seed); return its figures."""
     experiment = make_experiment(env_type, seed, learner, overrides or {})
+    winners = watch_winners(experiment)
+    why = {name: collections.Counter() for name in LCS}  # 'new specific untried': count
+    seen = {name: set() for name in LCS}
     mistakes = dict.fromkeys(LCS, 0)
     forgetting = dict.fromkeys(LCS, 0)
     responses = dict.fromkeys((*LCS, 'system'), 0)
@@ -208,6 +240,10 @@ def one_run(env_type, seed, steps, learner, overrides=None):
                 mistakes[name] += 1
                 if first_perfect[name] is not None and message in known[name]:
                     forgetting[name] += 1
+                if winners.get(name):
+                    kind = ('seen ' if message in seen[name] else 'new ') + winners[name]
+                    why[name][kind] += 1
+            seen[name].add(message)
             if responses[name] % BLOCK == 0:
                 if block[name] == BLOCK and first_perfect[name] is None:
                     first_perfect[name] = r['step']
@@ -229,10 +265,15 @@ def one_run(env_type, seed, steps, learner, overrides=None):
             'P_at': {str(k): v for k, v in p_at.items()},
             'P': {n: correct[n] / responses[n] if responses[n] else None for n in responses},
             'episodes': episodes, 'catch_rate': caught / episodes if episodes else None,
+            'mistakes_by_winner': why,
             'steps_per_second': steps / elapsed}
 
 
-def median_iqr(values):
+def _one_run(task):
+    return one_run(*task)
+
+
+def median_iqr(values, sep='-'):
     """Return 'median [q1-q3]' of the values (None counts as never: 'never' if the median is)."""
     got = sorted(v for v in values if v is not None)
     if len(got) * 2 <= len(values):
@@ -241,7 +282,7 @@ def median_iqr(values):
     q1, med, q3 = (padded[min(len(padded) - 1, int(np.floor(q * (len(padded) - 1) + 0.5)))]
                    for q in (0.25, 0.5, 0.75))
     text = (lambda v: 'never' if not np.isfinite(v) else f'{v:g}')
-    return f'{text(med)} [{text(q1)}-{text(q3)}]'
+    return f'{text(med)} [{text(q1)}{sep}{text(q3)}]'
 
 
 def median(values):
@@ -274,6 +315,22 @@ def table_lines(runs, rows, env_types):
     return lines
 
 
+def why_lines(runs, rows, env_types):
+    """Return, per row and LCS, the mistakes by the kind of rule that won, summed over runs."""
+    lines = []
+    for label in rows:
+        rs = [r for r in runs if r['row'] == label and r['env_type'] in env_types]
+        if not any(r['mistakes_by_winner'][n] for r in rs for n in LCS):
+            continue  # not a classifier system
+        for n in LCS:
+            total = sum((collections.Counter(r['mistakes_by_winner'][n]) for r in rs),
+                        collections.Counter())
+            parts = ', '.join(f'{k} {v}' for k, v in total.most_common())
+            lines.append(f'{label[:33]:<34}{LABEL[n]:<6} {sum(total.values()) / len(rs):6.1f} '
+                         f'a run: {parts or "none"}')
+    return lines
+
+
 def targets(runs, env_types, row='rmlgs'):
     """Return the lines of the issue's targets for ``row`` against the table (same seeds)."""
     ours = [r for r in runs if r['row'] == row]
@@ -301,6 +358,18 @@ def targets(runs, env_types, row='rmlgs'):
         parts.append(f'catch (mean) {catch:.3f} vs before {CATCH_BEFORE[e]:.3f} '
                      + ('ok' if round(catch, 3) >= CATCH_BEFORE[e] else 'MISSED'))
         lines.append(f'env {e} (median vs table): ' + '; '.join(parts))
+    lines.append('Paired, same world seeds: mistakes rmlgs - table per seed, median [IQR]; '
+                 'seeds with fewer / as many / more mistakes than the table')
+    for e in env_types:
+        pair = {(r['seed']): r for r in table if r['env_type'] == e}
+        parts = []
+        for n in LCS:
+            d = [r['mistakes'][n] - pair[r['seed']]['mistakes'][n]
+                 for r in ours if r['env_type'] == e and r['seed'] in pair]
+            fewer, same = sum(x < 0 for x in d), sum(x == 0 for x in d)
+            more = len(d) - fewer - same
+            parts.append(f'{LABEL[n]} {median_iqr(d, ", ")} {fewer}/{same}/{more}')
+        lines.append(f'env {e}: ' + '; '.join(parts))
     return lines
 
 
@@ -316,6 +385,8 @@ def main(argv=None):
     parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE',
                         help='classifier-system parameters other than the defaults (YAML values)')
     parser.add_argument('--json', metavar='PATH', help='write every result here as JSON')
+    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+                        help='runs at once (processes; default: the CPUs)')
     args = parser.parse_args(argv)
     seeds = list(range(args.seeds))
     base = {}
@@ -332,24 +403,31 @@ def main(argv=None):
               '(pip install -r requirements/bench.txt)')
         jobs = [j for j in jobs if j[1] != 'xcs']
     print(f'bench_learning: {len(args.envs)} env types x {len(seeds)} seeds x {args.steps} '
-          f'steps, pure core, one process (python {platform.python_version()}, '
+          f'steps, pure core, {args.workers} worker(s) (python {platform.python_version()}, '
           f'{os.cpu_count()} CPUs)', flush=True)
     start = time.perf_counter()
-    runs = []
-    for label, learner, overrides in jobs:
-        t = time.perf_counter()
-        for e in args.envs:
-            for s in seeds:
-                run = one_run(e, s, args.steps, learner, overrides)
-                run['row'] = label
-                runs.append(run)
-        print(f'  {label}: {time.perf_counter() - t:.0f} s', flush=True)
+    tasks = [(e, s, args.steps, learner, overrides)
+             for _, learner, overrides in jobs for e in args.envs for s in seeds]
+    with concurrent.futures.ProcessPoolExecutor(args.workers) as pool:
+        runs = list(pool.map(_one_run, tasks))
+    per_job = len(args.envs) * len(seeds)
+    for i, (label, _, _) in enumerate(jobs):
+        mine = runs[i * per_job:(i + 1) * per_job]
+        for run in mine:
+            run['row'] = label
+        print(f'  {label}: {sum(r["steps"] / r["steps_per_second"] for r in mine):.0f} s '
+              'of runs', flush=True)
     wall = time.perf_counter() - start
     rows = [j[0] for j in jobs]
     print()
     print('Median [interquartile range] over seeds; forgetting: sum over the seeds of the env '
           'type (all three LCS; LCS-C alone); catch: median catch rate; P: median')
     print('\n'.join(table_lines(runs, rows, args.envs)))
+    print()
+    print("Where the classifier systems' mistakes come from: the rule that won each mistake "
+          '(new: a message that LCS had not had before; untried: never rewarded nor punished), '
+          f'summed over the {per_job} runs of a row')
+    print('\n'.join(why_lines(runs, rows, args.envs)))
     print()
     print('Targets (rmlgs, default parameters):' if not args.ablation else
           'Targets (default row):')

@@ -36,6 +36,8 @@ PARAM_SETS = {
     'general': {'cover_p_hash': 0.33, 'max_size': 800, 'initial_size': 0},
     'general+bid2': {'cover_p_hash': 0.33, 'max_size': 800, 'initial_size': 0,
                      'bid1': 0.5, 'bid2': 0.1},
+    'general, no GA': {'cover_p_hash': 0.33, 'max_size': 800, 'initial_size': 0,
+                       'ga_period': 0},
 }
 PROBLEMS = {6: 2, 11: 3}  # bits -> address bits
 

@@ -4,18 +4,21 @@ Speed benchmark: steps per second of RMLGS with and without ROS 2, against a pla
 
 (i) the pure core loop (``Experiment``, no ROS); (ii) the five nodes in one process (the
 supervisor with ``--in-process``: one executor); (iii) the five nodes as processes (the
-supervisor). A step of RMLGS has 4 hops on its critical path: world -> lcs_c -> lcs_1/lcs_2 ->
-trainer -> world (the world starts the next step once it has both the move, which lcs_x sends
-it directly, and the trainer's step record); the other messages (observation and state to the
-trainer, LCS-C's action to the trainer, the rewards, the record to the supervisor) are off that
-path. The ceiling is a plain rclpy ring of the same ``--hops`` hops (default 4; 3 was the path
-before the world waited for the record): one ``std_msgs/String`` of the same size passed round
-with the same QoS and the same executor (``make_executor``, spun like the nodes spin), its
-nodes in one process, and each its own process. The skeleton sends every message of a step
-between five plain nodes, with no work done on them. Steps per second of the supervisor are its
-own measure (from the moment every node is discovered to the last step recorded); peak memory
-is each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
-discovery to this machine. Each figure is the median of ``--repeats`` runs.
+supervisor). A step of RMLGS has 5 hops on its critical path: world -> lcs_c -> lcs_1/lcs_2 ->
+world -> trainer -> world (the world applies the move that lcs_x sends it and publishes what it
+applied; the trainer records the step on that, and the world starts the next step on the
+trainer's step_done); the other messages (observation and state to the trainer, LCS-C's action
+to the trainer, the rewards, the record to the supervisor) are off that path. The ceiling is a
+plain rclpy ring of ``--hops`` hops (default 4, issue 12's target; 4 was the path before the
+world sent what it applied, 3 before the world waited for the record): one ``std_msgs/String``
+of the same size passed round with the same QoS and the same executor (``make_executor``, spun
+like the nodes spin), its nodes in one process, and each its own process. The skeleton sends
+every message of a step between six plain nodes (the monitor and LCS-2 included), with no work
+done on them (the performance line and data every 10th step, as the trainer's default
+``performance_period``). Steps per second of the supervisor are its own measure (from the moment
+every node is discovered to the last step recorded); peak memory is each process's VmHWM from
+/proc. Every ROS run takes a free domain (``DomainLock``) and keeps discovery to this machine.
+Each figure is the median of ``--repeats`` runs.
 
   scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--hops 4] [--json PATH]
                          [--supervisor-args '--checkpoint-period 0']
@@ -37,10 +40,12 @@ import sys
 import tempfile
 import time
 
-HOPS = 4  # world -> lcs_c -> lcs_x -> trainer -> world (the world waits for the record)
+HOPS = 4  # issue 12's ring; a step's own path is 5: world -> lcs_c -> lcs_x -> world -> trainer
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TARGET = 0.5
+# Issue 12's targets: the ratio named, at least this much.
+TARGETS = {'in_process_vs_skeleton': 0.50, 'in_process': 0.25, 'processes_vs_skeleton': 0.75}
 PAYLOAD = 'step=123456 bits=10100'
+STALL = 20.0  # seconds without a step: a ring or skeleton run lost a message (run it again)
 ENV_ROBOTS = {1: 1, 2: 1, 3: 3, 4: 3}
 
 
@@ -199,23 +204,28 @@ def bench_supervisor(steps: int, env_type: int, seed: int, in_process: bool, tim
 # A pattern: node -> {topic it takes: topics it then publishes}; the first node drives: it
 # publishes its outputs to start a step and counts a step each time its input arrives.
 def ring(hops: int) -> dict:
-    """Return the pattern of a plain ring of ``hops`` hops."""
-    return {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % hops}']} for i in range(hops)}
+    """Return the pattern of a plain ring of ``hops`` hops (hop0 drives it)."""
+    return {f'hop{i}': {f'hop{i}': [f'hop{(i + 1) % hops}'] if i else []} for i in range(hops)}
 
 
+# Each node: input topic -> what it publishes on it. The first node drives: once every one of
+# its inputs came, the step is done and it publishes the next step's first messages (NEXT).
 SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), typed, with no work done on it
-    # The world starts the next step once it has both the move and the trainer's step_done.
-    'world': {'lcs_1/cmd_move': ['observation', 'world_state'],
-              'step_done': ['observation', 'world_state']},
-    'lcs_c': {'observation': ['lcs_c/action', 'lcs_1/input'], 'lcs_c/reward': [],
+    # The world applies the move at once (applied) and starts the next step once it has the
+    # trainer's step_done: 5 hops, world -> lcs_c -> lcs_1 -> world -> trainer -> world.
+    'world': {'lcs_1/cmd_move': ['applied'], 'step_done': []},
+    'lcs_c': {'observation': ['lcs_1/input', 'lcs_c/action'], 'lcs_c/reward': [],
               'step_done': []},
-    'lcs_1': {'lcs_1/input': ['lcs_1/action', 'lcs_1/cmd_move'], 'lcs_1/reward': [],
+    'lcs_1': {'lcs_1/input': ['lcs_1/cmd_move', 'lcs_1/action'], 'lcs_1/reward': [],
               'observation': [], 'step_done': []},
+    'lcs_2': {'observation': [], 'step_done': []},  # not chosen: it checks and follows
     'trainer': {'observation': [], 'world_state': [], 'lcs_c/action': ['lcs_c/reward'],
-                'lcs_1/action': ['lcs_1/reward', 'step_done', 'step_record', 'performance',
-                                 'performance_data']},
+                'lcs_1/action': ['lcs_1/reward'],
+                'applied': ['step_done', 'step_record', 'performance', 'performance_data']},
     'monitor': {'step_record': [], 'performance_data': []},
 }
+NEXT = {'ring': ['hop1'], 'skeleton': ['observation', 'world_state']}
+EVERY = {'performance': 10, 'performance_data': 10}  # the trainer's performance_period
 PATTERNS = {'ring': ring(HOPS), 'skeleton': SKELETON}
 RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step record
 
@@ -236,6 +246,8 @@ def _messages(topics):
         'lcs_c/reward': lambda: cv.reward_to_ros(123456, 3.0),
         'lcs_1/reward': lambda: cv.reward_to_ros(123456, 3.0),
         'step_done': lambda: cv.step_done_to_ros(123456),
+        'applied': lambda: cv.applied_to_ros(123456, {'applied': (1, 0), 'robot_after': (1, 0),
+                                                      'light_after': (3, 4)}),
         'step_record': lambda: String(data=RECORD),
         'performance': lambda: String(data=cv.performance_line(
             123456, ReinforcementProgram().summary())),
@@ -257,6 +269,8 @@ def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=Non
     rules = PATTERNS[pattern][name]
     node = Node(name, namespace=namespace, context=context, use_global_arguments=False)
     outs_all = {t for outs in rules.values() for t in outs}
+    if name == next(iter(PATTERNS[pattern])):
+        outs_all |= set(NEXT[pattern])  # the driver starts each step
     kinds = _messages(outs_all | set(rules))
     pubs, messages = {}, {}
     for topic in outs_all:
@@ -264,26 +278,30 @@ def _pattern_node(context, pattern: str, name: str, namespace: str, on_count=Non
         pubs[topic] = node.create_publisher(msg_type, topic, qos)
         messages[topic] = msg
 
+    calls = dict.fromkeys(outs_all, 0)
+
     def publish(topics):
         for topic in topics:
-            pubs[topic].publish(messages[topic])
+            calls[topic] += 1
+            if calls[topic] % EVERY.get(topic, 1) == 0:
+                pubs[topic].publish(messages[topic])
 
     got = set()
     for topic, outs in rules.items():
         (msg_type, qos), _ = kinds[topic]
         if on_count is not None:  # the driver: a step is done when every input came
             def callback(msg, outs=outs, topic=topic):
+                publish(outs)
                 got.add(topic)
                 if len(got) == len(rules):
                     got.clear()
                     if on_count():
-                        publish(outs)
+                        publish(NEXT[pattern])
         else:
             def callback(msg, outs=outs):
                 publish(outs)
         node.create_subscription(msg_type, topic, callback, qos)
-    first_outs = next(iter(rules.values()))
-    return node, pubs, lambda: publish(first_outs)
+    return node, pubs, lambda: publish(NEXT[pattern])
 
 
 def pattern_driver(pattern: str, steps: int, namespace: str, domain: int, local: bool) -> float:
@@ -293,14 +311,18 @@ def pattern_driver(pattern: str, steps: int, namespace: str, domain: int, local:
     Return steps per second: each step is one message round the critical path.
     """
     import rclpy
-    from rmlgs_ros.nodes.common import make_executor, SPIN_TIMEOUT
+    from rclpy.task import Future
+    from rmlgs_ros.nodes.common import make_executor, spin_for, SPIN_TIMEOUT
     context = rclpy.Context()
     context.init(domain_id=domain)
     executor = make_executor(context)
     state = {'count': 0}
+    finished = Future()
 
     def count():
         state['count'] += 1
+        if state['count'] >= steps:
+            finished.set_result(state['count'])
         return state['count'] < steps
 
     names = list(PATTERNS[pattern])
@@ -325,9 +347,14 @@ def pattern_driver(pattern: str, steps: int, namespace: str, domain: int, local:
     time.sleep(0.5)  # let matching settle on every side
     began = time.perf_counter()
     start()
-    while state['count'] < steps:
-        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        if time.perf_counter() - began > 300:
+    moved, moved_at = 0, began
+    while state['count'] < steps:  # spun as the nodes and the supervisor spin
+        spin_for(executor, until=finished)
+        now = time.perf_counter()
+        if state['count'] != moved:
+            moved, moved_at = state['count'], now
+        # A message sent before its subscriber matched is lost, and nothing here re-sends it.
+        if now - began > 300 or now - moved_at > STALL:
             raise RuntimeError(f'the {pattern} stalled at {state["count"]} of {steps}')
     rate = steps / (time.perf_counter() - began)
     for node, _ in nodes:
@@ -342,14 +369,14 @@ def pattern_node(pattern: str, name: str, namespace: str, domain: int) -> int:
     """Run one node of a pattern as its own process until SIGINT."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rmlgs_ros.nodes.common import make_executor, SPIN_TIMEOUT
+    from rmlgs_ros.nodes.common import make_executor, spin_for
     rclpy.init(domain_id=domain)
     node, _, _ = _pattern_node(None, pattern, name, namespace)
     executor = make_executor()
     executor.add_node(node)
     try:
         while rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            spin_for(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -454,8 +481,9 @@ def main(argv=None):
     parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
     parser.add_argument('--quick', action='store_true', help='smoke run: 1 run of 500 steps')
     parser.add_argument('--hops', type=int, default=HOPS,
-                        help=f'hops of the ceiling ring (default {HOPS}: world -> lcs_c -> lcs_x '
-                        '-> trainer -> world, the world waiting for step_done)')
+                        help=f'hops of the ceiling ring (default {HOPS}, the target of '
+                        'issue 12; a step has 5: world -> lcs_c -> lcs_x -> world -> trainer '
+                        '-> world)')
     parser.add_argument('--supervisor-args', default='',
                         help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
     parser.add_argument('--json', metavar='PATH')
@@ -504,7 +532,13 @@ def main(argv=None):
     for name, run in cases:
         rates, peaks = [], []
         for _ in range(args.repeats):
-            rate, peak = run()
+            try:
+                rate, peak = run()
+            except RuntimeError as e:  # a ring or skeleton that lost a message at its start
+                if name in ('pure', 'in_process', 'processes'):
+                    raise
+                print(f'  {name}: {str(e).splitlines()[0]}: run again', flush=True)
+                rate, peak = run()
             rates.append(rate)
             peaks.append(peak)
             print(f'  {name}: {rate:.0f} steps/s', flush=True)
@@ -515,8 +549,8 @@ def main(argv=None):
               'processes': r['processes'] / r['ring_processes'],
               'in_process_vs_skeleton': r['in_process'] / r['skeleton_in_process'],
               'processes_vs_skeleton': r['processes'] / r['skeleton_processes']}
-    holds = ratios['in_process'] >= TARGET and ratios['processes'] >= TARGET
-    results.update({'ratios': ratios, 'target': TARGET, 'target_holds': holds})
+    holds = {k: ratios[k] >= v for k, v in TARGETS.items()}
+    results.update({'ratios': ratios, 'targets': TARGETS, 'targets_hold': holds})
     print()
     print(f'{"what":<58} {"steps/s":>8}  {"runs":<20}')
     print('-' * 90)
@@ -535,19 +569,24 @@ def main(argv=None):
         print(f'{label:<58} {r[key]:>8.0f}  {runs:<20}')
     print()
     print(f'(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
-          f'{ratios["processes"]:.2f}   target >= {TARGET:.0%} of the ceiling: '
-          + ('HOLDS' if holds else 'DOES NOT HOLD'))
+          f'{ratios["processes"]:.2f}')
     print(f'(ii) / skeleton = {ratios["in_process_vs_skeleton"]:.2f}   (iii) / skeleton = '
           f'{ratios["processes_vs_skeleton"]:.2f}')
-    print(f'Ceiling: one ring round trip = one step = {HOPS} hops'
-          + (', the critical path of a step (world -> lcs_c -> lcs_x -> trainer -> world: the '
-             'world waits for step_done as well as the move).' if HOPS == 4 else '.'))
+    names = {'in_process_vs_skeleton': '(ii) / skeleton', 'in_process': '(ii) / ceiling',
+             'processes_vs_skeleton': '(iii) / skeleton'}
+    print('Targets (issue 12): ' + ';  '.join(
+        f'{names[k]} >= {v:.2f}: {ratios[k]:.2f} ' + ('met' if holds[k] else 'MISSED')
+        for k, v in TARGETS.items()))
+    print(f'Ceiling: one ring round trip = one step = {HOPS} hops; the critical path of a step '
+          'has 5 (world -> lcs_c -> lcs_x -> world -> trainer -> world: the trainer records '
+          'the step on what the world applied).')
     publishes = sum(len({t for outs in rules.values() for t in outs})
-                    for rules in SKELETON.values())
+                    for rules in SKELETON.values()) + len(NEXT['skeleton'])
     print(f'Skeleton: the {publishes} '
-          'publishes of a step (observation, state, 2 actions, the forward, the move, 2 rewards, '
-          'step_done, record, performance line and data) with the contract types, '
-          f'{skeleton} nodes; the world waits for the move and step_done, as the real one.')
+          'publishes of a step (observation, state, 2 actions, the forward, the move, applied, '
+          '2 rewards, step_done, record; performance line and data every 10th step) with the '
+          f'contract types, {skeleton} nodes (LCS-2 takes the observation and step_done); '
+          '5 hops, as the real step.')
     print()
     print('Peak memory (VmHWM, MiB, median of the runs)')
     for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',

@@ -18,7 +18,7 @@ import time
 import uuid
 
 import pytest
-from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.hierarchy import Experiment, Options
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report.writer import step_row
 
@@ -26,14 +26,14 @@ try:
     import rclpy
 except ImportError:  # no ROS 2 here: only the pure tests run
     rclpy = None
-    collect_ignore = ['test_checkpoints.py', 'test_config.py', 'test_conversions.py',
+    collect_ignore = ['test_architecture_nodes.py', 'test_checkpoints.py', 'test_config.py',
+                      'test_conversions.py',
                       'test_faults.py', 'test_forgery.py', 'test_nodes.py',
                       'test_parameters.py', 'test_record.py', 'test_ros_native.py',
                       'test_supervisor.py', 'test_two_hosts.py']
 else:
     from rmlgs_ros import contract as c
-    from rmlgs_ros.contract import LCS_NAMES
-    from rmlgs_ros.conversions import performance_from_ros
+    from rmlgs_ros.conversions import performance_from_ros, population_from_ros
     from rmlgs_ros.core.record import check_record
     from rmlgs_ros.nodes.common import make_executor
     from rmlgs_ros.nodes.lcs_node import LcsNode
@@ -47,6 +47,7 @@ BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the install
 def ros_context():
     """Yield an initialised private rclpy Context on a domain no other run is using."""
     from rmlgs_ros.isolation import DomainLock, isolated_env
+    saved = dict(os.environ)
     with DomainLock() as domain_id:
         os.environ.update({k: v for k, v in isolated_env(domain_id).items()
                            if k.startswith('ROS_')})
@@ -56,6 +57,8 @@ def ros_context():
             yield context
         finally:
             context.try_shutdown()
+            os.environ.clear()
+            os.environ.update(saved)  # a later test does not inherit this domain
 
 
 @pytest.fixture
@@ -96,19 +99,31 @@ def best_rule(cs, message):
     return best
 
 
-class System:
-    """The five nodes and a probe on one executor."""
+def option_args(options):
+    """Return the ``-p`` arguments of a run's ``experiment.*`` options (a dict of them)."""
+    return [a for k, v in options.items() for a in ('-p', f'experiment.{k}:={v}')]
 
-    def __init__(self, context, env_type, steps, seed, args=()):
+
+class System:
+    """The five nodes (or, flat, three) and a probe on one executor."""
+
+    def __init__(self, context, env_type, steps, seed, args=(), **options):
+        self.options = Options(**options)  # the run's instruments: Experiment's keywords
         args = ['--ros-args', '-p', f'seed:={seed}', '-p', f'steps:={steps}',
-                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1', *args]
+                '-p', f'world.env_type:={env_type}', '-p', 'recorders:=1',
+                *option_args(options), *args]
         kw = {'context': context, 'cli_args': args, 'use_global_arguments': False}
         self.kw = kw  # to build a node again (a restart)
         self.world = WorldNode(**kw)
         self.trainer = TrainerNode(**kw)
-        self.lcs = {name: LcsNode(name, **kw) for name in LCS_NAMES}
+        self.lcs = {name: LcsNode(name, **kw) for name in self.options.lcs_names}
         self.probe = rclpy.create_node('probe', context=context)
         self.records, self.performance, self.lines = [], [], []
+        self.populations = {name: [] for name in self.lcs}  # each LCS's samples, as they came
+        for name in self.lcs:
+            c.subscribe(self.probe, c.lcs_topic(name, 'population'),
+                        lambda m, name=name: self.populations[name].append(
+                            population_from_ros(m, name)))
         c.subscribe(self.probe, c.STEP_RECORD, self.on_record)
         c.subscribe(self.probe, c.PERFORMANCE_DATA,
                     lambda m: self.performance.append(performance_from_ros(m)))
@@ -121,17 +136,18 @@ class System:
     def on_record(self, msg):
         """Keep the record of the next step (a fuzzer sends forged ones too)."""
         try:
-            record = check_record(json.loads(msg.data))
+            record = check_record(json.loads(msg.data), options=self.options)
         except ValueError:
             return
         if record['step'] == len(self.records):
             self.records.append(record)
 
     def run(self, steps, timeout=60.0):
-        """Spin until ``steps`` records and the last performance message arrived."""
+        """Spin until ``steps`` records and the last performance messages (data, line) arrived."""
         def done():
             return len(self.records) >= steps and self.performance \
-                and self.performance[-1]['step'] >= steps - 1
+                and self.performance[-1]['step'] >= steps - 1 \
+                and len(self.lines) >= len(self.performance)
         return spin_until(self.executor, done, timeout)
 
     def close(self):
@@ -146,21 +162,26 @@ def system_factory(ros_context):
     """Build Systems on the test's context and destroy them afterwards."""
     made = []
 
-    def make(env_type, steps, seed=0):
-        made.append(System(ros_context, env_type, steps, seed))
+    def make(env_type, steps, seed=0, **options):
+        made.append(System(ros_context, env_type, steps, seed, **options))
         return made[-1]
     yield make
     for system in made:
         system.close()
 
 
-def core_records(env_type, steps, seed):
-    """Return the records of the same run in the pure core, without ROS."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+def core_run(env_type, steps, seed, **options):
+    """Return the same run in the pure core, without ROS: its records and the Experiment."""
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed, **options)
     records = [experiment.step() for _ in range(steps)]
     for record in records:
         record.pop('outcome', None)
-    return records
+    return records, experiment
+
+
+def core_records(env_type, steps, seed, **options):
+    """Return the records of the same run in the pure core, without ROS."""
+    return core_run(env_type, steps, seed, **options)[0]
 
 
 def leftovers(tag):
@@ -176,6 +197,33 @@ def leftovers(tag):
     return pids
 
 
+def command_of(pid: int) -> str:
+    """Return a process's command line (cut at 200 characters), to name it in a failure."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            return f.read().replace(b'\0', b' ').decode(errors='replace').strip()[:200]
+    except OSError:
+        return f'{pid} (ended)'
+
+
+@pytest.fixture(autouse=True)
+def no_process_outlives_its_test():
+    """Fail a test that leaves a process behind, and end it, so that no later test meets it."""
+    os.environ['RMLGS_TEST_ID'] = test_id = uuid.uuid4().hex  # every child started here has it
+    tag = f'RMLGS_TEST_ID={test_id}'
+    yield
+    deadline = time.monotonic() + 15  # an orphan ends within ORPHAN_GRACE of its supervisor
+    while leftovers(tag) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = {pid: command_of(pid) for pid in leftovers(tag)}
+    for pid in left:
+        try:
+            os.kill(pid, 9)
+        except ProcessLookupError:
+            pass
+    assert not left, f'processes outlived the test (killed now): {left}'
+
+
 def supervisor(tmp_path, *args, **popen):
     """Start the installed supervisor with a tag in its environment; return (process, tag)."""
     tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
@@ -187,6 +235,46 @@ def supervisor(tmp_path, *args, **popen):
     return proc, tag
 
 
+def diagnosis(tmp_path, proc, lines=12) -> str:
+    """
+    Say what a supervised run in ``tmp_path`` did, to explain a failure.
+
+    The supervisor ``proc`` is killed (its nodes die with it); its last output, the events and
+    each node's last log lines are returned.
+    """
+    proc.kill()
+    try:
+        out = proc.communicate(timeout=30)[0] or ''
+    except (subprocess.TimeoutExpired, ValueError):
+        out = ''
+    parts = ['supervisor: ' + '\n'.join(out.splitlines()[-lines:])]
+    for folder in sorted(tmp_path.iterdir()) if tmp_path.is_dir() else ():
+        try:
+            with open(folder / 'steps.csv') as f:
+                parts.append(f'{folder.name}: {sum(1 for _ in f) - 1} rows in steps.csv')
+        except OSError:
+            pass
+        logs = folder / 'logs'
+        names = sorted(os.listdir(logs)) if logs.is_dir() else []
+        for name in ['events.csv', *(os.path.join('logs', n) for n in names)]:
+            try:
+                with open(folder / name, errors='replace') as f:
+                    text = f.read().splitlines()[-lines:]
+            except OSError:
+                continue
+            parts.append(f'{name}:\n' + '\n'.join(t[:240] for t in text))
+    return '\n'.join(parts)
+
+
+def finish(proc, tmp_path, timeout) -> str:
+    """Wait for a supervisor to end; return its output, or fail saying what its run did."""
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f'the supervisor did not end within {timeout} s\n'
+                             f'{diagnosis(tmp_path, proc)}') from None
+
+
 def report_rows(tmp_path):
     """Return the step rows of the only report folder under ``tmp_path``."""
     (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
@@ -194,7 +282,7 @@ def report_rows(tmp_path):
         return folder, list(csv.reader(f))[1:]
 
 
-def core_rows(env_type, steps, seed):
+def core_rows(env_type, steps, seed, **options):
     """Return the same run's rows from the pure core."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=seed, **options)
     return [[str(v) for v in step_row(experiment.step())] for _ in range(steps)]

@@ -6,10 +6,13 @@ change), the bucket brigade's payments (exact numbers on hand-built stores) and 
 samples.
 """
 
+import math
+
 import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.hierarchy import (check_options, Experiment, FLAT, move_and_cells,
+from rmlgs_ros.core.hierarchy import (check_options, Experiment, FLAT, move_and_cells, Options,
                                       population_row, Responder, route, stream_seed)
+from rmlgs_ros.core.record import check_record
 from rmlgs_ros.core.reinforcement import flat_correct, FLAT_MEASURES, move_correct
 from rmlgs_ros.core.world import World, WorldConfig
 
@@ -282,3 +285,65 @@ def test_population_row_by_hand():
     row = population_row('lcs_2', system, 7)
     assert row['size'] == 3 and row['distinct'] == 2 and row['step'] == 7
     assert row['mean_specificity'] == pytest.approx(8 / 12, abs=1e-6)
+
+
+# --- the records of each option, as the supervisor's monitor checks them -----------------------
+
+@pytest.mark.parametrize('options', [
+    {}, {'architecture': 'flat'}, {'credit': 'bucket_brigade'},
+    {'schedule': 'modular', 'pretrain_steps': 300}])
+def test_check_record_takes_each_runs_records(options):
+    """Every record of a run passes check_record with the run's Options (and follows the last)."""
+    experiment = Experiment(WorldConfig(env_type=4), seed=2, **options)
+    previous = None
+    for _ in range(800):
+        record = experiment.step()
+        record.pop('outcome', None)
+        check_record(record, previous, Options(**options))
+        previous = record
+
+
+def test_check_record_refuses_what_the_run_cannot_make():
+    """A flat record in a hierarchy run, a silent LCS-C after pretraining, wrong rewards."""
+    def first(**options):
+        record = Experiment(WorldConfig(env_type=1), seed=0, **options).step()
+        record.pop('outcome', None)
+        return record
+
+    flat = first(architecture='flat')
+    check_record(flat, options=Options('flat'))
+    with pytest.raises(ValueError):
+        check_record(flat)
+    with pytest.raises(ValueError, match='lcs_c_reward'):
+        check_record({**flat, 'lcs_c_reward': 1.0}, options=Options('flat'))
+    with pytest.raises(ValueError, match='lcs'):
+        check_record({**flat, 'lcs_c_action': str(1 - int(flat['action'][4]))},
+                     options=Options('flat'))
+    silent = first(schedule='modular', pretrain_steps=5)
+    assert silent['lcs_c_action'] == ''
+    check_record(silent, options=Options(schedule='modular', pretrain_steps=5))
+    for options in (Options(), Options(schedule='modular', pretrain_steps=1)):
+        with pytest.raises(ValueError, match='lcs_c_action'):
+            check_record({**silent, 'step': 1}, options=options)
+    with pytest.raises(ValueError, match='lcs_c_reward'):
+        check_record({**silent, 'lcs_c_reward': 3.0},
+                     options=Options(schedule='modular', pretrain_steps=5))
+    brigade = first(credit='bucket_brigade')
+    options = Options(credit='bucket_brigade')
+    check_record(brigade, options=options)
+    check_record({**brigade, 'lcs_c_reward': -0.25}, options=options)  # any finite payment
+    with pytest.raises(ValueError, match='lcs_c_reward'):
+        check_record({**brigade, 'lcs_c_reward': math.nan}, options=options)
+    with pytest.raises(ValueError, match='lcs_reward'):
+        check_record({**brigade, 'lcs_reward': -brigade['lcs_reward']}, options=options)
+
+
+@pytest.mark.parametrize('kwargs, name', [
+    ({'architecture': 'tree'}, 'architecture'), ({'pretrain_steps': 0}, 'pretrain_steps'),
+    ({'architecture': 'flat', 'credit': 'bucket_brigade'}, 'architecture'),
+    ({'schedule': 'modular', 'credit': 'bucket_brigade'}, 'schedule'),
+    ({'population_period': 0}, 'population_period')])
+def test_options_name_the_parameter(kwargs, name):
+    """Options (the nodes' experiment.* parameters) refuse what check_options refuses, by name."""
+    with pytest.raises(ValueError, match=f'^parameter {name}: '):
+        Options(**kwargs)

@@ -6,11 +6,14 @@ import subprocess
 
 from conftest import BIN, core_records, spin_until, System
 import pytest
+import rclpy
+from rmlgs_ros import contract as c
+from rmlgs_ros.conversions import bits_to_ros, reward_to_ros
 from rmlgs_ros.core.files import Journal, previous
 from rmlgs_ros.core.hierarchy import stream_seed
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import World, WorldConfig
-from rmlgs_ros.nodes.common import ConfigError
+from rmlgs_ros.nodes.common import ConfigError, make_executor
 from rmlgs_ros.nodes.lcs_node import LcsNode
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
@@ -118,6 +121,44 @@ def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_pat
     path.write_text(path.read_text()[:200])  # cut short
     restarted = make_node(LcsNode, 'lcs_1', cli_args=resume_args(path))
     assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules
+
+
+@pytest.mark.parametrize('name, message', [('lcs_c', '01000'), ('lcs_1', '1000')])
+def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp_path, name,
+                                                     message):
+    """
+    Killed after its checkpoint of step 0: asked step 0 again, it answers as it did then.
+
+    The checkpoint holds the last step's answer, so a restarted LCS-C forwards the message
+    again (before, it had nothing to re-send: LCS-1/2 never got the step, and the run stalled
+    with "no move" until the stall timeout, once in a CI run's pair kills).
+    """
+    path = tmp_path / f'{name}.json'
+    args = ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.period:=1']
+    first = make_node(LcsNode, name, cli_args=args)
+    probe = make_node(rclpy.node.Node, 'probe')
+    got = []
+    topics = [c.lcs_topic(m, 'input') for m in ('lcs_1', 'lcs_2')] if name == 'lcs_c' \
+        else [c.lcs_topic(name, 'cmd_move')]
+    for topic in topics:
+        c.subscribe(probe, topic, lambda msg, topic=topic: got.append((topic, msg)))
+    executor = make_executor(ros_context)
+    for node in (first, probe):
+        executor.add_node(node)
+    if name == 'lcs_1':
+        first.on_observation(bits_to_ros(0, '0' + message))  # the world's observation
+    first.on_input(bits_to_ros(0, message))
+    first.on_reward(reward_to_ros(0, 3.0))  # rewarded: the checkpoint of step 0 is written
+    assert spin_until(executor, lambda: len(got) == 1, 10)
+    executor.remove_node(first)
+    first.destroy_node()  # as a SIGKILL: no checkpoint at shutdown
+    again = make_node(LcsNode, name, cli_args=resume_args(path) + ['-p', 'checkpoint.period:=1'])
+    executor.add_node(again)
+    assert again.last_step == 0
+    again.on_input(bits_to_ros(0, message))  # the world sends step 0 again
+    assert spin_until(executor, lambda: len(got) == 2, 10)
+    assert got[1][0] == got[0][0] and got[1][1] == got[0][1]
+    assert again.lcs.system.counters['cycles'] == 1  # answered again, nothing learnt
 
 
 class Killed(Exception):

@@ -24,7 +24,7 @@ DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1
 
 BASE = {'action_set': False, 'others_punishment': 0.0, 'cover_all_actions': False,
         'punish_removes': True, 'protect_experienced': False, 'pay_specificity': True,
-        'ga_drop_copies': False, 'remove_punished_general': False}
+        'ga_drop_copies': False, 'remove_punished_general': False, 'remove_known_wrong': False}
 
 
 def quiet(**values):
@@ -446,7 +446,9 @@ def test_ga_invariants_on_random_messages():
         assert condition.fullmatch(rule.condition)
         assert action.fullmatch(rule.action)
         assert rule.specificity == 8 - rule.condition.count('#')
-        assert math.isfinite(rule.strength) and rule.strength >= p.strength_floor
+        assert math.isfinite(rule.strength)
+        # Below the floor only where removal is left to replacement (punish_removes off).
+        assert rule.strength >= p.strength_floor or not p.punish_removes
     assert cs.counters['ga_runs'] > 300 and cs.counters['offspring'] >= cs.counters['ga_runs']
 
 
@@ -660,6 +662,49 @@ def test_save_load_round_trip_is_exact(tmp_path):
     assert b.step() == a.step()
     assert drive(a, 200, 1) == drive(b, 200, 1)
     assert a.state() == b.state()
+
+
+def test_a_store_saved_after_a_reward_that_removed_rules_loads(tmp_path):
+    """
+    A reward removes the punished general rules: the store saved then loads, and runs the same.
+
+    The rewarded and punished sets of the cycle once stayed after its reward, pointing past the
+    shrunk store, so such a file was refused and a restarted node lost its rules. Files of that
+    kind (nothing pending, stale sets) load too: with nothing pending the sets are not read.
+    """
+    a = ClassifierSystem(4, 4, Params(initial_size=0, ga_period=0), seed=3)
+    for condition in ('####', '1###', '10##', '1#0#'):
+        a.add_rule(condition, '0001', 10.0)  # general rules of another action: punished
+    a.add_rule('1000', '1000', 30.0)
+    assert a.act('1000') == '1000'
+    a.reinforce(3.0)
+    assert a.size == 1 + 15  # the four general rules removed; the 15 covered ones stay
+    path = tmp_path / 'store.json'
+    a.save(path)
+    b = ClassifierSystem(4, 4, a.params, seed=4)
+    b.load(path)
+    assert b.state() == a.state()
+    assert drive(a, 100, 5) == drive(b, 100, 5)
+    old = json.loads(path.read_text())
+    old.update(pending=None, pending_set=[40, 41], pending_others=[42])  # an earlier version's
+    path.write_text(json.dumps(old))
+    c = ClassifierSystem(4, 4, a.params, seed=4)
+    c.load(path)
+    assert c.size == len(old['rules']) and c.rules() == ClassifierSystem.from_file(path).rules()
+
+
+def test_the_pending_winner_is_the_rule_that_won():
+    """pending_winner: the winner as it is while its reward is awaited; None after the reward."""
+    cs = ClassifierSystem(4, 4, Params(initial_size=0, ga_period=0, sigma_bid=0.0), seed=1)
+    cs.add_rule('1###', '1000', 30.0)
+    cs.add_rule('10##', '0100', 10.0)
+    assert cs.pending_winner is None
+    assert cs.act('1000') == '1000'
+    winner = cs.pending_winner
+    assert (winner.condition, winner.action, winner.specificity) == ('1###', '1000', 1)
+    assert winner.rewarded == winner.punished == 0 and not cs.winner_is_offspring
+    cs.reinforce(3.0)
+    assert cs.pending_winner is None
 
 
 def test_from_file_builds_the_saved_system(tmp_path):
@@ -1040,3 +1085,45 @@ def test_a_punished_general_rule_is_removed_a_specific_one_stays():
     cs.reinforce(-20.0)                 # the winners are punished: the general one is removed
     assert [(r.condition, r.action) for r in cs.rules()] == [('1000', '0100'), ('1000', '0001')]
     assert cs.counters['removed'] == 2
+
+
+def test_general_rules_the_specific_record_shows_wrong_are_removed_before_the_auction():
+    """remove_known_wrong: the message's tried specific rules say which actions are wrong."""
+    cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=0.0,
+                  remove_punished_general=False, remove_known_wrong=True)
+    cs.add_rule('1000', '0100', 10.0)   # specific: will be punished
+    cs.add_rule('1000', '1000', 9.0)    # specific: will be rewarded
+    assert cs.act('1000') == '0100'
+    cs.reinforce(-20.0)                 # 0100 is wrong on 1000
+    assert cs.act('1000') == '1000'
+    cs.reinforce(3.0)                   # 1000 is right on 1000
+    cs.add_rule('1###', '0100', 50.0)   # general, known wrong here (punished specific)
+    cs.add_rule('#000', '0001', 40.0)   # general, another action than the right one
+    cs.add_rule('10##', '1000', 30.0)   # general, the right action: stays
+    cs.add_rule('0###', '0001', 60.0)   # does not match: stays
+    before = cs.counters['removed']
+    assert cs.act('1000') == '1000'     # the strong wrong general rules never bid
+    assert cs.counters['removed'] == before + 2
+    assert sorted((r.condition, r.action) for r in cs.rules()) == [
+        ('0###', '0001'), ('10##', '1000'), ('1000', '0100'), ('1000', '1000')]
+
+
+def test_known_wrong_needs_an_unambiguous_record_and_can_be_off():
+    """A specific rule both rewarded and punished proves nothing; the switch off keeps all."""
+    def store(**values):
+        cs = learning(tax_life=0.0, tax_bid=0.0, others_punishment=0.0,
+                      remove_punished_general=False, **values)
+        cs.add_rule('1000', '1000', 10.0)
+        assert cs.act('1000') == '1000'
+        cs.reinforce(3.0)
+        return cs
+    cs = store(remove_known_wrong=True)
+    assert cs.act('1000') == '1000'
+    cs.reinforce(-20.0)                 # now rewarded once and punished once: ambiguous
+    cs.add_rule('1###', '0001', 50.0)
+    assert cs.act('1000') == '0001'
+    assert cs.size == 2
+    off = store(remove_known_wrong=False)
+    off.add_rule('1###', '0001', 50.0)
+    assert off.act('1000') == '0001'
+    assert off.size == 2

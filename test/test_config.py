@@ -11,7 +11,8 @@ import yaml
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
 NODES = {'world': WorldNode, 'trainer': TrainerNode,
-         **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n) for n in ('lcs_c', 'lcs_1', 'lcs_2')}}
+         **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n)
+            for n in ('lcs_c', 'lcs_1', 'lcs_2', 'flat')}}
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
@@ -21,10 +22,11 @@ def test_the_parameter_file_holds_every_parameter_with_its_default(name):
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']
     keys = dict(config[f'/**/{name}']['ros__parameters'])
-    if name.startswith('lcs'):
+    if name not in ('world', 'trainer'):  # an LCS
         keys.update(shared)
-    elif name == 'world':  # the trainer draws no random numbers: it has no seed
-        keys['seed'] = shared['seed']
+    else:  # the run's options; the trainer draws no random numbers: it has no seed
+        keys.update({k: v for k, v in shared.items() if k.startswith('experiment.')
+                     or (k == 'seed' and name == 'world')})
     assert keys == {d.name: d.default for d in declared(name)}
 
 

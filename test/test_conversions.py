@@ -2,11 +2,13 @@
 
 import math
 
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Twist, TwistStamped, Vector3
 import pytest
 from rmlgs_ros import contract
 from rmlgs_ros import conversions as cv
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
-from std_msgs.msg import Float64MultiArray, UInt32MultiArray
+from std_msgs.msg import Float64MultiArray, Header, UInt32MultiArray
 
 
 @pytest.mark.parametrize('step, bits', [(0, '10100'), (cv.MAX_STEP, '0110'), (7, '1')])
@@ -127,3 +129,95 @@ def test_grant_round_trip_and_refusals():
             cv.grant_from_ros(UInt32MultiArray(data=data))
     with pytest.raises(ValueError):
         cv.grant_to_ros(0, cv.MAX_STEP + 1)
+
+
+# --- the instruments: the bucket brigade's payment, population samples, flat performance ----
+
+@pytest.mark.parametrize('step, amount', [(0, 2.0), (cv.MAX_STEP, -0.5), (9, 0.0)])
+def test_payment_round_trip(step, amount):
+    """A payment [step, amount] comes back as it went, labelled ``step,amount``."""
+    msg = cv.payment_to_ros(step, amount)
+    assert msg.layout.dim[0].label == 'step,amount'
+    assert isinstance(msg, contract.TOPICS[contract.PAYMENT][0])
+    assert cv.payment_from_ros(msg) == (step, amount)
+    assert cv.payment_from_ros(Float64MultiArray(data=[step, amount])) == (step, amount)
+
+
+@pytest.mark.parametrize('data, limit', [
+    ([1.0], math.inf), ([1.0, 2.0, 3.0], math.inf), ([1.5, 2.0], math.inf),
+    ([-1.0, 2.0], math.inf), ([1.0, math.nan], math.inf), ([1.0, math.inf], math.inf),
+    ([1.0, 2000.0], 1000.0), ([2.0 ** 31, 1.0], math.inf)])
+def test_payment_refused(data, limit):
+    """Wrong length, a step that is no step, an amount not finite or too large: ValueError."""
+    with pytest.raises(ValueError):
+        cv.payment_from_ros(Float64MultiArray(data=data), limit)
+    with pytest.raises(ValueError):
+        cv.reward_from_ros(Float64MultiArray(data=[1.0, 2.0], layout=cv.LAYOUTS['payment']))
+    with pytest.raises(ValueError):
+        cv.payment_to_ros(1, math.nan)
+
+
+def test_population_round_trip():
+    """The core's population rows come back as they went (the LCS named by the topic)."""
+    from rmlgs_ros.core.hierarchy import Experiment, POPULATION_FIELDS
+    from rmlgs_ros.core.world import WorldConfig
+    experiment = Experiment(WorldConfig(env_type=3), seed=4)
+    experiment.run(400)
+    assert len(experiment.population) >= 6
+    for row in experiment.population:
+        msg = cv.population_to_ros(row)
+        assert msg.layout.dim[0].label == ','.join(POPULATION_FIELDS[1:])
+        assert isinstance(msg, contract.TOPICS[contract.lcs_topic(row['lcs'], 'population')][0])
+        assert cv.population_from_ros(msg, row['lcs']) == row
+
+
+@pytest.mark.parametrize('index, value', [
+    (0, 1.5), (2, -1.0), (3, 500.0), (4, 1.2), (4, math.nan), (5, math.inf), (8, 2.0 ** 31)])
+def test_population_refused(index, value):
+    """A count that is no count, more distinct rules than rules, a specificity above 1."""
+    good = [100.0, 99.0, 400.0, 300.0, 0.5, 10.0, 20.0, 1.0, 5.0]
+    assert cv.population_from_ros(Float64MultiArray(data=good), 'lcs_1')['size'] == 400
+    data = list(good)
+    data[index] = value
+    with pytest.raises(ValueError):
+        cv.population_from_ros(Float64MultiArray(data=data), 'lcs_1')
+    with pytest.raises(ValueError):
+        cv.population_from_ros(Float64MultiArray(data=good[:-1]), 'lcs_1')
+
+
+def test_flat_performance_round_trip():
+    """A flat run's performance (measures flat and system) has a layout of its own."""
+    from rmlgs_ros.core.reinforcement import FLAT_MEASURES
+    program = ReinforcementProgram(measures=FLAT_MEASURES)
+    for ok in (True, False, True):
+        program.score_flat(ok)
+    program.episode_end('caught')
+    msg = cv.performance_to_ros(3, program.summary())
+    assert msg.layout.dim[0].label.startswith('step,flat_all,flat_last50,system_all')
+    back = cv.performance_from_ros(msg)
+    assert back['flat'] == back['system'] == (2 / 3, None)
+    assert (back['step'], back['episodes'], back['caught']) == (3, 1, 1)
+    assert 'lcs_c' not in back
+    assert 'flat: all=0.667' in cv.performance_line(3, program.summary())
+
+
+def test_messages_equal_what_the_constructors_build():
+    """The conversions build their messages faster, but the same ones as the constructors."""
+    header = Header(stamp=Time(sec=7, nanosec=0), frame_id=cv.FRAME)
+    cells = [(10, 10), (3, 4), (0, 0), (19, 0)]
+    state = {'goal': cells[0], 'light': cells[1], 'robots': cells[2:]}
+    assert cv.state_to_ros(7, state) == PoseArray(header=header, poses=[
+        Pose(position=Point(x=float(x), y=float(y)), orientation=Quaternion(w=1.0))
+        for x, y in cells])
+    assert cv.move_to_ros(7, (0, -1), 2) == TwistStamped(
+        header=header, twist=Twist(linear=Vector3(y=-2.0), angular=Vector3()))
+    assert cv.bits_to_ros(7, '10100') == UInt32MultiArray(
+        layout=cv.LAYOUTS['observation'], data=[7, 1, 0, 1, 0, 0])
+    assert cv.reward_to_ros(7, -20.0) == Float64MultiArray(
+        layout=cv.LAYOUTS['reward'], data=[7.0, -20.0])
+    assert cv.step_done_to_ros(7) == UInt32MultiArray(layout=cv.LAYOUTS['step_done'], data=[7])
+    assert cv.episode_to_ros(2, 'caught', 9, 7) == UInt32MultiArray(
+        layout=cv.LAYOUTS['episode'], data=[2, 1, 9, 7])
+    assert cv.grant_to_ros(0, 7) == UInt32MultiArray(layout=cv.LAYOUTS['grant'], data=[0, 7])
+    for msg in (cv.state_to_ros(7, state), cv.move_to_ros(7, (1, 0), 1), cv.bits_to_ros(7, '1')):
+        repr(msg)  # every field is set (an unset one raises)

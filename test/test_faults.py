@@ -7,7 +7,8 @@ import signal
 import subprocess
 import time
 
-from conftest import BIN, core_records, leftovers, supervisor, System
+from conftest import (BIN, core_records, core_rows, diagnosis, finish, leftovers,
+                      report_rows, supervisor, System)
 import geometry_msgs.msg as geometry
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.contract import LCS_NAMES, OBSERVATION
 from rmlgs_ros.conversions import bits_from_ros
 from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.hierarchy import move_and_cells
 from rmlgs_ros.nodes.lcs_node import LcsNode
 from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
 
@@ -64,7 +66,7 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     pid = child_pid(tag, name)
     assert pid, f'{name} not found'
     os.kill(pid, signal.SIGKILL)
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert f'{name} died (exit -9)' in out
     assert leftovers(tag) == []
@@ -85,6 +87,108 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
         after = [ok for s, ok in responses if s >= killed][:50]
         assert len(after) == 50
         assert np.mean(after) >= min(np.mean(before), 0.98) - 0.1, (np.mean(before), after)
+
+
+def wait_rows(tmp_path, rows, timeout=90):
+    """Wait until the only report folder's steps.csv has ``rows`` rows; return the folder."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        dirs = os.listdir(tmp_path)
+        folder = dirs and os.path.join(tmp_path, dirs[0])
+        if folder and os.path.exists(os.path.join(folder, 'steps.csv')) \
+                and len(rows_of(folder, 'steps.csv')) >= rows:
+            return folder
+        time.sleep(0.05)
+    raise AssertionError(f'no {rows} rows within {timeout} s')
+
+
+def kill_pair(tag, first, second, gap):
+    """SIGKILL ``first``, then ``second`` ``gap`` seconds later."""
+    pids = child_pid(tag, first), child_pid(tag, second)
+    assert all(pids), (first, second, pids)
+    os.kill(pids[0], signal.SIGKILL)
+    time.sleep(gap)
+    os.kill(pids[1], signal.SIGKILL)
+
+
+def restarted(folder, name, times):
+    """Whether events.csv says that ``name`` was restarted ``times`` times."""
+    return sum(1 for e in rows_of(folder, 'events.csv')
+               if (e['node'], e['event']) == (name, 'restarted')) >= times
+
+
+def test_the_world_and_the_trainer_killed_together(tmp_path):
+    """
+    SIGKILL both, 0-1 s apart, three times (each first once): every step once, the pure core's.
+
+    The known failure was the trainer, then the world, 0.2-0.5 s apart: the world resumed at
+    the step after the one it had applied, the trainer had not recorded that one, and nobody
+    sent it again. The world and the trainer checkpoint every step (the world with the step it
+    applied, until it is recorded), so the run is the one that nothing killed.
+    """
+    kills = [('trainer', 'world', 0.3), ('world', 'trainer', 0.6), ('world', 'trainer', 0.0)]
+    steps, seed = 1200, 3
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', str(seed))
+    try:
+        for i, (first, second, gap) in enumerate(kills):
+            folder = wait_rows(tmp_path, 300 * (i + 1))
+            deadline = time.monotonic() + 60
+            while not (restarted(folder, 'world', i) and restarted(folder, 'trainer', i)):
+                assert time.monotonic() < deadline, rows_of(folder, 'events.csv')
+                time.sleep(0.1)
+            kill_pair(tag, first, second, gap)
+        out, _ = proc.communicate(timeout=180)
+    except (AssertionError, OSError, subprocess.TimeoutExpired) as e:
+        raise AssertionError(f'{e!r}\n{diagnosis(tmp_path, proc)}') from e
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out
+    assert leftovers(tag) == []
+    _, rows = report_rows(tmp_path)
+    assert rows == core_rows(1, steps, seed)  # every step once, in order: the pure core's run
+    assert restarted(folder, 'world', 3) and restarted(folder, 'trainer', 3)
+
+
+def test_every_other_pair_killed_together_in_one_run(tmp_path):
+    """
+    Each pair of nodes but the world and trainer, SIGKILLed 0-1 s apart, one pair after another.
+
+    The run completes with every step once, in order, and each node restarted every time. (An
+    LCS goes on from its rule-store checkpoint, every 50 cycles: the run is not the pure
+    core's; a pair of the world and the trainer is, above.)
+    """
+    rng = np.random.default_rng(10)
+    pairs = [(a, b) for i, a in enumerate(NODES) for b in NODES[i + 1:]
+             if {a, b} != {'world', 'trainer'}]
+    steps, every = 250 + 200 * len(pairs), 200
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '5', '--env-type', '3',
+                           '--max-restarts', '10', '--stall-timeout', '60')
+    kills = dict.fromkeys(NODES, 0)
+    try:
+        for i, pair in enumerate(pairs):
+            folder = wait_rows(tmp_path, every * (i + 1))
+            deadline = time.monotonic() + 60
+            while not all(restarted(folder, n, kills[n]) for n in NODES):
+                assert time.monotonic() < deadline, rows_of(folder, 'events.csv')
+                time.sleep(0.1)
+            first, second = pair if rng.random() < 0.5 else pair[::-1]
+            kill_pair(tag, first, second, float(rng.uniform(0, 1)))
+            kills[first] += 1
+            kills[second] += 1
+        out, _ = proc.communicate(timeout=300)
+    except (AssertionError, OSError, subprocess.TimeoutExpired) as e:
+        raise AssertionError(f'{e!r}\n{diagnosis(tmp_path, proc)}') from e
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out
+    assert leftovers(tag) == []
+    rows = rows_of(folder, 'steps.csv')
+    assert [int(r['step']) for r in rows] == list(range(steps))
+    for name in NODES:
+        assert restarted(folder, name, kills[name]), name
+    for row in rows:  # unattacked: the world applied what each action means
+        (dx, dy), cells = move_and_cells(row['lcs'], row['action'])
+        assert [int(row['applied_dx']), int(row['applied_dy'])] == [dx * cells, dy * cells]
 
 
 class Fuzzer:
@@ -143,7 +247,8 @@ class Fuzzer:
             '{"step": %d}' % step, 'garbage', '[1, 2]', '{"step": %d, "robots": 5}' % (step + 3),
             json.dumps({'step': step + 2, 'goal': [10, 10], 'light': [1, 1], 'robots': [[0, 0]],
                         'active': 0, 'observation': '01100', 'lcs_c_action': '0',
-                        'lcs': 'lcs_1', 'action': '1100', 'lcs_c_reward': 3.0,
+                        'lcs': 'lcs_1', 'action': '1100', 'applied': [1, 1],
+                        'robot_after': [1, 1], 'light_after': [1, 1], 'lcs_c_reward': 3.0,
                         'lcs_reward': 3.0, 'lcs_c_correct': True, 'lcs_correct': True})]))))
         for pub in self.moves:
             twist = geometry.TwistStamped()

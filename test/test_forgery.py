@@ -1,16 +1,19 @@
 """Issue 10's forged, stale and future messages (env type 4, seed 1): they change nothing."""
 
+import csv
 import json
 
-from conftest import core_records, System
+from conftest import core_records, spin_until, System
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, episode_to_ros, MAX_STEP,
-                                   performance_to_ros)
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, grant_to_ros,
+                                   MAX_STEP, move_to_ros, state_to_ros)
+from rmlgs_ros.core.hierarchy import Experiment, move_and_cells
+from rmlgs_ros.core.world import move_of, sense, WorldConfig
 from rmlgs_ros.monitor import Monitor
-from rmlgs_ros.report.writer import RunReport
-from std_msgs.msg import String
+from rmlgs_ros.report.writer import RunReport, step_row
+from std_msgs.msg import String, UInt32MultiArray
 
 STEPS, ATTACK_AT = 400, 100
 
@@ -72,6 +75,7 @@ def test_forged_observations_change_nothing(ros_context, attack):
 
 GOOD = {'step': 0, 'goal': [10, 10], 'light': [3, 4], 'robots': [[0, 0]], 'active': 0,
         'observation': '01100', 'lcs_c_action': '0', 'lcs': 'lcs_1', 'action': '1100',
+        'applied': [1, 1], 'robot_after': [1, 1], 'light_after': [3, 4],
         'lcs_c_reward': 3.0, 'lcs_reward': 3.0, 'lcs_c_correct': True, 'lcs_correct': True}
 
 
@@ -99,6 +103,8 @@ def test_monitor_refuses_bad_records_and_never_crashes(monitor):
         {**GOOD, 'lcs': 'lcs_2'}, {**GOOD, 'lcs_correct': False},  # not the verdict
         {**GOOD, 'lcs_reward': float('nan')}, {**GOOD, 'active': True}, {**GOOD, 'extra': 1},
         {**GOOD, 'light': [3.5, 4]}, '{"step": ' * 5000,
+        {**GOOD, 'applied': [1, 2]}, {**GOOD, 'robot_after': [2, 1]},  # not what a world does
+        {**GOOD, 'light_after': [5, 4]}, {**GOOD, 'applied': None},
     ]
     for record in bad:
         feed(monitor, record)
@@ -120,15 +126,232 @@ def test_monitor_takes_only_the_next_step(monitor):
     assert monitor.steps == 3 and monitor.program.performance['lcs_c'].total == 3
 
 
-def test_episode_count_waits_for_the_worlds_last_word(monitor):
-    """The monitor is drained only once the world's 'stopped' episode came after the others."""
-    for step in range(3):
-        feed(monitor, {**GOOD, 'step': step})
-    monitor.on_performance(performance_to_ros(2, monitor.program.summary()))
-    monitor.on_episode(episode_to_ros(0, 'caught', 2, 1))
-    assert not monitor.drained(3)  # the last step may still end an episode
-    monitor.on_episode(episode_to_ros(2, 'goal', 1, 2))  # not the next episode: refused
-    monitor.on_episode(episode_to_ros(1, 'goal', 1, 2))
-    monitor.on_episode(episode_to_ros(2, 'stopped', 0, 2))
-    assert monitor.drained(3)
-    assert (monitor.program.episodes, monitor.program.caught) == (2, 1)
+def test_the_episodes_are_the_ones_the_records_end(monitor):
+    """The monitor counts the episodes its records end, as the world did; it takes no message."""
+    experiment = Experiment(WorldConfig(env_type=4), seed=1)
+    ended = []
+    for _ in range(300):
+        record = experiment.step()
+        if 'outcome' in record:  # the world's outcome (the pure core's record has it)
+            ended.append((record.pop('outcome'), record['step']))
+        feed(monitor, record)
+    assert monitor.steps == 300 and monitor.refused == 0
+    program = experiment.program
+    assert program.episodes > 10
+    assert (monitor.program.episodes, monitor.program.caught) == (program.episodes, program.caught)
+    with open(monitor.report.path('episodes.csv')) as f:
+        rows = list(csv.DictReader(f))
+    assert [(r['outcome'], int(r['end_step'])) for r in rows] == ended
+    assert not any(s.topic_name.endswith(c.EPISODE) for s in monitor.subscriptions)
+
+
+MOVE_ATTACKS = (100, 150, 200, 250)
+
+
+class MoveForger:
+    """At each attacked step, sends a legal but wrong motion command as the observation comes."""
+
+    def __init__(self, node):
+        self.pub = c.advertise(node, c.lcs_topic('lcs_1', 'cmd_move'))
+        self.last, self.forged = -1, {}
+        c.subscribe(node, c.OBSERVATION, self.on_observation)
+
+    def on_observation(self, msg):
+        step, bits = bits_from_ros(msg, 5)
+        if step != self.last + 1:
+            return  # a resend
+        self.last = step
+        if step in MOVE_ATTACKS:  # two cells away from the light: no LCS's right answer
+            (dx, dy), cells = move_of(bits[1:]), 2
+            self.forged[step] = [-dx * cells, -dy * cells]
+            self.pub.publish(move_to_ros(step, (-dx, -dy), cells))
+
+
+def test_a_forged_move_is_in_the_report_as_the_applied_move(ros_context, tmp_path):
+    """
+    A wrong cmd_move for the pending step, applied by the world, is what steps.csv shows.
+
+    Its row has the forged move as the applied one beside the LCS's own action, the monitor
+    counts each such step as a disagreement, and every other row's applied move is what its
+    action means. The run goes on, every step once.
+    """
+    s = System(ros_context, 4, STEPS, seed=1)
+    report = RunReport(str(tmp_path / 'run'), {})
+    monitor = Monitor(report, context=ros_context)
+    node = rclpy.create_node('forger', context=ros_context)
+    forger = MoveForger(node)
+    for extra in (monitor, node):
+        s.executor.add_node(extra)
+        s.nodes.append(extra)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert spin_until(s.executor, lambda: monitor.steps == STEPS, 10)
+        report.finish({})
+        with open(tmp_path / 'run' / 'steps.csv', newline='') as f:
+            rows = list(csv.DictReader(f))
+        assert [int(r['step']) for r in rows] == list(range(STEPS))
+        expected = 0
+        for row, record in zip(rows, s.records):
+            assert [str(v) for v in step_row(record)] == list(row.values())
+            applied = [int(row['applied_dx']), int(row['applied_dy'])]
+            (dx, dy), cells = move_and_cells(row['lcs'], row['action'])
+            step = int(row['step'])
+            if step in MOVE_ATTACKS:
+                assert applied == forger.forged[step], step  # what the world applied
+                expected += applied != [dx * cells, dy * cells]
+            else:
+                assert applied == [dx * cells, dy * cells], step
+        assert expected >= len(MOVE_ATTACKS) - 1  # the LCS rarely moves away from the light
+        assert monitor.disagreements == expected
+        clean = core_records(4, MOVE_ATTACKS[0], 1)  # the same run until the first forgery
+        assert s.records[:MOVE_ATTACKS[0]] == clean
+    finally:
+        s.close()
+
+
+class Granter:
+    """The monitor's flow control: reader 0 lets the world run WINDOW steps past its records."""
+
+    WINDOW = 30
+
+    def __init__(self, node, system):
+        self.pub = node.create_publisher(UInt32MultiArray, c.RECORDED, c.GRANT_QOS)
+        self.system, self.granted = system, -1
+        self.ticks, self.sent = 0, [-1, -1]  # what it had granted one and two ticks ago
+        node.create_timer(0.01, self.grant)
+
+    def grant(self):
+        self.ticks += 1
+        self.sent = [self.granted, self.sent[0]]
+        allowed = len(self.system.records) + self.WINDOW
+        if allowed > self.granted:
+            self.granted = allowed
+            self.pub.publish(grant_to_ros(0, allowed))
+
+    def delivered(self) -> int:
+        """Return the step it allowed two ticks ago or earlier: the world has that grant by now."""
+        return self.sent[1]
+
+
+def test_forged_small_grants_neither_hold_nor_slow_the_world(ros_context):
+    """
+    Grants of 0 for the real reader and for readers that are not there, again and again.
+
+    The world honours only the readers it waits for (``recorders``) and a reader's window only
+    grows, so the run is the clean one and goes at the pace of the real reader's grants: the
+    world is never held at a step the real reader had allowed.
+    """
+    s = System(ros_context, 4, STEPS, seed=1)
+    node = rclpy.create_node('granter', context=ros_context)
+    granter = Granter(node, s)
+    forger = node.create_publisher(UInt32MultiArray, c.RECORDED, c.GRANT_QOS)
+    held = []
+    world_held_back = s.world._held_back
+
+    def watched():  # held back at a step the real reader had allowed: a forgery worked
+        result = world_held_back()
+        if result and s.world.world.step <= granter.delivered():
+            held.append(s.world.world.step)
+        return result
+    s.world._held_back = watched
+
+    def forge():
+        for reader in (0, 1, 7, 2 ** 32 - 1):
+            forger.publish(grant_to_ros(reader, 0))
+    node.create_timer(0.005, forge)
+    s.executor.add_node(node)
+    s.nodes.append(node)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert s.records == core_records(4, STEPS, 1)
+        assert s.world._grants[0] >= STEPS and set(s.world._grants) == {0}
+        assert held == []
+        assert s.world.dropped > 0  # the readers that are not there
+    finally:
+        s.close()
+
+
+class StateForger:
+    """Sends forged world states for the next step as soon as the world's applied comes out."""
+
+    FORGED = {'goal': (10, 10), 'light': (0, 19), 'robots': [(19, 0)]}
+
+    def __init__(self, node, at):
+        self.pub = c.advertise(node, c.WORLD_STATE)
+        self.at, self.sent = at, set()
+        c.subscribe(node, c.APPLIED, self.on_applied)
+
+    def on_applied(self, msg):
+        step = applied_from_ros(msg)[0]
+        if step in self.at and step not in self.sent:
+            self.sent.add(step)
+            # Ahead of the world's own: the trainer records step k on this applied, then step
+            # k + 1 is pending and this state is there first.
+            for _ in range(30):
+                self.forge(step + 1)
+
+    def forge(self, step):
+        """Publish one forgery for ``step``."""
+        self.pub.publish(state_to_ros(step, self.FORGED))
+
+
+def test_a_forged_state_for_the_next_step_changes_nothing(ros_context):
+    """
+    Forged world states that reach the trainer before the world's own change nothing.
+
+    The trainer keeps the states of the pending step as candidates and takes the one the
+    world's observation and applied move agree with: the run is the clean one, no resend.
+    (Before, it took the first state: the world's own never matched it, and the run stalled.)
+    """
+    s = System(ros_context, 4, STEPS, seed=1)
+    node = rclpy.create_node('forger', context=ros_context)
+    forger = StateForger(node, (ATTACK_AT - 1, ATTACK_AT + 49, ATTACK_AT + 99))
+    s.executor.add_node(node)
+    s.nodes.append(node)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(forger.sent) == 3
+        assert s.records == core_records(4, STEPS, 1)
+        assert s.world.resends == 0
+    finally:
+        s.close()
+
+
+class PairForger(StateForger):
+    """Sends, for the next step, a forged state and an observation that agrees with it."""
+
+    def __init__(self, node, at):
+        super().__init__(node, at)
+        self.observation_pub = c.advertise(node, c.OBSERVATION)
+
+    def forge(self, step):
+        """Publish the forged state and its observation for ``step``."""
+        super().forge(step)
+        bits = '0' + sense(self.FORGED['robots'][0], self.FORGED['light'])
+        self.observation_pub.publish(bits_to_ros(step, bits))
+
+
+def test_a_forged_state_with_its_observation_changes_one_step_at_worst(ros_context):
+    """
+    A forged state and an observation that agrees with it, both ahead of the world's: no stall.
+
+    The trainer may judge the step on the forged pair first, but only the world's state has an
+    applied move that fits it: the record is the world's step (judged again against the world's
+    observation), and the run goes on. The learners may have learnt from the forgery once.
+    """
+    s = System(ros_context, 4, STEPS, seed=1)
+    node = rclpy.create_node('forger', context=ros_context)
+    at = (ATTACK_AT - 1, ATTACK_AT + 49, ATTACK_AT + 99)
+    forger = PairForger(node, at)
+    s.executor.add_node(node)
+    s.nodes.append(node)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(forger.sent) == 3
+        assert [r['step'] for r in s.records] == list(range(STEPS))
+        for r in s.records:
+            robot = r['robots'][r['active']]
+            assert r['observation'][1:] == sense(robot, r['light'])  # the world's own
+            assert (r['light'], r['robots']) != ([0, 19], [[19, 0]]), r
+    finally:
+        s.close()

@@ -15,12 +15,14 @@ import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.hierarchy import (Experiment, make_record, Responder, route, SPECS,
                                       stream_seed)
+from rmlgs_ros.core.record import applied_fields, check_record, disagreements
 from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
-from rmlgs_ros.core.world import move_of, WorldConfig
+from rmlgs_ros.core.world import move_of, walk, WorldConfig
 
 DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
 FIELDS = {'step', 'goal', 'light', 'robots', 'active', 'observation', 'lcs_c_action', 'lcs',
-          'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct'}
+          'action', 'applied', 'robot_after', 'light_after', 'lcs_c_reward', 'lcs_reward',
+          'lcs_c_correct', 'lcs_correct'}
 # 'outcome' is added when an episode ended; 'episode' was in the record in an earlier version.
 OPTIONAL = {'outcome', 'episode'}
 TRAINER = TrainerConfig(reward=3.0, punishment=-20.0, block=50)
@@ -69,13 +71,36 @@ def test_make_record_fields():
     """make_record copies the positions as lists and keeps the decisions and verdicts."""
     state = {'step': 4, 'episode': 2, 'goal': (10, 10), 'light': (3, 4),
              'robots': [(1, 1), (5, 5), (9, 9)], 'active': 1}
-    record = make_record(4, state, '01100', '0', 'lcs_1', '1100', (3.0, -20.0), (True, False))
+    record = make_record(4, state, '01100', '0', 'lcs_1', '1100', (3.0, -20.0), (True, False),
+                         applied_fields((1, 1), 1, (6, 6), (3, 3)))
     assert record.pop('episode', 2) == 2
     assert record == {'step': 4, 'goal': [10, 10], 'light': [3, 4],
                       'robots': [[1, 1], [5, 5], [9, 9]], 'active': 1, 'observation': '01100',
                       'lcs_c_action': '0', 'lcs': 'lcs_1', 'action': '1100',
+                      'applied': [1, 1], 'robot_after': [6, 6], 'light_after': [3, 3],
                       'lcs_c_reward': 3.0, 'lcs_reward': -20.0, 'lcs_c_correct': True,
                       'lcs_correct': False}
+
+
+def test_disagreements_name_a_move_other_than_the_action_and_a_jump():
+    """The world applied another move; the positions are not where the last step left them."""
+    state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(1, 1)], 'active': 0}
+    first = make_record(0, state, '01100', '0', 'lcs_1', '1100', (3.0, 3.0), (True, True),
+                        applied_fields((1, 1), 1, (2, 2), (3, 4)))
+    assert check_record(first) and disagreements(first) == []
+    wrong = make_record(1, {**state, 'robots': [(2, 2)]}, '01100', '0', 'lcs_1', '1100',
+                        (3.0, 3.0), (True, True), applied_fields((-1, 0), 1, (1, 2), (4, 5)))
+    assert check_record(wrong, first)
+    assert [d.split(':')[0] for d in disagreements(wrong, first)] == ['step 1']
+    assert 'applied [-1, 0]' in disagreements(wrong, first)[0]
+    jumped = {**wrong, 'robots': [[5, 2]], 'applied': [1, 1], 'robot_after': [6, 3]}
+    assert 'not where step 0 left them' in disagreements(jumped, first)[0]
+    caught = {**first, 'robot_after': [3, 4], 'light_after': [3, 4], 'applied': [2, 2]}
+    assert disagreements(jumped, caught) == []  # a new episode may start anywhere
+    for bad in ({**first, 'applied': [1, 2]}, {**first, 'robot_after': [3, 2]},
+                {**first, 'light_after': [5, 4]}, {**first, 'applied': [1]}):
+        with pytest.raises(ValueError):
+            check_record(bad)
 
 
 # --- the loop --------------------------------------------------------------------------------
@@ -117,6 +142,15 @@ def test_records_have_all_fields_and_agree_with_the_rules():
                                          == move_of(record['observation'][1:]))
         assert record['lcs_c_reward'] == (3.0 if record['lcs_c_correct'] else -20.0)
         assert record['lcs_reward'] == (3.0 if record['lcs_correct'] else -20.0)
+        # What the world applied is what the action means, and the robot went there.
+        (dx, dy), cells = move_of(record['action']), SPECS[record['lcs']].cells
+        assert record['applied'] == [dx * cells, dy * cells]
+        assert tuple(record['robot_after']) == walk(tuple(robot), (dx, dy), cells,
+                                                    tuple(light), 20, 20)
+        previous = out[i - 1] if i else None
+        check_record({k: v for k, v in record.items() if k != 'outcome'},
+                     previous and {k: v for k, v in previous.items() if k != 'outcome'})
+        assert disagreements(record, previous) == []
         if 'outcome' in record:
             assert record['outcome'] in ('caught', 'goal')
             episode += 1

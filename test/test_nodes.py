@@ -1,6 +1,6 @@
 """Integration tests: the five nodes spun in one process, on a private context and domain."""
 
-from conftest import best_rule, core_records
+from conftest import best_rule, core_records, core_run, spin_until
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -40,11 +40,26 @@ def test_learns_in_each_environment(system_factory, env_type):
     assert (last['episodes'], last['caught']) == (program.episodes, program.caught)
 
 
-def test_same_records_as_the_pure_core(system_factory):
-    """The distributed run is, step for step, the pure core's run with the same seed."""
-    s = system_factory(4, 600, seed=5)
+@pytest.mark.parametrize('options', [
+    {}, {'architecture': 'flat'}, {'credit': 'bucket_brigade'},
+    {'schedule': 'modular', 'pretrain_steps': 250}],
+    ids=lambda o: '-'.join(map(str, o.values())) or 'paper')
+def test_same_records_as_the_pure_core(system_factory, options):
+    """
+    The distributed run is, step for step, the pure core's run with the same seed and options.
+
+    The paper's hierarchy, the flat LCS, the bucket brigade and the modular schedule: the same
+    records, and each LCS's population samples (every 100 of its cycles) the core's.
+    """
+    s = system_factory(4, 600, seed=5, **options)
     assert s.run(600)
-    assert s.records == core_records(4, 600, 5)
+    records, experiment = core_run(4, 600, 5, **options)
+    assert s.records == records
+    expected = {n: [r for r in experiment.population if r['lcs'] == n] for n in experiment.lcs}
+    assert spin_until(s.executor, lambda: all(len(s.populations[n]) >= len(rows)
+                                              for n, rows in expected.items()), 10)
+    assert s.populations == expected
+    assert sum(map(len, expected.values())) >= 6
 
 
 def test_repeated_and_stale_messages_change_nothing(system_factory, ros_context):
@@ -71,3 +86,41 @@ def test_repeated_and_stale_messages_change_nothing(system_factory, ros_context)
     assert s.run(400)
     assert s.records == core_records(3, 400, 2)
     assert s.lcs['lcs_c'].dropped > 0  # the stale step-0 messages were recognised
+
+
+def test_figures_every_period_and_after_the_last_step(system_factory):
+    """performance_data comes every performance_period steps, and once more after the last."""
+    s = system_factory(1, 23, seed=1)
+    assert s.run(23)
+    period = s.trainer.period
+    assert [p['step'] for p in s.performance] == [9, 19, 22] and period == 10
+    program = s.trainer.program
+    assert s.performance[-1]['lcs_c'] == (program.performance['lcs_c'].cumulative,
+                                          program.performance['lcs_c'].last_block)
+    assert spin_until(s.executor, lambda: s.lines[-1].startswith('step=22 |'), 10)
+
+
+def test_lcs_c_takes_the_next_step_before_its_step_done_once_rewarded(ros_context):
+    """
+    The world's next observation may overtake the trainer's step_done (another publisher).
+
+    LCS-C, answered and rewarded for the pending step, takes it at once: no wait for a resend.
+    Before it is rewarded, an input for the next step is dropped, as any other step's.
+    """
+    from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
+    from rmlgs_ros.nodes.lcs_node import LcsNode
+    node = LcsNode('lcs_c', context=ros_context)
+    try:
+        node.on_input(bits_to_ros(0, '01100'))
+        assert node.last_step == 0 and node.pending_step == 0
+        node.on_input(bits_to_ros(1, '00011'))  # not rewarded yet: dropped
+        assert node.last_step == 0 and node.dropped == 1
+        node.on_reward(reward_to_ros(0, 3.0))
+        node.on_input(bits_to_ros(1, '00011'))  # step_done(0) is still on its way
+        assert node.last_step == 1 and node.pending_step == 1 and node.dropped == 1
+        node.on_step_done(step_done_to_ros(0))
+        assert node.recorded.last == 0 and node.dropped == 1
+        node.on_input(bits_to_ros(2, '00011'))  # step 1 is not rewarded: dropped
+        assert node.last_step == 1 and node.dropped == 2
+    finally:
+        node.destroy_node()

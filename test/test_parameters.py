@@ -117,7 +117,7 @@ def test_the_trainer_refuses_a_bad_value_at_run_time(make_node, values, name):
     assert name in refused(node, **values)
     assert node.program.config == node.parameters.config['trainer']
     assert (node.program.reward_for(True), node.program.reward_for(False)) == (3.0, -20.0)
-    assert node.period == 1
+    assert node.period == 10
 
 
 def test_the_trainer_applies_its_run_time_parameters(make_node):
@@ -125,10 +125,10 @@ def test_the_trainer_applies_its_run_time_parameters(make_node):
     node = make_node(TrainerNode)
     result = node.set_parameters_atomically([
         Parameter('trainer.reward', value=5.0), Parameter('trainer.punishment', value=-7.5),
-        Parameter('performance_period', value=10)])
+        Parameter('performance_period', value=25)])
     assert result.successful, result.reason
     assert (node.program.reward_for(True), node.program.reward_for(False)) == (5.0, -7.5)
-    assert node.period == 10
+    assert node.period == 25
 
 
 @pytest.mark.parametrize('name, value', [('seed', 3), ('world.env_type', 2), ('steps', 10),

@@ -6,13 +6,14 @@ import os
 
 import pytest
 from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.hierarchy import Options
 from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.nodes import params
 from rmlgs_ros.nodes.params import build, declared, groups, table
 
 ROOT = os.path.join(os.path.dirname(__file__), '..')
-NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
+NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2', 'flat')
 
 
 def readme_table():
@@ -30,7 +31,7 @@ def test_the_readme_table_is_the_declared_parameters():
 
 @pytest.mark.parametrize('cls', [Params, WorldConfig, TrainerConfig, params.LcsParams,
                                  params.LcsCheckpoint, params.JournalCheckpoint,
-                                 params.WorldParams, params.TrainerParams])
+                                 params.WorldParams, params.TrainerParams, Options])
 def test_every_field_has_a_description(cls):
     """A parameter without a description would show an empty line in ros2 param describe."""
     for f in dataclasses.fields(cls):
@@ -49,7 +50,9 @@ def test_every_field_has_a_description(cls):
     ('world', 'world.light_move_probability', math.nan), ('world', 'world.goal', [1]),
     ('trainer', 'trainer.reward', -3.0), ('trainer', 'trainer.punishment', 5.0),
     ('trainer', 'trainer.reward', math.nan), ('trainer', 'performance_period', 0),
-    ('trainer', 'checkpoint.path', '/proc/none/trainer.jsonl')])
+    ('trainer', 'checkpoint.path', '/proc/none/trainer.jsonl'),
+    ('world', 'experiment.architecture', 'tree'), ('trainer', 'experiment.credit', 'later'),
+    ('lcs_1', 'experiment.pretrain_steps', 0), ('lcs_c', 'experiment.population_period', -1)])
 def test_every_bad_value_is_refused_naming_its_parameter(node, name, value):
     """Building a node's groups with one bad value raises ValueError naming the parameter."""
     with pytest.raises(ValueError, match=f'parameter {name}\\b'):

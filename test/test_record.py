@@ -7,10 +7,11 @@ import os
 
 from conftest import leftovers, supervisor
 from rmlgs_ros.contract import topics
-from rmlgs_ros.conversions import (bits_from_ros, episode_from_ros, performance_from_ros,
-                                   reward_from_ros, step_done_from_ros)
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
+                                   performance_from_ros, reward_from_ros, step_done_from_ros)
+from rmlgs_ros.nodes.params import TrainerParams
 from rmlgs_ros.recorder import typestore
-from rmlgs_ros.report.writer import step_row
+from rmlgs_ros.report.writer import APPLIED_COLUMNS, step_row
 from rosbags import rosbag2
 import yaml
 
@@ -20,6 +21,7 @@ FLOATS = 'std_msgs/msg/Float64MultiArray'
 TEXT = 'std_msgs/msg/String'
 # The types of the step loop (the wire contract's), by topic.
 TYPES = {'observation': ARRAY, 'world_state': 'geometry_msgs/msg/PoseArray', 'episode': ARRAY,
+         'applied': 'std_msgs/msg/Int32MultiArray',
          'step_done': ARRAY, 'step_record': TEXT, 'performance': TEXT,
          'performance_data': FLOATS, 'recorded': ARRAY,
          **{f'{n}/action': ARRAY for n in ('lcs_c', 'lcs_1', 'lcs_2')},
@@ -88,9 +90,14 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
     performance = by_step(messages[name['performance_data']],
                           lambda m: performance_from_ros(m)['step'])
     done = by_step(messages[name['step_done']], step_done_from_ros)
+    applied = by_step(messages[name['applied']], lambda m: applied_from_ros(m)[0])
     for topic, got in (('observation', obs), ('world_state', state), ('step_record', records),
-                       ('performance_data', performance), ('step_done', done)):
+                       ('step_done', done), ('applied', applied)):
         assert sorted(got) == list(range(STEPS)), topic
+    # The figures every performance_period steps, and after the last step.
+    period = TrainerParams().performance_period
+    assert sorted(performance) == sorted({k for k in range(STEPS) if (k + 1) % period == 0}
+                                         | {STEPS - 1})
     sent = {t: by_step(messages[name[t]], stamp_step if t.endswith('cmd_move') else array_step)
             for t in TYPES if t.startswith('lcs_')}
     for row in rows:
@@ -101,6 +108,9 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
         assert light == (int(row['light_x']), int(row['light_y']))
         assert ';'.join(f'{x}:{y}' for x, y in robots) == row['robots']
         assert [str(v) for v in step_row(json.loads(records[k].data))] == list(row.values())
+        move, robot, light_after = applied_from_ros(applied[k])[1].values()
+        assert [str(v) for v in (*move, *robot, *light_after)] == [row[c] for c in
+                                                                   APPLIED_COLUMNS]
         assert bits_from_ros(sent['lcs_c/action'][k], 1) == (k, row['lcs_c_action'])
         assert bits_from_ros(sent[f'{lcs}/input'][k], 4) == (k, row['observation'][1:])
         assert bits_from_ros(sent[f'{lcs}/action'][k], 4) == (k, row['action'])

@@ -2,15 +2,18 @@
 
 import csv
 import os
+import select
 import signal
 import subprocess
 import time
 
-from conftest import BIN, leftovers, supervisor
+from conftest import BIN, command_of, diagnosis, finish, leftovers, supervisor
 import pytest
 import rclpy
 from rmlgs_ros.contract import PERFORMANCE, STATUS_QOS
 from rmlgs_ros.isolation import DomainLock, isolated_env
+from rmlgs_ros.nodes.common import NEWCOMER_AGE
+from rmlgs_ros.nodes.world_node import WAIT_LOG_PERIOD
 from std_msgs.msg import String
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
@@ -63,6 +66,20 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+def read_until(proc, text, timeout):
+    """Read a process's output lines until one holds ``text`` (or ``timeout``); return them."""
+    lines, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline and \
+            select.select([proc.stdout], [], [], max(deadline - time.monotonic(), 0))[0]:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            break
+    return lines
 
 
 def stop_group(proc, timeout=20):
@@ -129,7 +146,11 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
     _, env = domain
     first = start('world', env)
     try:
-        time.sleep(7.0)  # the first is established (older than NEWCOMER_AGE)
+        # The first is established: older than NEWCOMER_AGE (its first "waiting for" line comes
+        # WAIT_LOG_PERIOD after its node was made; a loaded machine takes seconds to get there).
+        seen = read_until(first, 'waiting for', 60)
+        assert seen and 'waiting for' in seen[-1], seen
+        time.sleep(NEWCOMER_AGE - WAIT_LOG_PERIOD + 1.0)
         second = start('world', env)
         out, _ = second.communicate(timeout=30)
         assert second.returncode == 2, out
@@ -143,6 +164,7 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
         time.sleep(2.5)
     finally:
         code, out = stop_group(first)
+    out = ''.join(seen) + out
     assert code == 0, out
     waiting = [line for line in out.splitlines() if 'waiting for' in line]
     assert len(waiting) >= 2, out  # every few seconds
@@ -163,7 +185,8 @@ def test_no_node_outlives_a_killed_supervisor_and_the_report_is_flushed(tmp_path
     deadline = time.monotonic() + 20
     while leftovers(tag) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert leftovers(tag) == []
+    left = leftovers(tag)
+    assert left == [], [command_of(pid) for pid in left]  # which node outlived it
     with open(folder / 'steps.csv', newline='') as f:
         text = f.read()
     assert text.endswith('\n')  # no row cut short: each was flushed whole
@@ -218,7 +241,7 @@ def test_a_supervisor_that_lags_loses_no_record(tmp_path):
     os.kill(proc.pid, signal.SIGSTOP)  # as a starved process: the step loop goes on meanwhile
     time.sleep(5.0)
     os.kill(proc.pid, signal.SIGCONT)
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
     with open(folder / 'steps.csv', newline='') as f:
@@ -232,8 +255,8 @@ def run_many(tmp_path, seeds, steps):
                                                     str(steps), '--no-figures', '--seed',
                                                     str(seed))) for seed in seeds]
     for folder, proc, tag in procs:
-        out, _ = proc.communicate(timeout=240)
-        assert proc.returncode == 0, out
+        out = finish(proc, folder, 240)
+        assert proc.returncode == 0, f'{out}\n{diagnosis(folder, proc)}'
         (report,) = [folder / d for d in os.listdir(folder)]
         with open(report / 'steps.csv', newline='') as f:
             assert [int(r['step']) for r in csv.DictReader(f)] == list(range(steps)), out

@@ -55,3 +55,29 @@ def test_invalid_parameter_is_one_clear_line():
     assert proc.returncode == 2
     assert 'env_type' in proc.stderr and 'Traceback' not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_the_monitors_grant_goes_out_again(monkeypatch):
+    """A grant lost (or sent before the world listens) must not hold the run: it is repeated."""
+    import types
+    from rmlgs_ros import supervisor as sv
+    from rmlgs_ros.contract import GRANT_REPEAT
+    from rmlgs_ros.conversions import grant_from_ros
+    sent, now = [], [100.0]
+    monkeypatch.setattr(sv.time, 'monotonic', lambda: now[0])
+    run = types.SimpleNamespace(monitor=types.SimpleNamespace(steps=0), _granted=-sv.GRANT_EVERY,
+                                _granted_at=float('-inf'),
+                                _grants=types.SimpleNamespace(publish=sent.append))
+
+    def grant():
+        sv.Run._grant(run)
+
+    grant()
+    now[0] += GRANT_REPEAT / 2
+    grant()  # too soon, nothing new: nothing sent
+    now[0] += GRANT_REPEAT
+    grant()  # the same grant again
+    run.monitor.steps = sv.GRANT_EVERY
+    grant()  # new records: a larger grant at once
+    assert [grant_from_ros(m) for m in sent] == [
+        (0, sv.GRANT_WINDOW), (0, sv.GRANT_WINDOW), (0, sv.GRANT_EVERY + sv.GRANT_WINDOW)]

@@ -65,6 +65,9 @@ class Rule(NamedTuple):
     punished: int = 0   # times it was punished (in a punished action set, or as another action)
 
 
+_SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -79,7 +82,7 @@ class Params:
     of strength. Store: ``initial_size`` random rules of ``initial_strength``, at most
     ``max_size``; with ``punish_removes`` a rule is removed as soon as a punishment takes it below
     ``strength_floor`` (and any rule below it when the GA runs). The mechanisms of issue 8
-    (``action_set`` ... ``ga_drop_copies``) are described on their fields. ``p_hash`` is the
+    (``action_set`` ... ``remove_known_wrong``) are described on their fields. ``p_hash`` is the
     chance of a ``#`` in a random
     initial condition; ``covering`` makes a rule of ``initial_strength`` with a random action
     when nothing matches, each position ``#`` with probability ``cover_p_hash``.
@@ -101,7 +104,7 @@ class Params:
         default=0.25, metadata={'doc': 'bid per specific (non-#) condition position'})
     sigma_bid: float = dataclasses.field(
         default=0.075, metadata={'doc': 'standard deviation of the Gaussian noise on the bid'})
-    tax_life: float = dataclasses.field(default=0.0, metadata={
+    tax_life: float = dataclasses.field(default=0.0001, metadata={
         'doc': 'life tax: fraction of strength taken from every rule every cycle'})
     tax_bid: float = dataclasses.field(
         default=0.01, metadata={'doc': 'bid tax: fraction of strength taken from every bidder'})
@@ -166,6 +169,10 @@ class Params:
         "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
     ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
         'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
+    remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
+        'before the auction, a general matching rule is removed when the specific rules of the '
+        'message show its action wrong there (a punished, never rewarded one with that action, '
+        'or a rewarded, never punished one with another): overgeneral, found without a mistake')})
 
     def __post_init__(self):
         """Check every value; raise ``ValueError`` naming the first bad one."""
@@ -317,18 +324,22 @@ class ClassifierSystem:
         return self._last_bid
 
     @property
+    def pending_winner(self) -> Optional[Rule]:
+        """Return the winner whose reward is awaited, as it is now (None when nothing is)."""
+        return None if self._pending is None else self._rules(np.array([self._pending]))[0]
+
+    @property
     def winner_is_offspring(self) -> bool:
         """Whether the pending winner was made by the GA (False when nothing is pending)."""
         return self._pending is not None and bool(self._offspring[self._pending])
 
     def rules(self) -> list:
         """Return every rule, in store order."""
-        return [self._rule(i) for i in range(self._n)]
+        return self._rules(np.arange(self._n))
 
     def strongest(self, k: int = 10) -> list:
         """Return the ``k`` strongest rules, strongest first."""
-        order = np.argsort(-self._strength[:self._n], kind='stable')[:k]
-        return [self._rule(int(i)) for i in order]
+        return self._rules(np.argsort(-self._strength[:self._n], kind='stable')[:k])
 
     def match(self, message: str) -> np.ndarray:
         """Return the store indices of the rules whose condition matches ``message``."""
@@ -369,10 +380,13 @@ class ClassifierSystem:
         if p.covering and self._cover_missing(message, matched):
             n = self._n
             matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
+        if p.learning and p.remove_known_wrong and self._remove_known_wrong(matched):
+            n = self._n
+            matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
         self.counters['cycles'] += 1
         if matched.size == 0:
             self.counters['no_match'] += 1
-            if p.learning:
+            if p.learning and p.tax_life:
                 self._strength[:n] -= p.tax_life * self._strength[:n]
             return None
         strength = self._strength[matched]
@@ -387,7 +401,8 @@ class ClassifierSystem:
             same = np.zeros(matched.size, bool)
             same[k] = True
         if p.learning:
-            self._strength[:n] -= p.tax_life * self._strength[:n]
+            if p.tax_life:
+                self._strength[:n] -= p.tax_life * self._strength[:n]
             self._strength[matched] -= p.tax_bid * strength
             pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
             self._strength[matched[same]] -= pay
@@ -405,11 +420,13 @@ class ClassifierSystem:
         if self._pending is None:
             raise NoPendingActionError('reward refused: no action is waiting for a reward')
         p = self.params
-        self._pending = None
+        winners, others = self._pending_set, self._pending_others
+        # Nothing pending any more: the sets go too (a removal below would leave them pointing
+        # past the store, and a store saved then would not load).
+        self._pending, self._pending_set, self._pending_others = None, winners[:0], others[:0]
         self.counters['rewards' if reward > 0 else 'punishments'] += 1
         if not p.learning:
             return
-        winners, others = self._pending_set, self._pending_others
         self._strength[winners] += reward
         if reward > 0:
             self._rewarded[winners] += 1
@@ -420,15 +437,16 @@ class ClassifierSystem:
                 self._punished[others] += 1
         elif reward < 0:
             self._punished[winners] += 1
-        doomed = set()
+        doomed = []
         if p.punish_removes:
-            doomed.update(i for i in winners.tolist() if self._strength[i] < p.strength_floor)
+            doomed.append(winners[self._strength[winners] < p.strength_floor])
         if p.remove_punished_general:
             punished = winners if reward < 0 else (others if p.others_punishment > 0
                                                    and reward > 0 else winners[:0])
-            doomed.update(i for i in punished.tolist() if self._spec[i] < self.condition_bits)
-        for i in sorted(doomed, reverse=True):
-            self._remove(i)
+            doomed.append(punished[self._spec[punished] < self.condition_bits])
+        if doomed and any(d.size for d in doomed):
+            for i in np.unique(np.concatenate(doomed))[::-1].tolist():
+                self._remove(i)
 
     def post(self, messages: Iterable[str], tag=None) -> None:
         """Queue messages on the message list (all or none), each with ``tag``."""
@@ -443,6 +461,7 @@ class ClassifierSystem:
 
     def state(self) -> dict:
         """Return the whole state as plain data: rules, counters, pending winner, messages, RNG."""
+        columns = self._columns(np.arange(self._n))  # without the specificity: it follows
         return {
             'format': FORMAT,
             'condition_bits': self.condition_bits,
@@ -450,12 +469,11 @@ class ClassifierSystem:
             'params': self.params.to_dict(),
             'counters': dict(self.counters),
             'pending': self._pending,
-            'pending_set': self._pending_set.tolist(),
-            'pending_others': self._pending_others.tolist(),
+            'pending_set': self._pending_set.tolist() if self._pending is not None else [],
+            'pending_others': self._pending_others.tolist() if self._pending is not None else [],
             'messages': [list(item) for item in self.messages],
             'rng': self._rng.bit_generator.state,
-            'rules': [[r.condition, r.action, r.strength, r.rewarded, r.punished]
-                      for r in self.rules()],
+            'rules': [list(row) for row in zip(*columns[:3], *columns[4:])],
         }
 
     def save(self, path, extra: Optional[dict] = None, fsync: bool = True,
@@ -468,7 +486,7 @@ class ClassifierSystem:
         state = self.state()
         if extra is not None:
             state['extra'] = extra
-        write_json(path, state, fsync=fsync, indent=1, keep_previous=keep_previous)
+        write_json(path, state, fsync=fsync, keep_previous=keep_previous)  # compact: fast
 
     def load(self, path) -> Optional[dict]:
         """
@@ -532,7 +550,9 @@ class ClassifierSystem:
         sets = []
         for key, default in (('pending_set', [] if pending is None else [pending]),
                              ('pending_others', [])):
-            members = data.get(key, default)
+            # With nothing pending the sets mean nothing (files of earlier versions kept them
+            # after the reward, pointing past the store once rules were removed): not read.
+            members = data.get(key, default) if pending is not None else []
             need(isinstance(members, list) and all(
                 isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
                 for j in members), key)
@@ -593,14 +613,18 @@ class ClassifierSystem:
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
 
-    def _rule(self, i: int) -> Rule:
-        care, value = int(self._care[i]), int(self._value[i])
-        condition = ''.join(
-            ('1' if value >> s & 1 else '0') if care >> s & 1 else '#'
-            for s in range(self.condition_bits - 1, -1, -1))
-        return Rule(condition, self._action_string(self._action[i]),
-                    float(self._strength[i]), int(self._spec[i]), int(self._rewarded[i]),
-                    int(self._punished[i]))
+    def _rules(self, indices: np.ndarray) -> list:
+        """Return the rules at ``indices``."""
+        return [Rule(*row) for row in zip(*self._columns(indices))]
+
+    def _columns(self, indices: np.ndarray) -> tuple:
+        """Return the rules at ``indices`` as columns: conditions, actions, then numbers."""
+        c, width = self.condition_bits, self.condition_bits + self.action_bits
+        text = _SYMBOLS[self._decode(indices)].tobytes().decode('ascii')
+        rows = [text[j:j + width] for j in range(0, len(text), width)]
+        return ([row[:c] for row in rows], [row[c:] for row in rows],
+                self._strength[indices].tolist(), self._spec[indices].tolist(),
+                self._rewarded[indices].tolist(), self._punished[indices].tolist())
 
     def _action_string(self, action) -> str:
         return format(int(action), f'0{self.action_bits}b')
@@ -691,6 +715,25 @@ class ClassifierSystem:
             key[spared] = np.inf
         return key
 
+    def _remove_known_wrong(self, matched: np.ndarray) -> int:
+        """Remove the general rules of ``matched`` whose action the specific ones show wrong."""
+        specific = self._spec[matched] == self.condition_bits
+        rules = matched[specific]
+        if rules.size == 0 or rules.size == matched.size:
+            return 0
+        rewarded, punished = self._rewarded[rules] > 0, self._punished[rules] > 0
+        actions = self._action[rules]
+        wrong = set(actions[punished & ~rewarded].tolist())
+        right = set(actions[rewarded & ~punished].tolist())
+        if not (wrong or right):
+            return 0
+        general = matched[~specific]  # a few rules: plain Python is quicker than numpy here
+        doomed = [i for i, a in zip(general.tolist(), self._action[general].tolist())
+                  if a in wrong or (right and a not in right)]
+        for i in sorted(doomed, reverse=True):
+            self._remove(i)
+        return len(doomed)
+
     def _cover_missing(self, message: str, matched: np.ndarray) -> int:
         """Covering: return how many rules were made for ``message`` (``cover_all_actions``)."""
         if not (self.params.cover_all_actions and self.action_bits <= 8):
@@ -699,11 +742,10 @@ class ClassifierSystem:
             self._cover(message)
             return 1
         actions = 1 << self.action_bits
-        specific = self._action[matched[self._spec[matched] == self.condition_bits]]
-        have = np.bincount(specific.astype(np.intp), minlength=actions)
-        if have.all():
+        have = set(self._action[matched[self._spec[matched] == self.condition_bits]].tolist())
+        if len(have) == actions:
             return 0
-        missing = np.flatnonzero(have == 0)
+        missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
         for a in self._rng.permutation(missing):
             self._cover(message, self._action_string(a))
         return missing.size

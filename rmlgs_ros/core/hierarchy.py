@@ -7,7 +7,8 @@ emergency). LCS-1 and LCS-2 answer a 4-flag move. The ROS 2 nodes run exactly th
 node each; ``Experiment`` runs them in one loop with no ROS at all (the reference the distributed
 run is checked against, and the pure-core benchmark).
 
-``Experiment`` also runs the instruments of the paper's claims (none of them in the nodes yet):
+``Experiment`` also runs the instruments of the paper's claims (the nodes run them too, with the
+same ``Options``: the ``experiment.*`` parameters):
 
 - ``architecture='flat'``: one classifier system ``flat`` reads the 5-bit message and answers
   5 bits, the 4 move flags and a speed bit (``1``: two cells, ``0``: one), judged by
@@ -28,7 +29,7 @@ from typing import Callable, Dict, Optional, Tuple
 import zlib
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.record import make_record
+from rmlgs_ros.core.record import applied_fields, make_record
 from rmlgs_ros.core.reinforcement import (flat_correct, FLAT_MEASURES, MEASURES, move_correct,
                                           ReinforcementProgram, switch_correct, TrainerConfig)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
@@ -53,6 +54,89 @@ SCHEDULES = ('holistic', 'modular')
 CREDITS = ('immediate', 'bucket_brigade')
 POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
                      'offspring', 'offspring_winners', 'removed')
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """
+    The options of a run's instruments (the nodes' ``experiment.*`` parameters, all read-only).
+
+    The same values as ``Experiment``'s keywords; ``check_options`` checks them when built.
+    """
+
+    architecture: str = dataclasses.field(default='hierarchy', metadata={
+        'doc': "'hierarchy' (LCS-C, LCS-1, LCS-2) or 'flat' (one LCS: 5 bits -> 4 move flags "
+               'and a speed bit)', 'read_only': True})
+    schedule: str = dataclasses.field(default='holistic', metadata={
+        'doc': "'holistic' (all learn at once) or 'modular' (LCS-1 and LCS-2 learn alone for "
+               'pretrain_steps steps, then LCS-C with them frozen)', 'read_only': True})
+    credit: str = dataclasses.field(default='immediate', metadata={
+        'doc': "'immediate' (the trainer pays every LCS) or 'bucket_brigade' (LCS-1/2 pay their "
+               'bid to LCS-C on lcs_c/payment; the trainer pays only the LCS that moved)',
+        'read_only': True})
+    pretrain_steps: int = dataclasses.field(default=1000, metadata={
+        'doc': "steps of LCS-1's and LCS-2's training alone (schedule 'modular')",
+        'read_only': True})
+    population_period: int = dataclasses.field(default=100, metadata={
+        'doc': 'cycles of an LCS between its population samples (<lcs>/population)',
+        'read_only': True})
+
+    def __post_init__(self):
+        """Check the combination; raise ``ValueError`` naming the parameter."""
+        try:
+            check_options(self.architecture, self.schedule, self.credit, self.pretrain_steps,
+                          self.population_period)
+        except ValueError as e:
+            text = str(e)
+            name = next((f.name for f in dataclasses.fields(self) if text.startswith(f.name)),
+                        'architecture' if 'flat' in text else 'credit')
+            raise ValueError(f'parameter {name}: {text}') from None
+
+    @property
+    def lcs_names(self) -> tuple:
+        """Return the names of the run's LCS (its nodes)."""
+        return tuple(FLAT_SPECS if self.architecture == 'flat' else SPECS)
+
+    @property
+    def movers(self) -> tuple:
+        """Return the LCS that move the robot (LCS-1 and LCS-2, or the flat LCS)."""
+        return (FLAT,) if self.architecture == 'flat' else MOVERS
+
+    def pretraining(self, step: int) -> bool:
+        """Whether ``step`` is in the modular schedule's first phase (LCS-C does not respond)."""
+        return self.schedule == 'modular' and step < self.pretrain_steps
+
+    def frozen(self, step: int) -> bool:
+        """Whether LCS-1 and LCS-2 are frozen at ``step`` (the modular schedule's second phase)."""
+        return self.schedule == 'modular' and step >= self.pretrain_steps
+
+
+def rewards_of(credit: str, program: ReinforcementProgram, ok_switch: Optional[bool],
+               ok_move: bool, payment: float = 0.0) -> Tuple[float, float]:
+    """
+    Return a hierarchy step's rewards: (LCS-C's, the acting LCS's); see ``Experiment.step``.
+
+    ``ok_switch`` None: LCS-C did not respond (its reward is 0). ``payment``: the bid the acting
+    LCS's winner paid to LCS-C's (the bucket brigade).
+    """
+    if credit == 'bucket_brigade':
+        return (0.0 if ok_switch is None else payment,
+                program.reward_for(ok_switch is not False and ok_move))
+    return (0.0 if ok_switch is None else program.reward_for(ok_switch),
+            program.reward_for(ok_move))
+
+
+def flat_record(step: int, state: dict, observation: str, action: str, reward: float,
+                applied: dict) -> dict:
+    """Return the record of a flat step: ``lcs_c_action`` is the speed bit (see the README)."""
+    return make_record(step, state, observation, action[4], FLAT, action, (0.0, reward),
+                       (switch_correct(observation, action[4]), flat_correct(observation, action)),
+                       applied)
+
+
+def payment_of(system: ClassifierSystem) -> float:
+    """Return what an acting LCS's winner pays to LCS-C's (its bid; 0 when none won)."""
+    return system.last_bid if system.pending else 0.0
 
 
 def move_and_cells(lcs: str, action: str) -> Tuple[Tuple[int, int], int]:
@@ -191,22 +275,17 @@ class Experiment:
         acting = self.lcs[lcs]
         action = acting.respond(observation[1:])
         ok_move = move_correct(observation[1:], action)
-        if self.credit == 'bucket_brigade':
-            payment = acting.system.last_bid if acting.system.pending else 0.0
-            if not pretraining:
-                self.lcs['lcs_c'].reward(payment)
-            rewards = (0.0 if pretraining else payment,
-                       program.reward_for(ok_switch is not False and ok_move))
-        else:
-            rewards = (0.0 if pretraining else program.reward_for(ok_switch),
-                       program.reward_for(ok_move))
-            if not pretraining:
-                self.lcs['lcs_c'].reward(rewards[0])
+        payment = payment_of(acting.system) if self.credit == 'bucket_brigade' else 0.0
+        rewards = rewards_of(self.credit, program, ok_switch, ok_move, payment)
+        if not pretraining:
+            self.lcs['lcs_c'].reward(rewards[0])
         acting.reward(rewards[1])
         program.score(ok_switch, lcs, ok_move)
+        move, cells = move_of(action), SPECS[lcs].cells
+        result = world.apply(move, cells)
         record = make_record(step, state, observation, decision, lcs, action, rewards,
-                             (ok_switch is not False, ok_move))
-        result = world.apply(move_of(action), SPECS[lcs].cells)
+                             (ok_switch is not False, ok_move),
+                             applied_fields(move, cells, result.robot, result.light))
         if result.outcome:
             program.episode_end(result.outcome)
             record['outcome'] = result.outcome
@@ -221,9 +300,10 @@ class Experiment:
         reward = program.reward_for(ok)
         flat.reward(reward)
         program.score_flat(ok)
-        record = make_record(step, state, observation, action[4], FLAT, action, (0.0, reward),
-                             (switch_correct(observation, action[4]), ok))
-        result = world.apply(*move_and_cells(FLAT, action))
+        move, cells = move_and_cells(FLAT, action)
+        result = world.apply(move, cells)
+        record = flat_record(step, state, observation, action, reward,
+                             applied_fields(move, cells, result.robot, result.light))
         if result.outcome:
             program.episode_end(result.outcome)
             record['outcome'] = result.outcome

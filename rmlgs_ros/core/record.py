@@ -4,6 +4,13 @@ The record of one step: its fields, defined once, how it is made and how it is c
 The trainer makes it (``make_record``), the supervisor's monitor checks every one it receives
 (``check_record``) before the report writer writes it, and the pure core's ``Experiment`` makes
 the same records, so tests compare them field for field.
+
+Beside the LCS's action a record carries what the world applied (``APPLIED_FIELDS``, from the
+world's ``applied`` message, the reference): the move it took from the motion command, in cells
+(``[dx, dy]``), and where the active robot and the light ended (before an episode's reset).
+``disagreements`` names where a record's parts do not agree (the applied move is not what the
+action means; the positions do not follow from the previous step's): the monitor counts them
+and writes the record as it is, the world's truth.
 """
 
 from __future__ import annotations
@@ -12,22 +19,123 @@ import math
 from typing import Optional
 
 from rmlgs_ros.core.reinforcement import judge
-from rmlgs_ros.core.world import active_robot, sense
+from rmlgs_ros.core.world import active_robot, episode_outcome, sense
 
 MAX_STEP = 2 ** 31 - 1
+APPLIED_FIELDS = ('applied', 'robot_after', 'light_after')  # from the world: what it applied
 FIELDS = ('step', 'goal', 'light', 'robots', 'active', 'observation', 'lcs_c_action', 'lcs',
-          'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
+          'action', *APPLIED_FIELDS, 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct',
+          'lcs_correct')
+
+
+def applied_fields(move, cells: int, robot, light) -> dict:
+    """Return what the world applied: the move in cells, where the robot and the light ended."""
+    return {'applied': [int(move[0]) * cells, int(move[1]) * cells], 'robot_after': list(robot),
+            'light_after': list(light)}
 
 
 def make_record(step: int, state: dict, observation: str, decision: str, lcs: str, action: str,
-                rewards, correct) -> dict:
-    """Return the record of a step: positions, messages, decisions, actions, rewards, verdicts."""
+                rewards, correct, applied: dict) -> dict:
+    """
+    Return the record of a step: positions, messages, decisions, actions, rewards, verdicts.
+
+    ``applied``: what the world applied in that step (``applied_fields``).
+    """
     return {'step': step,
             'goal': list(state['goal']), 'light': list(state['light']),
             'robots': [list(r) for r in state['robots']], 'active': state['active'],
             'observation': observation, 'lcs_c_action': decision, 'lcs': lcs, 'action': action,
+            **{k: list(applied[k]) for k in APPLIED_FIELDS},
             'lcs_c_reward': rewards[0], 'lcs_reward': rewards[1],
             'lcs_c_correct': correct[0], 'lcs_correct': correct[1]}
+
+
+def check_applied(robot, light, applied: dict) -> dict:
+    """
+    Return ``applied`` if it can be what the world did from these positions; raise ValueError.
+
+    The move is a grid move (``[dx, dy]``: each 0 or +-c, one c), the robot went at most c cells
+    its way along each axis and none along the other (the edge clips an axis, the light's cell
+    stops it), and the light ended at most one cell from where it was.
+    """
+    move = applied.get('applied') if isinstance(applied, dict) else None
+    if not (isinstance(move, list) and len(move) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) and abs(v) <= MAX_STEP
+                    for v in move)):
+        raise ValueError(f'applied {move!r:.40} is not a move [dx, dy]')
+    cells = max(abs(move[0]), abs(move[1]))
+    if any(v and abs(v) != cells for v in move):
+        raise ValueError(f'applied {move} is not a grid move')
+    after = _cell(applied.get('robot_after'), 'robot_after')
+    light_after = _cell(applied.get('light_after'), 'light_after')
+    if not all(0 <= (a - r) * (v > 0) - (a - r) * (v < 0) <= cells and (v or a == r)
+               for a, r, v in zip(after, robot, move)):
+        raise ValueError(f'robot_after {list(after)} is not on the move {move} from '
+                         f'{list(robot)}')
+    if max(abs(light_after[0] - light[0]), abs(light_after[1] - light[1])) > 1:
+        raise ValueError(f'light_after {list(light_after)} is more than a cell from '
+                         f'{list(light)}')
+    return applied
+
+
+def robots_after(record: dict) -> list:
+    """Return every robot's cell after the step (only the active one moves)."""
+    robots = [list(r) for r in record['robots']]
+    robots[record['active']] = list(record['robot_after'])
+    return robots
+
+
+def outcome_of(record: dict) -> Optional[str]:
+    """Return how a checked record's step ended its episode ('caught', 'goal'), or None."""
+    return episode_outcome(record['light_after'], robots_after(record), record['goal'])
+
+
+class Episodes:
+    """
+    The episodes that a run's records end, in order: a record is the whole truth of its step.
+
+    So a report's episodes are exact whatever happens to the world's ``episode`` messages.
+    """
+
+    def __init__(self):
+        self.ended = 0   # episodes ended so far
+        self._first = 0  # the step the current one began with
+
+    def note(self, record: dict) -> Optional[dict]:
+        """Take the next checked record; return the episode it ended (a row of episodes.csv)."""
+        outcome = outcome_of(record)
+        if outcome is None:
+            return None
+        step = record['step']
+        episode = {'episode': self.ended, 'outcome': outcome, 'steps': step + 1 - self._first,
+                   'end_step': step}
+        self.ended, self._first = self.ended + 1, step + 1
+        return episode
+
+
+def disagreements(record: dict, previous: Optional[dict] = None) -> list:
+    """
+    Return what in a checked record does not agree (empty: all of it does).
+
+    The world's applied move against the move the action means (``move_and_cells``), and with
+    ``previous``: the positions against where the previous step left the robots and the light
+    (unless it ended an episode: then the world started a new one).
+    """
+    from rmlgs_ros.core.hierarchy import move_and_cells  # the hierarchy imports this module
+    found = []
+    move, cells = move_and_cells(record['lcs'], record['action'])
+    meant = [move[0] * cells, move[1] * cells]
+    if record['applied'] != meant:
+        found.append(f'step {record["step"]}: the world applied {record["applied"]}, '
+                     f'{record["lcs"]} action {record["action"]} is {meant}')
+    if previous is not None:
+        light, robots = previous['light_after'], robots_after(previous)
+        moved = record['light'] != light or record['robots'] != robots
+        if moved and outcome_of(previous) is None:
+            found.append(f'step {record["step"]}: light {record["light"]}, robots '
+                         f'{record["robots"]} are not where step {previous["step"]} left them '
+                         f'({light}, {robots})')
+    return found
 
 
 def _cell(value, what: str) -> tuple:
@@ -44,16 +152,28 @@ def _bits(value, length: int, what: str) -> str:
     return value
 
 
-def check_record(record, previous: Optional[dict] = None) -> dict:
+def _reward(value, name: str, ok: Optional[bool]) -> None:
+    """Check a reward: finite, and when ``ok`` is a verdict, its sign (None: any finite value)."""
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and (ok is None or ((value > 0) == ok and value != 0))):
+        raise ValueError(f'{name}_reward {value!r:.20} does not match the verdict')
+
+
+def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
     """
     Return ``record`` if it is a whole, self-consistent step record; raise ``ValueError``.
 
     Checked: exactly the fields of ``FIELDS``, their types and ranges; the active robot and the
-    observation agree with the positions; the LCS is the one LCS-C's decision routes to; both
+    observation agree with the positions; what the world applied can be (``check_applied``);
+    the LCS is the one LCS-C's decision routes to; both
     verdicts follow the judging rule, and the rewards their sign. With ``previous`` (the record
-    before it): the next step, the same goal and the same number of robots.
+    before it): the next step, the same goal and the same number of robots. ``options`` (a
+    ``hierarchy.Options``; default the paper's run) says what the run's records are: the flat
+    LCS's, LCS-C silent in the modular schedule's first phase, the bucket brigade's payment as
+    LCS-C's reward (any finite amount) and the acting LCS rewarded for the whole step.
     """
-    from rmlgs_ros.core.hierarchy import route  # the hierarchy imports this module
+    from rmlgs_ros.core.hierarchy import FLAT, Options, route  # the hierarchy imports this module
+    options = options or Options()
     if not isinstance(record, dict) or set(record) != set(FIELDS):
         got = sorted(record) if isinstance(record, dict) else type(record).__name__
         raise ValueError(f'record fields {got}: expected {list(FIELDS)}')
@@ -66,22 +186,36 @@ def check_record(record, previous: Optional[dict] = None) -> dict:
         raise ValueError(f'record robots {robots!r:.60} is not 1 to 3 cells')
     robots = [_cell(r, 'robot') for r in robots]
     observation = _bits(record['observation'], 5, 'observation')
-    decision = _bits(record['lcs_c_action'], 1, 'lcs_c_action')
-    action = _bits(record['action'], 4, 'action')
+    flat = options.architecture == 'flat'
+    silent = options.pretraining(step)  # LCS-C did not respond
+    decision = '' if silent and record['lcs_c_action'] == '' else \
+        _bits(record['lcs_c_action'], 1, 'lcs_c_action')
+    action = _bits(record['action'], 5 if flat else 4, 'action')
     if record['active'] != active_robot(robots, light) or isinstance(record['active'], bool):
         raise ValueError(f'record active {record["active"]!r:.20} is not the robot nearest the '
                          'light')
     if observation[1:] != sense(robots[record['active']], light):
         raise ValueError(f"observation {observation} is not the light's direction")
-    if record['lcs'] != route(decision):
+    check_applied(robots[record['active']], light, record)
+    expected = FLAT if flat else route(observation[0] if silent else decision)
+    if record['lcs'] != expected or (flat and decision != action[4]):
         raise ValueError(f'lcs {record["lcs"]!r:.20} is not the route of {decision}')
-    for name, lcs, bits in (('lcs_c', 'lcs_c', decision), ('lcs', record['lcs'], action)):
-        ok, reward = record[f'{name}_correct'], record[f'{name}_reward']
-        if not isinstance(ok, bool) or ok != judge(lcs, observation, bits):
-            raise ValueError(f'{name}_correct {ok!r:.20} is not the verdict')
-        if not (isinstance(reward, (int, float)) and not isinstance(reward, bool)
-                and math.isfinite(reward) and (reward > 0) == ok and reward != 0):
-            raise ValueError(f'{name}_reward {reward!r:.20} does not match the verdict')
+    verdicts = {'lcs_c': True if silent else judge('lcs_c', observation, decision),
+                'lcs': judge(expected, observation, action)}
+    for name, ok in verdicts.items():
+        if not isinstance(record[f'{name}_correct'], bool) or record[f'{name}_correct'] != ok:
+            raise ValueError(f'{name}_correct {record[f"{name}_correct"]!r:.20} is not the '
+                             'verdict')
+    if flat or silent:
+        if record['lcs_c_reward'] != 0.0 or isinstance(record['lcs_c_reward'], bool):
+            raise ValueError(f'lcs_c_reward {record["lcs_c_reward"]!r:.20} is not 0')
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
+    elif options.credit == 'bucket_brigade':
+        _reward(record['lcs_c_reward'], 'lcs_c', None)
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs_c'] and verdicts['lcs'])
+    else:
+        _reward(record['lcs_c_reward'], 'lcs_c', verdicts['lcs_c'])
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
     if previous is not None:
         if step != previous['step'] + 1:
             raise ValueError(f'record step {step} does not follow step {previous["step"]}')

@@ -66,6 +66,14 @@ def walk(start: Cell, move: Tuple[int, int], cells: int, light: Cell, width: int
     return x, y
 
 
+def episode_outcome(light: Cell, robots, goal: Cell) -> Optional[str]:
+    """Return how an episode ends with these positions: 'caught', 'goal' or None (it goes on)."""
+    light = tuple(light)
+    if light in (tuple(r) for r in robots):
+        return 'caught'
+    return 'goal' if light == tuple(goal) else None
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
     """The world's parameters (the ``world.*`` parameters of the world node)."""
@@ -166,15 +174,10 @@ class World:
         x, y = walk(self.robots[i], move, cells, self.light, self.config.width,
                     self.config.height)
         self.robots[i] = (x, y)
-        outcome = None
-        if self.light in self.robots:
-            outcome = 'caught'
-        else:
+        outcome = 'caught' if self.light in self.robots else None  # the light moves no more
+        if outcome is None:
             self._move_light()
-            if self.light in self.robots:
-                outcome = 'caught'
-            elif self.light == self.goal:
-                outcome = 'goal'
+            outcome = episode_outcome(self.light, self.robots, self.goal)
         result = StepResult((x, y), self.light, outcome,
                             self.episode_step + 1 if outcome else 0)
         self.step += 1

@@ -16,6 +16,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rmlgs_ros.nodes.params import build, name_of, to_ros
 from rmlgs_ros.processes import die_with_parent, EXIT_CONFIG, EXIT_IO, StopRequest
 
@@ -35,6 +36,18 @@ def make_executor(context=None):
     """Return the fastest executor there is: EventsExecutor, else SingleThreadedExecutor."""
     cls = EventsExecutor or SingleThreadedExecutor
     return cls(context=context)
+
+
+def spin_for(executor, timeout_sec: float = SPIN_TIMEOUT, until: Optional[Future] = None):
+    """
+    Run callbacks as they come for ``timeout_sec`` seconds, or until ``until`` is done.
+
+    One call serves every callback that comes meanwhile: ``spin_once`` serves one and returns,
+    and the EventsExecutor pays for each return to Python (on a loaded machine each one also
+    gives the CPU away), which was a good part of a step. Always with a timeout (Kilted).
+    """
+    executor.spin_until_future_complete(until if until is not None else Future(),
+                                        timeout_sec=timeout_sec)
 
 
 class Parameters:
@@ -197,7 +210,7 @@ def run(make_node: Callable[[], Node], args=None) -> int:
             executor.add_node(node)
             born = next_check = time.monotonic()
             while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+                spin_for(executor)
                 if not supervised and time.monotonic() >= next_check:
                     next_check = time.monotonic() + GRAPH_CHECK_PERIOD
                     if time.monotonic() - born < NEWCOMER_AGE:

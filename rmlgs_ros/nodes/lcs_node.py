@@ -13,19 +13,32 @@ recorded one, so a message for any other step (stale, next, far ahead) is droppe
 moves nothing the node keeps. LCS-1 and LCS-2 take an input only if it is one of the world's
 observations of that step. A repeated input for the step it already answered re-publishes the
 answer (so resends change nothing); anything malformed is dropped with a warning.
+
+The run's instruments (``experiment.*``, ``hierarchy.Options``): the flat architecture's one LCS
+(role ``flat``) reads the world's observation as LCS-C does and moves as LCS-1/2 do, the cells
+from its speed bit (``move_and_cells``). With the bucket brigade, LCS-1 and LCS-2 pay their
+winner's bid to LCS-C on ``lcs_c/payment`` as they act, and LCS-C takes that as its reward. In
+the modular schedule LCS-C forwards the first ``pretrain_steps`` steps by their emergency bit
+without responding, and LCS-1 and LCS-2 freeze (``lcs.learning`` and ``lcs.covering`` set
+false) before they act on a later step. Every ``population_period`` cycles, after the reward,
+the node publishes a sample of its store on ``~/population``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Optional
 
+from rclpy.parameter import Parameter
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, move_to_ros, reward_from_ros,
+from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, move_to_ros, payment_from_ros,
+                                   payment_to_ros, population_to_ros, reward_from_ros,
                                    step_done_from_ros)
-from rmlgs_ros.core.classifier import ClassifierSystem, Params
+from rmlgs_ros.core.classifier import check_bits, ClassifierSystem, Params
 from rmlgs_ros.core.files import has_checkpoint, previous
-from rmlgs_ros.core.hierarchy import MOVERS, Responder, route, stream_seed
+from rmlgs_ros.core.hierarchy import (FLAT, FLAT_SPECS, move_and_cells, MOVERS, payment_of,
+                                      population_row, Responder, route, stream_seed)
 from rmlgs_ros.core.world import move_of
 from rmlgs_ros.nodes.common import (ConfigError, on_set, Parameters, RecordedSteps, RmlgsNode,
                                     run)
@@ -37,7 +50,7 @@ GIVE_UP = 3  # resends of the next input, while waiting for a reward, before goi
 
 
 class LcsNode(RmlgsNode):
-    """A classifier system node; ``role`` (lcs_c, lcs_1, lcs_2) only sets the defaults."""
+    """A classifier system node; ``role`` (lcs_c, lcs_1, lcs_2, flat) sets the defaults."""
 
     def __init__(self, role: str = 'lcs_1', **kwargs):
         super().__init__(role, **kwargs)
@@ -49,13 +62,26 @@ class LcsNode(RmlgsNode):
         self.max_abs_reward = p('max_abs_reward').value
         self.checkpoint_path = p('checkpoint.path').value
         self.checkpoint_period = p('checkpoint.period').value
+        self.options = self.parameters.config['experiment']
+        self.flat = role == FLAT  # reads the world's observation and moves (its speed bit)
+        spec = FLAT_SPECS[FLAT]
+        if self.flat and self.bits != (spec.condition_bits, spec.action_bits):
+            raise ConfigError(f'{self.get_name()}: parameters condition_bits, action_bits: the '
+                              f'flat LCS reads 5 bits and answers 5 (4 move flags and a speed '
+                              f'bit), not {self.bits[0]} and {self.bits[1]}')
+        self.brigade = self.options.credit == 'bucket_brigade'
+        # It answers every step and its reward may come after the world's next step: the flat
+        # LCS (reward and step_done go out together) and LCS-C paid by the bucket brigade. It
+        # holds an input of the next step until that step is pending.
+        self.holds_next = not self.cells and (self.flat or self.brigade)
+        self._sampled = None       # the cycle count of the last population sample
         seed = stream_seed(p('seed').value, self.get_name())
         self.lcs = Responder(ClassifierSystem(*self.bits, params, seed))
         self.last_step = -1       # the last step acted on
         self.pending_step: Optional[int] = None  # acted on, reward not yet applied
         self.rewarded_step = -1
         self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
-        self._acted_on = None     # the message it acted on for last_step
+        self._answer = None       # (message, action, payment) of last_step: in the checkpoint
         self._queued = set()
         self._observed = {}       # LCS-1/2: step -> the world's observations (direction bits)
         self._held = {}           # LCS-1/2: step -> inputs waiting for their observation
@@ -81,11 +107,21 @@ class LcsNode(RmlgsNode):
             self.move_pub = c.advertise(self, c.lcs_topic(mover, 'cmd_move'), '~/cmd_move')
             c.subscribe(self, c.lcs_topic(mover, 'input'), self.on_input, '~/input')
             c.subscribe(self, c.OBSERVATION, self.on_observation)
+            if self.brigade:  # it pays its winner's bid to the LCS-C winner that routed to it
+                self.payment_pub = c.advertise(self, c.PAYMENT)
+        elif self.flat:
+            self.move_pub = c.advertise(self, c.lcs_topic(FLAT, 'cmd_move'), '~/cmd_move')
+            c.subscribe(self, c.OBSERVATION, self.on_input)
         else:
             self.route_pubs = {name: c.advertise(self, c.lcs_topic(name, 'input'))
                                for name in MOVERS}
             c.subscribe(self, c.OBSERVATION, self.on_input)
-        c.subscribe(self, c.lcs_topic(role, 'reward'), self.on_reward, '~/reward')
+        if self.brigade and not self.cells and not self.flat:  # LCS-C: paid by LCS-1 or LCS-2
+            c.subscribe(self, c.PAYMENT, self.on_payment, '~/payment')
+        else:
+            c.subscribe(self, c.lcs_topic(role, 'reward'), self.on_reward, '~/reward')
+        self.population_pub = c.advertise(self, c.lcs_topic(role, 'population'),
+                                          '~/population')
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
         self.add_on_set_parameters_callback(on_set(self.parameters, self._prepare, self._apply))
 
@@ -102,6 +138,20 @@ class LcsNode(RmlgsNode):
         pending = self.recorded.last + 1
         if step in self._queued:
             return self._blocked_resend()
+        if self.holds_next and step == pending + 1 and self.last_step == pending:
+            # The world's next step before the trainer's step_done (or the reward): held until
+            # it is pending (the reward and step_done may come in either order after it).
+            held = self._held.setdefault(step, [])
+            if bits not in held and len(held) < CANDIDATES:
+                held.append(bits)
+            return None
+        if step == pending + 1 and not self.cells and self.rewarded_step == self.last_step \
+                == pending:
+            # LCS-C is done with the pending step (answered and rewarded): only the trainer's
+            # step_done is on its way, and the world sends the next step once it has it. That
+            # step_done may come after the world's next observation (another publisher): take
+            # the observation now instead of waiting for a resend.
+            return self._accept(step, bits)
         # The steps after its last one up to the pending one (a forged step_done may have moved
         # that one early), and for LCS-1/2 the next one, held until it is pending.
         if step < self.last_step or step > pending + 1 or (step == pending + 1 and not self.cells):
@@ -120,10 +170,12 @@ class LcsNode(RmlgsNode):
             held.add(bits)
 
     def _repeat(self, bits: str) -> None:
+        if not self._outputs and self._answer is not None:  # restarted: answer as it did
+            self._outputs = self._outputs_of(self.last_step, *self._answer)
         for pub, out in self._outputs:
             pub.publish(out)
-        if not self.cells and self._acted_on is not None and bits != self._acted_on \
-                and len(self._outputs) > 1:
+        if not self.cells and not self.flat and self._answer is not None \
+                and bits != self._answer[0] and len(self._outputs) > 1:
             # Another observation of the step it answered (one of the two was forged): forward
             # this one too, so LCS-1/2 can match the world's, and nothing waits.
             self._outputs[1][0].publish(bits_to_ros(self.last_step, bits[1:]))
@@ -133,11 +185,15 @@ class LcsNode(RmlgsNode):
             return
         self._blocked += 1  # resent while blocked: ask for the reward again
         if self._blocked < GIVE_UP:
-            self._outputs[0][0].publish(self._outputs[0][1])
+            # With the bucket brigade LCS-C's reward is the payment: forward again, so the LCS
+            # it routed to answers (and pays) again.
+            pub, out = self._outputs[-1 if self.brigade else 0]
+            pub.publish(out)
         else:  # the reward is lost for good: go on without it (an implicit 0)
             self.get_logger().warning(f'no reward for step {self.pending_step}: '
                                       'going on without it')
             self.rewarded_step, self.pending_step = self.pending_step, None
+            self._sample(self.rewarded_step)
             self._take_early_done()
             self._serve()
 
@@ -184,6 +240,13 @@ class LcsNode(RmlgsNode):
         if moved is False:
             return self._drop(f'step_done for step {step} dropped: the last recorded step is '
                               f'{self.recorded.last}')
+        if moved and self.holds_next:
+            pending = self.recorded.last + 1
+            held = self._held.pop(pending, None)
+            for old in [s for s in self._held if s < pending]:
+                del self._held[old]
+            if held:
+                self._accept(pending, held[0])
         if moved and self.cells:
             pending = self.recorded.last + 1
             for table in (self._observed, self._held):
@@ -215,17 +278,37 @@ class LcsNode(RmlgsNode):
             step, reward = reward_from_ros(msg, self.max_abs_reward)
         except ValueError as e:
             return self._drop(f'reward dropped: {e}')
+        self._take_reward(step, reward)
+
+    def on_payment(self, msg) -> None:
+        """LCS-C with the bucket brigade: the payment for the pending step is its reward."""
+        try:
+            step, amount = payment_from_ros(msg, self.max_abs_reward)
+        except ValueError as e:
+            return self._drop(f'payment dropped: {e}')
+        self._take_reward(step, amount)
+
+    def _take_reward(self, step: int, reward: float) -> None:
         if step != self.pending_step:
             if step != self.rewarded_step:
                 self._drop(f'reward for step {step} dropped: no action pending for it')
             return
         self.lcs.reward(reward)
         self.pending_step, self.rewarded_step = None, step
-        self._take_early_done()
+        self._sample(step)
         if self.checkpoint_period \
                 and self.lcs.system.counters['cycles'] % self.checkpoint_period == 0:
-            self.save(fsync=False)
+            self.save(fsync=False)  # before a held next input is taken (the flat LCS)
+        self._take_early_done()
         self._serve()
+
+    def _sample(self, step: int) -> None:
+        """Publish a sample of the population every ``population_period`` cycles (as the core)."""
+        cycles = self.lcs.system.counters['cycles']
+        if cycles and cycles % self.options.population_period == 0 and cycles != self._sampled:
+            self._sampled = cycles
+            self.population_pub.publish(population_to_ros(population_row(
+                self.get_name(), self.lcs.system, step, self.lcs.offspring_winners)))
 
     def _take_early_done(self) -> None:
         if self._done_early is not None and self._done_early <= self.rewarded_step:
@@ -244,17 +327,56 @@ class LcsNode(RmlgsNode):
     def _act(self, step: int, message: str) -> None:
         self._blocked = 0
         self._acted = True
+        if not self.cells and not self.flat and self.options.pretraining(step):
+            return self._forward(step, message)
+        if self.cells and self.options.frozen(step):
+            self._freeze()
         action = self.lcs.respond(message)
         self.last_step = self.pending_step = step
-        self._acted_on = message
+        payment = payment_of(self.lcs.system) if self.cells and self.brigade else None
+        self._answer = (message, action, payment)
+        self._outputs = outputs = self._outputs_of(step, message, action, payment)
+        # First what the step's next hop waits for: LCS-C's forward (LCS-1/2 act on it), LCS-1/2's
+        # action (the trainer records the step on it, and the world waits for the record).
+        for pub, out in outputs if self.cells else outputs[::-1]:
+            pub.publish(out)
+
+    def _outputs_of(self, step: int, message: str, action: Optional[str],
+                    payment: Optional[float] = None) -> list:
+        """Return the (publisher, message) pairs of an answer (action None: a forward alone)."""
+        if action is None:  # LCS-C in the modular schedule's first phase
+            return [(self.route_pubs[route(message[0])], bits_to_ros(step, message[1:]))]
         outputs = [(self.action_pub, bits_to_ros(step, action))]
         if self.cells:
             outputs.append((self.move_pub, move_to_ros(step, move_of(action), self.cells)))
+            if self.brigade:
+                outputs.append((self.payment_pub, payment_to_ros(step, payment)))
+        elif self.flat:
+            outputs.append((self.move_pub, move_to_ros(step, *move_and_cells(FLAT, action))))
         else:  # the LCS that route() names: the trainer judges by the same rule
             outputs.append((self.route_pubs[route(action)], bits_to_ros(step, message[1:])))
-        self._outputs = outputs
-        for pub, out in outputs:
+        return outputs
+
+    def _forward(self, step: int, message: str) -> None:
+        """LCS-C in the modular schedule's first phase: route by the emergency bit, no response."""
+        self.last_step = self.rewarded_step = step  # nothing to wait for
+        self._answer = (message, None, None)
+        self._outputs = self._outputs_of(step, message, None)
+        for pub, out in self._outputs:
             pub.publish(out)
+
+    def _freeze(self) -> None:
+        """LCS-1/2 in the modular schedule's second phase: learning and covering off."""
+        params = self.lcs.system.params
+        if params.learning or params.covering:
+            result = self.set_parameters_atomically([Parameter('lcs.learning', value=False),
+                                                     Parameter('lcs.covering', value=False)])
+            if not result.successful:  # pragma: no cover - both are valid values
+                self.get_logger().error(f'lcs.learning, lcs.covering not set: {result.reason}')
+                self.lcs.system.params = dataclasses.replace(params, learning=False,
+                                                             covering=False)
+            self.get_logger().info('the modular schedule: frozen (lcs.learning and lcs.covering '
+                                   'false)')
 
     # --- parameters and the rule store -------------------------------------------------------
 
@@ -289,6 +411,8 @@ class LcsNode(RmlgsNode):
         if what == 'checkpoint':
             self.last_step = int(extra.get('last_step', self.last_step))
             self.rewarded_step = int(extra.get('rewarded_step', self.rewarded_step))
+            self.lcs.offspring_winners = int(extra.get('offspring_winners', 0))
+            self._answer = self._checked_answer(extra.get('answer'))
         else:  # another run's rules: none of its steps, nothing pending here
             state = {**state, 'pending': None}
             self.pending_step = None
@@ -296,6 +420,20 @@ class LcsNode(RmlgsNode):
         self._queued.clear()
         self.get_logger().info(f'{what} {path} loaded: {self.lcs.system.size} rules, '
                                f'last step {self.last_step}')
+
+    def _checked_answer(self, answer) -> Optional[tuple]:
+        """Return a checkpoint's answer of its last step if it is one for this node, else None."""
+        try:
+            message, action, payment = answer
+            check_bits(message, self.bits[0])
+            if action is not None:
+                check_bits(action, self.bits[1], what='action')
+            paid = bool(self.cells and self.brigade and action is not None)  # the bucket brigade
+            if paid != (payment is not None) or (paid and not math.isfinite(payment)):
+                raise ValueError(f'payment {payment!r}')
+        except (TypeError, ValueError):  # none (an older file), or not this node's
+            return None
+        return message, action, None if payment is None else float(payment)
 
     def _resume(self, path: str) -> bool:
         """Go on from the checkpoint, or else from the previous one; say what happened."""
@@ -320,7 +458,10 @@ class LcsNode(RmlgsNode):
         path = path or self.checkpoint_path
         if path:
             self.lcs.system.save(path, {'last_step': self.last_step,
-                                        'rewarded_step': self.rewarded_step}, fsync=fsync,
+                                        'rewarded_step': self.rewarded_step,
+                                        'answer': self._answer,
+                                        'offspring_winners': self.lcs.offspring_winners},
+                                 fsync=fsync,
                                  keep_previous=path == self.checkpoint_path)
         return path or None
 
@@ -345,3 +486,8 @@ def main_lcs_1(args=None):
 def main_lcs_2(args=None):
     """Run LCS-2, the approaching behaviour (two cells, under emergency)."""
     return run(lambda: LcsNode('lcs_2'), args)
+
+
+def main_flat(args=None):
+    """Run the flat architecture's one LCS (5 bits -> 4 move flags and a speed bit)."""
+    return run(lambda: LcsNode(FLAT), args)

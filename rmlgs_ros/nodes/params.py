@@ -20,11 +20,11 @@ from typing import ClassVar, Dict, List, NamedTuple, Sequence, Tuple
 
 from rmlgs_ros.core.classifier import MAX_BITS, Params
 from rmlgs_ros.core.files import check_writable
-from rmlgs_ros.core.hierarchy import SPECS
+from rmlgs_ros.core.hierarchy import FLAT_SPECS, Options, SPECS
 from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.world import WorldConfig
 
-ROLES = tuple(SPECS)
+ROLES = (*SPECS, *FLAT_SPECS)  # the hierarchy's LCS, and the flat architecture's one
 MAX_CELLS = max(spec.cells for spec in SPECS.values())
 
 
@@ -85,7 +85,8 @@ class LcsParams(_Checked):
     condition_bits: int = param(SPECS['lcs_1'].condition_bits, 'message length', True)
     action_bits: int = param(SPECS['lcs_1'].action_bits, 'action length', True)
     cells: int = param(SPECS['lcs_1'].cells,
-                       'cells moved per step (0: route the message instead, as LCS-C)', True)
+                       'cells moved per step (0: route the message instead, as LCS-C; the flat '
+                       'LCS: 0, its speed bit says)', True)
     seed: int = param(0, "the run's seed (each node derives its own stream from it and its "
                       'name)', True)
     rules_file: str = param('', 'rule store to start from (the engine save format; empty: '
@@ -94,8 +95,8 @@ class LcsParams(_Checked):
 
     @classmethod
     def for_role(cls, role: str) -> 'LcsParams':
-        """Return the defaults of one LCS of the hierarchy (lcs_c, lcs_1 or lcs_2)."""
-        spec = SPECS[role]
+        """Return the defaults of one LCS (lcs_c, lcs_1, lcs_2, or flat)."""
+        spec = {**SPECS, **FLAT_SPECS}[role]
         return cls(spec.condition_bits, spec.action_bits, spec.cells)
 
     def _rules(self):
@@ -160,7 +161,8 @@ class WorldParams(_Checked):
 class TrainerParams(_Checked):
     """The trainer node's own parameters (the program's are ``TrainerConfig``, ``trainer.*``)."""
 
-    performance_period: int = param(1, 'steps between performance messages')
+    performance_period: int = param(
+        10, 'steps between performance messages (and after the last step of a run)')
 
     def _rules(self):
         return (('performance_period', self.performance_period >= 1, '>= 1'),)
@@ -178,13 +180,19 @@ def _path_problem(path: str) -> str:
 
 
 def groups(node: str) -> List[Tuple[str, object]]:
-    """Return the parameter groups ``(prefix, defaults)`` of a node: world, trainer or an LCS."""
+    """
+    Return the parameter groups ``(prefix, defaults)`` of a node: world, trainer or an LCS.
+
+    Every node has the run's ``experiment.*`` options (``hierarchy.Options``).
+    """
     if node == 'world':
-        return [('world', WorldConfig()), ('', WorldParams()), ('checkpoint', JournalCheckpoint())]
+        return [('world', WorldConfig()), ('', WorldParams()), ('checkpoint', JournalCheckpoint()),
+                ('experiment', Options())]
     if node == 'trainer':
         return [('trainer', TrainerConfig()), ('', TrainerParams()),
-                ('checkpoint', JournalCheckpoint())]
-    return [('lcs', Params()), ('', LcsParams.for_role(node)), ('checkpoint', LcsCheckpoint())]
+                ('checkpoint', JournalCheckpoint()), ('experiment', Options())]
+    return [('lcs', Params()), ('', LcsParams.for_role(node)), ('checkpoint', LcsCheckpoint()),
+            ('experiment', Options())]
 
 
 class Declared(NamedTuple):

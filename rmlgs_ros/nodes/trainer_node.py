@@ -1,35 +1,60 @@
 """
 The trainer node: the reinforcement program, rewards and the performance measure.
 
-For the pending step (the one after the last recorded) it gathers the observation and world state
-from the world and the actions of LCS-C and of the LCS that LCS-C chose, judges each response,
+For the pending step (the one after the last recorded) it gathers the observation, the world state
+and what the world applied (``applied``: the move and where the robot and the light ended) from
+the world, and the actions of LCS-C and of the LCS that LCS-C chose, judges each response,
 publishes each reward to the LCS that earned it, and once the step is complete publishes
 ``step_record`` (JSON, for reports), ``step_done`` (the world goes on), ``performance`` (a line for
 people) and ``performance_data`` (the same figures as labelled numbers). A message for any other
 step changes nothing: an action repeated for a recorded step gets its reward again (resends
-change nothing), anything else is dropped and counted.
+change nothing), anything else is dropped and counted. The episodes are the ones its records
+end (``record.outcome_of``), counted as each step is recorded.
+
+The run's instruments (``experiment.*``): the flat architecture's one LCS is judged by
+``judge('flat', ...)`` and recorded by ``hierarchy.flat_record``; in the modular schedule's first
+phase LCS-C does not respond and the step goes to the LCS its emergency bit names; with the
+bucket brigade LCS-C gets no reward from here (LCS-1 or LCS-2 pays it, ``lcs_c/payment``, which
+the record carries), and the acting LCS is rewarded for the whole step (``rewards_of``).
 """
 
 from __future__ import annotations
 
 import json
-from typing import Optional
+from typing import Optional, Tuple
 
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_from_ros, episode_from_ros, performance_line,
-                                   performance_to_ros, reward_to_ros, state_from_ros,
-                                   step_done_to_ros)
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
+                                   payment_from_ros, performance_line, performance_to_ros,
+                                   reward_to_ros, state_from_ros, step_done_to_ros)
 from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
-from rmlgs_ros.core.hierarchy import route, SPECS
-from rmlgs_ros.core.record import make_record
-from rmlgs_ros.core.reinforcement import judge, ReinforcementProgram
+from rmlgs_ros.core.hierarchy import FLAT, flat_record, FLAT_SPECS, rewards_of, route, SPECS
+from rmlgs_ros.core.record import check_applied, make_record, outcome_of
+from rmlgs_ros.core.reinforcement import FLAT_MEASURES, judge, MEASURES, ReinforcementProgram
 from rmlgs_ros.core.world import active_robot, sense
 from rmlgs_ros.nodes.common import ConfigError, on_set, Parameters, RmlgsNode, run
-from rmlgs_ros.nodes.params import groups
+from rmlgs_ros.nodes.params import groups, LcsParams
 from std_msgs.msg import String
 
 WINDOW = 16  # recorded steps whose rewards are kept, to answer resends
-CANDIDATES = 4  # different observations kept for the pending step (one is the world's)
+CANDIDATES = 4  # different states, observations, applied kept for the pending step (FIFO)
+# A payment larger than this is refused, as LCS-C refuses it (its max_abs_reward, by default).
+MAX_PAYMENT = LcsParams.for_role('lcs_c').max_abs_reward
+
+
+def _keep(candidates: list, value) -> bool:
+    """
+    Keep ``value`` among a pending step's candidates; return whether it is new.
+
+    At most ``CANDIDATES``: a new one replaces the oldest, so forged messages sent first cannot
+    keep the world's own (re-sent after ``resend_timeout``) out.
+    """
+    if value in candidates:
+        return False
+    if len(candidates) >= CANDIDATES:
+        candidates.pop(0)
+    candidates.append(value)
+    return True
 
 
 class TrainerNode(RmlgsNode):
@@ -38,32 +63,45 @@ class TrainerNode(RmlgsNode):
     def __init__(self, **kwargs):
         super().__init__('trainer', **kwargs)
         self.parameters = Parameters(self, groups('trainer'))
-        self.program = ReinforcementProgram(self.parameters.config['trainer'])
+        self.options = self.parameters.config['experiment']
+        self.flat = self.options.architecture == 'flat'
+        self.brigade = self.options.credit == 'bucket_brigade'
+        self.program = ReinforcementProgram(self.parameters.config['trainer'],
+                                            FLAT_MEASURES if self.flat else MEASURES)
         self.period = self.parameters.config[''].performance_period
         self.recorded = -1        # the last step recorded
+        self._performed = -1      # the last step whose performance went out
         path = self.get_parameter('checkpoint.path').value
         self.recent = []          # the last records, re-sent after a restart
+        self.recent_steps = []    # and their steps (each one's step_done is re-sent too)
         history = ()
         if self.get_parameter('checkpoint.resume').value and path and has_checkpoint(path):
             history = self._resume(path)
         self.journal = Journal(path, keep=WINDOW, history=history) if path else None
         self._new_entry()
         self.answered = {}        # recorded step -> {lcs: reward message}, to answer resends
-        self.reward_pubs = {n: c.advertise(self, c.lcs_topic(n, 'reward')) for n in SPECS}
+        names = self.options.lcs_names
+        self.reward_pubs = {n: c.advertise(self, c.lcs_topic(n, 'reward')) for n in names
+                            if not (self.brigade and n == 'lcs_c')}  # LCS-C: paid by the others
         self.record_pub = c.advertise(self, c.STEP_RECORD)
         self.done_pub = c.advertise(self, c.STEP_DONE)
         for record in self.recent:  # the last ones again: one may have reached only some readers
             self.record_pub.publish(String(data=record))
-        if self.recorded >= 0:
-            self.done_pub.publish(step_done_to_ros(self.recorded))
+        # Their step_done too, in order: a world restarted as well may wait for an older one.
+        for step in sorted({s for s in self.recent_steps if s is not None} | {self.recorded}):
+            if 0 <= step <= self.recorded:
+                self.done_pub.publish(step_done_to_ros(step))
         self.performance_pub = c.advertise(self, c.PERFORMANCE)
         self.performance_data_pub = c.advertise(self, c.PERFORMANCE_DATA)
         c.subscribe(self, c.OBSERVATION, self.on_observation)
         c.subscribe(self, c.WORLD_STATE, self.on_state)
+        c.subscribe(self, c.APPLIED, self.on_applied)
         c.subscribe(self, c.EPISODE, self.on_episode)
-        for name in SPECS:
+        for name in names:
             c.subscribe(self, c.lcs_topic(name, 'action'),
                         lambda msg, name=name: self.on_action(name, msg))
+        if self.brigade:
+            c.subscribe(self, c.PAYMENT, self.on_payment)
         self.add_on_set_parameters_callback(on_set(self.parameters, lambda config, names: None,
                                                    self._apply))
 
@@ -74,7 +112,8 @@ class TrainerNode(RmlgsNode):
 
     def _new_entry(self) -> None:
         """Start gathering the pending step (the one after the last recorded)."""
-        self.entry = {'observations': [], 'actions': {}, 'judged': {}, 'rewards': {}}
+        self.entry = {'states': [], 'observations': [], 'applied': [], 'actions': {},
+                      'judged': {}, 'rewards': {}}
 
     def _pending(self, step: int, what: str) -> bool:
         """Whether ``step`` is the pending one; a message for any other is dropped, counted."""
@@ -93,9 +132,7 @@ class TrainerNode(RmlgsNode):
             return  # a resend of a recorded step: nothing to do
         if not self._pending(step, 'observation'):
             return
-        candidates = self.entry['observations']
-        if bits not in candidates and len(candidates) < CANDIDATES:
-            candidates.append(bits)
+        if _keep(self.entry['observations'], bits):
             self._judge_all()
 
     def on_state(self, msg) -> None:
@@ -106,53 +143,98 @@ class TrainerNode(RmlgsNode):
             return self._drop(f'world state dropped: {e}')
         if step <= self.recorded:
             return
-        if not self._pending(step, 'world state') or 'state' in self.entry:
+        if not self._pending(step, 'world state'):
             return
         state['active'] = active_robot(state['robots'], state['light'])
-        self.entry['state'] = state
-        self._judge_all()
+        if _keep(self.entry['states'], state):
+            self._judge_all()
+
+    def on_applied(self, msg) -> None:
+        """Keep what the world applied in the pending step (the record carries it)."""
+        try:
+            step, applied = applied_from_ros(msg)
+        except ValueError as e:
+            return self._drop(f'applied dropped: {e}')
+        if step <= self.recorded:
+            return  # a resend of a recorded step
+        if not self._pending(step, 'applied'):
+            return
+        if _keep(self.entry['applied'], applied):
+            self._try_record()
+
+    def _applied(self) -> Optional[Tuple[dict, dict, str]]:
+        """
+        Return the world's state of the pending step, what it applied and its observation.
+
+        Of the states received, the first with an observation whose direction is the light's
+        direction from the active robot and an applied message that can follow from it
+        (``check_applied``: the move from the active robot, the light at most a cell away); of
+        its observations, the one judged already if it is one of them. A forged state may come
+        with an observation that agrees with it, but the world's applied move fits only the
+        world's state.
+        """
+        entry = self.entry
+        judged = entry.get('observation')
+        for state in entry['states']:
+            observations = self._agreeing(state)
+            if not observations:
+                continue
+            robot = state['robots'][state['active']]
+            for applied in entry['applied']:
+                try:
+                    checked = check_applied(robot, state['light'], applied)
+                except ValueError:
+                    continue
+                return state, checked, judged if judged in observations else observations[0]
+        return None
 
     def _observation(self) -> Optional[str]:
         """
         Return the world's observation of the pending step, once its state is known.
 
         The world's state is the reference: of the observations received for the step, the one
-        whose direction is the light's direction from the active robot in that state.
+        whose direction is the light's direction from the active robot in a state received. A
+        forged state that came with an agreeing observation is found out when the world's
+        applied move comes (``_applied``), and the step is judged again.
         """
         entry = self.entry
-        if 'observation' not in entry and 'state' in entry:
-            state = entry['state']
-            direction = sense(state['robots'][state['active']], state['light'])
-            for bits in entry['observations']:
-                if bits[1:] == direction:
-                    entry['observation'] = bits
+        if 'observation' not in entry:
+            for state in entry['states']:
+                observations = self._agreeing(state)
+                if observations:
+                    entry['observation'] = observations[0]
                     break
         return entry.get('observation')
 
+    def _agreeing(self, state: dict) -> list:
+        """Return the pending step's observations whose direction is the light's in ``state``."""
+        direction = sense(state['robots'][state['active']], state['light'])
+        return [bits for bits in self.entry['observations'] if bits[1:] == direction]
+
     def on_episode(self, msg) -> None:
-        """Count an ended episode (the next one only: a repeat or a stray one is dropped)."""
+        """
+        On the world's last word (the run stopped), publish the final figures.
+
+        The episodes are counted from the records (``outcome_of``), not from these messages: a
+        lost one would miss an episode, and a forged one add one.
+        """
         try:
             episode = episode_from_ros(msg)
         except ValueError as e:
             return self._drop(f'episode dropped: {e}')
-        if episode['outcome'] not in ('goal', 'caught'):
-            return  # the world's last word: the run stopped in this episode
-        if episode['episode'] < self.program.episodes:
-            return  # counted already (a restarted trainer is sent the recent ones again)
-        if episode['episode'] > self.program.episodes or episode['end_step'] > self.recorded + 1:
-            return self._drop(f'episode {episode["episode"]} dropped: the next is '
-                              f'{self.program.episodes}, ending by step {self.recorded + 1}')
-        self.program.episode_end(episode['outcome'])
-        self._save()
+        if episode['outcome'] == 'stopped' and self.recorded > self._performed:
+            self._publish_performance(self.recorded)
 
     def on_action(self, name: str, msg) -> None:
         """Judge an action of the pending step; answer a repeat for a recorded one again."""
         try:
-            step, bits = bits_from_ros(msg, SPECS[name].action_bits)
+            step, bits = bits_from_ros(msg, {**SPECS, **FLAT_SPECS}[name].action_bits)
         except ValueError as e:
             return self._drop(f'{name} action dropped: {e}')
         if step <= self.recorded:
             reward = self.answered.get(step, {}).get(name)
+            if reward is None and name not in self.reward_pubs:
+                return None  # LCS-C asks again for its payment (the bucket brigade): not ours
             if reward is None:
                 return self._drop(f'{name} action for step {step} dropped: not answered then')
             return self.reward_pubs[name].publish(reward)
@@ -165,35 +247,83 @@ class TrainerNode(RmlgsNode):
         entry['judged'].pop(name, None)
         self._judge_all()
 
+    def on_payment(self, msg) -> None:
+        """Keep what LCS-1 or LCS-2 paid LCS-C in the pending step (the bucket brigade)."""
+        try:
+            step, amount = payment_from_ros(msg, MAX_PAYMENT)
+        except ValueError as e:
+            return self._drop(f'payment dropped: {e}')
+        if step <= self.recorded:
+            return  # a resend
+        if not self._pending(step, 'payment'):
+            return
+        self.entry.setdefault('payment', amount)  # the first, as LCS-C takes it
+        self._try_record()
+
     def _judge_all(self) -> None:
         observation = self._observation()
         if observation is None:
             return
         entry, step = self.entry, self.recorded + 1
-        for name, bits in entry['actions'].items():
-            if name in entry['judged']:
+        judged = entry['judged']
+        for name in sorted(entry['actions'], key=lambda n: n != 'lcs_c'):  # LCS-C first
+            if name in judged:
                 continue
-            ok = judge(name, observation, bits)
-            entry['judged'][name] = ok
-            entry['rewards'][name] = reward_to_ros(step, self.program.reward_for(ok))
+            ok = judge(name, observation, entry['actions'][name])
+            if name not in self.reward_pubs:  # LCS-C with the bucket brigade: paid by the other
+                judged[name] = ok
+                continue
+            if self.brigade:  # the acting LCS is rewarded for the whole step
+                if 'lcs_c' not in judged:
+                    continue
+                reward = rewards_of(self.options.credit, self.program, judged['lcs_c'], ok)[1]
+            else:
+                reward = self.program.reward_for(ok)
+            judged[name] = ok
+            entry['rewards'][name] = reward_to_ros(step, reward)
             self.reward_pubs[name].publish(entry['rewards'][name])
         self._try_record()
 
     def _try_record(self) -> None:
         entry, step = self.entry, self.recorded + 1
-        decision = entry['actions'].get('lcs_c')
-        judged = entry['judged']
-        if decision is None or 'lcs_c' not in judged:
+        judged, actions = entry['judged'], entry['actions']
+        observation = entry.get('observation')
+        if observation is None:
             return
-        lcs = route(decision)
-        if lcs not in judged:
+        found = self._applied()
+        if found is None:
             return
-        ok = judged['lcs_c'], judged[lcs]
-        self.program.score(ok[0], lcs, ok[1])
+        state, applied, world_observation = found
+        if world_observation != observation:
+            # Judged on a forged state and observation that agree: judge the world's step
+            # again (an LCS rewarded already keeps what it learnt; the record is the world's).
+            entry['observation'] = world_observation
+            entry['judged'].clear()
+            return self._judge_all()
+        if self.flat:
+            if FLAT not in judged:
+                return
+            self.program.score_flat(judged[FLAT])
+            record = flat_record(step, state, observation, actions[FLAT],
+                                 self.program.reward_for(judged[FLAT]), applied)
+        else:
+            silent = self.options.pretraining(step)  # LCS-C does not respond
+            decision = '' if silent else actions.get('lcs_c')
+            if decision is None or not (silent or 'lcs_c' in judged):
+                return
+            lcs = route(observation[0] if silent else decision)
+            if lcs not in judged or (self.brigade and 'payment' not in entry):
+                return
+            ok_switch = None if silent else judged['lcs_c']
+            self.program.score(ok_switch, lcs, judged[lcs])
+            rewards = rewards_of(self.options.credit, self.program, ok_switch, judged[lcs],
+                                 entry.get('payment', 0.0))
+            record = make_record(step, state, observation, decision, lcs, actions[lcs],
+                                 rewards, (ok_switch is not False, judged[lcs]), applied)
+        outcome = outcome_of(record)
+        if outcome:
+            self.program.episode_end(outcome)
         self.recorded = step
-        rewards = tuple(self.program.reward_for(v) for v in ok)
-        record = make_record(step, entry['state'], entry['observation'], decision, lcs,
-                             entry['actions'][lcs], rewards, ok)
         text = json.dumps(record)
         self._save(text)  # before it is published: a record that went out is in the checkpoint
         self.answered[step] = entry['rewards']
@@ -202,11 +332,16 @@ class TrainerNode(RmlgsNode):
         self.done_pub.publish(step_done_to_ros(step))
         self.record_pub.publish(String(data=text))
         if (step + 1) % self.period == 0:
-            summary = self.program.summary()
-            self.performance_data_pub.publish(performance_to_ros(step, summary))
-            self.performance_pub.publish(String(data=performance_line(step, summary)))
+            self._publish_performance(step)
 
-    def _save(self, record: Optional[str] = None) -> None:
+    def _publish_performance(self, step: int) -> None:
+        """Publish the figures after ``step``: the labelled numbers and the line for people."""
+        summary = self.program.summary()
+        self.performance_data_pub.publish(performance_to_ros(step, summary))
+        self.performance_pub.publish(String(data=performance_line(step, summary)))
+        self._performed = step
+
+    def _save(self, record: str) -> None:
         """Journal the counters, and the record of the step (the last lines are the recent)."""
         if self.journal:
             self.journal.append({'recorded': self.recorded, 'record': record,
@@ -233,10 +368,20 @@ class TrainerNode(RmlgsNode):
                 continue
             states = states[:i + 1]
             self.recent = [str(s['record']) for s in states if s.get('record')]
+            self.recent_steps = [_step_of(r) for r in self.recent]
             self.get_logger().info(f'resumed from {path} after step {self.recorded}')
             return states
         raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
                           f'state: refusing to start fresh in the middle of a run')
+
+
+def _step_of(record: str) -> Optional[int]:
+    """Return the step of a journalled record's text (None if it has none)."""
+    try:
+        step = json.loads(record)['step']
+    except (ValueError, TypeError, KeyError):
+        return None
+    return step if isinstance(step, int) and not isinstance(step, bool) else None
 
 
 def main(args=None):

@@ -3,9 +3,18 @@ The world simulator node: publishes each step's observation and state, applies t
 
 Step 0 goes out once every node of the step loop is discovered (the endpoint counts below).
 After that each motion command for the pending step is applied, and the next step is published
-once the trainer has recorded this one; a motion command for any other step is dropped. The
-pending step is re-sent after ``resend_timeout`` seconds without an answer, so a lost message
-never stalls the run.
+once the trainer has recorded this one; a motion command for any other step is dropped. What
+it applied (the move, where the robot and the light ended) goes out on ``applied``: the trainer
+puts it in the step's record. The pending step is re-sent after ``resend_timeout`` seconds
+without an answer, so a lost message never stalls the run. The LCS it waits for and takes motion
+commands from are the run's (``experiment.architecture``: LCS-C, LCS-1 and LCS-2, or the flat LCS
+alone).
+
+Its journal entry of a step (written once the move is applied) holds the state after it, and
+also the step's own messages (the state and observation it sent, what it applied): a world
+restarted from it waits, like the one that died, for the trainer to record that step, and sends
+it again until then. So a trainer that died too (before recording it) gets the step again; a
+world that resumed at the next step would wait for a record of a step that nobody sends again.
 """
 
 from __future__ import annotations
@@ -13,10 +22,11 @@ from __future__ import annotations
 import time
 
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_to_ros, episode_to_ros, grant_from_ros, move_from_ros,
-                                   state_to_ros, step_done_from_ros)
+from rmlgs_ros.conversions import (applied_to_ros, bits_to_ros, episode_to_ros, grant_from_ros,
+                                   move_from_ros, state_to_ros, step_done_from_ros)
 from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
-from rmlgs_ros.core.hierarchy import MOVERS, SPECS, stream_seed
+from rmlgs_ros.core.hierarchy import MOVERS, Options, SPECS, stream_seed
+from rmlgs_ros.core.record import applied_fields
 from rmlgs_ros.core.world import World
 from rmlgs_ros.nodes.common import ConfigError, Parameters, RmlgsNode, run, WARN_PERIOD
 from rmlgs_ros.nodes.params import groups
@@ -25,16 +35,22 @@ from std_msgs.msg import UInt32MultiArray
 WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still waits for
 
 
-def _endpoints(recorders: int):
+def _endpoints(recorders: int, options=Options()):
     """Return the (count function, topic, at least) that make the step loop ready."""
-    # step_done: the world itself and the three LCS; step_record: the recorders (the supervisor).
-    subs = [(c.OBSERVATION, 2), (c.WORLD_STATE, 1), (c.EPISODE, 1), (c.STEP_RECORD, recorders),
-            (c.STEP_DONE, 1 + len(SPECS))]
-    for lcs in SPECS:
-        subs += [(c.lcs_topic(lcs, 'action'), 1), (c.lcs_topic(lcs, 'reward'), 1)]
+    # step_done: the world itself and the LCS; step_record: the recorders (the supervisor).
+    names = options.lcs_names
+    subs = [(c.OBSERVATION, 2), (c.WORLD_STATE, 1), (c.APPLIED, 1), (c.EPISODE, 1),
+            (c.STEP_RECORD, recorders), (c.STEP_DONE, 1 + len(names))]
+    for lcs in names:
+        subs += [(c.lcs_topic(lcs, 'action'), 1)]
         if lcs in MOVERS:
             subs.append((c.lcs_topic(lcs, 'input'), 1))
-    pubs = [(c.lcs_topic(lcs, 'cmd_move'), 1) for lcs in MOVERS]
+        if not (lcs == 'lcs_c' and options.credit == 'bucket_brigade'):
+            subs.append((c.lcs_topic(lcs, 'reward'), 1))
+    pubs = [(c.lcs_topic(lcs, 'cmd_move'), 1) for lcs in options.movers]
+    if options.credit == 'bucket_brigade':  # LCS-C and the trainer hear LCS-1's and LCS-2's
+        subs.append((c.PAYMENT, 2))
+        pubs.append((c.PAYMENT, len(MOVERS)))
     return [('count_subscribers', t, n) for t, n in subs] + \
         [('count_publishers', t, n) for t, n in pubs]
 
@@ -50,15 +66,18 @@ class WorldNode(RmlgsNode):
         self.resend_timeout = config[''].resend_timeout
         self.world = World(config['world'], stream_seed(config[''].seed, 'world'))
         path = config['checkpoint'].path
+        applied = None  # resumed: the step it had applied (its messages), until it is recorded
         if config['checkpoint'].resume and path and has_checkpoint(path):
-            self._resume(path)
+            applied = self._resume(path)
         self.journal = Journal(path) if path else None
         self.max_cells = max(spec.cells for spec in SPECS.values())
         self.started = False
         self.done = False
         self.resends = 0
         self._sent_at = 0.0
-        self._endpoints = _endpoints(self.get_parameter('recorders').value)
+        self._recorders = self.get_parameter('recorders').value
+        self.options = config['experiment']
+        self._endpoints = _endpoints(self._recorders, self.options)
         self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
         self._sent = ()           # the messages of the pending step, re-sent on a timeout
         self._sent_step = self.world.step
@@ -66,10 +85,14 @@ class WorldNode(RmlgsNode):
         self.obs_pub = c.advertise(self, c.OBSERVATION)
         self.state_pub = c.advertise(self, c.WORLD_STATE)
         self.episode_pub = c.advertise(self, c.EPISODE)
-        for lcs in MOVERS:
+        self.applied_pub = c.advertise(self, c.APPLIED)
+        self._publish()  # step 0 (or the step it resumed at) goes out once all are discovered
+        if applied is not None:
+            self._resume_applied(*applied)
+        for lcs in self.options.movers:
             c.subscribe(self, c.lcs_topic(lcs, 'cmd_move'), self.on_move)
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
-        self._grants, self._granters = {}, 0  # reader -> the last step it allows; how many
+        self._grants, self._granters = {}, 0  # reader -> the highest step it allowed; publishers
         self.create_subscription(UInt32MultiArray, c.RECORDED, self.on_grant, c.GRANT_QOS)
         self._born = time.monotonic()
         self.create_timer(0.05, self._tick)
@@ -82,25 +105,37 @@ class WorldNode(RmlgsNode):
         """Say which nodes and endpoints of the step loop are not discovered yet."""
         ns = self.get_namespace()
         present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        nodes = [n for n in ('trainer', *SPECS) if n not in present]
+        nodes = [n for n in ('trainer', *self.options.lcs_names) if n not in present]
         ends = [f'{topic} {count[6:-1]} ({have} of {n})' for count, topic, n in self._endpoints
                 if (have := getattr(self, count)(topic)) < n]
         return (f'nodes {", ".join(nodes)}; ' if nodes else '') + 'endpoints ' + ', '.join(ends)
 
     def on_grant(self, msg: UInt32MultiArray) -> None:
-        """Note how far a recorder lets the world run (flow control, ``contract.RECORDED``)."""
+        """
+        Note how far a recorder lets the world run (flow control, ``contract.RECORDED``).
+
+        Only the readers it waits for count (``recorders``: 0 the monitor, 1 the bag), and a
+        reader's window only grows: the step it allows is the highest it ever granted. So a
+        forged grant (a small one, or one of a reader that is not there) neither holds the
+        world back nor slows it; the readers' own grants only ever grow.
+        """
         try:
             reader, allowed = grant_from_ros(msg)
         except ValueError as e:
             return self._drop(f'grant dropped: {e}')
-        self._grants[reader] = allowed
-        self._advance()
+        if reader >= self._recorders:
+            return self._drop(f'grant of reader {reader} dropped: the readers are 0 to '
+                              f'{self._recorders - 1}')
+        if allowed > self._grants.get(reader, -1):
+            self._grants[reader] = allowed
+            self._advance()
 
     def _held_back(self) -> bool:
         """Whether a recorder has not allowed the pending step yet."""
-        if not self._granters:
+        expected = min(self._granters, self._recorders)  # a publisher more is no reader more
+        if not expected:
             return False
-        allowed = min(self._grants.values()) if len(self._grants) >= self._granters else -1
+        allowed = min(self._grants.values()) if len(self._grants) >= expected else -1
         return self.world.step > allowed
 
     def _tick(self) -> None:
@@ -114,23 +149,32 @@ class WorldNode(RmlgsNode):
                                            throttle_duration_sec=WAIT_LOG_PERIOD)
             else:
                 self.started = True
-                self.get_logger().info(f'all nodes discovered: step 0 of env type '
-                                       f'{self.world.config.env_type}')
-                self._publish()
-        elif time.monotonic() - self._sent_at > self.resend_timeout and not (
-                self._awaiting == 'record' and self._done_step == self._sent_step):
+                self.get_logger().info(f'all nodes discovered: step {self._sent_step} of env '
+                                       f'type {self.world.config.env_type}')
+                self._send()
+        elif self._awaiting == 'record' and self._done_step == self._sent_step:
+            if time.monotonic() - self._sent_at > WAIT_LOG_PERIOD:  # held back by a recorder
+                self.get_logger().info(
+                    f'step {self._sent_step + 1} waits for a recorder to allow it (grants '
+                    f'{self._grants}, {self._granters} publisher(s) on {c.RECORDED})',
+                    throttle_duration_sec=WAIT_LOG_PERIOD)
+        elif time.monotonic() - self._sent_at > self.resend_timeout:
             self.resends += 1
             self.get_logger().warning(f'no {self._awaiting} for step {self._sent_step}: re-sent',
                                       throttle_duration_sec=WARN_PERIOD)
             self._send()
 
     def _publish(self) -> None:
+        """Make the world's step the pending one; send it (once the step loop is discovered)."""
         world = self.world
         self._sent_step = world.step
-        self._sent = ((self.state_pub, state_to_ros(world.step, world.state())),
-                      (self.obs_pub, bits_to_ros(world.step, world.observation())))
+        self._pre = world.state(), world.observation()
+        # The observation first: LCS-C acts on it (the state goes to the trainer only).
+        self._sent = ((self.obs_pub, bits_to_ros(world.step, self._pre[1])),
+                      (self.state_pub, state_to_ros(world.step, self._pre[0])))
         self._awaiting = 'move'
-        self._send()
+        if self.started:
+            self._send()
 
     def _send(self) -> None:
         for pub, msg in self._sent:
@@ -176,11 +220,16 @@ class WorldNode(RmlgsNode):
                               f'the pending step is {self.world.step}')
         episode = self.world.episode
         result = self.world.apply(move, cells)
-        if self.journal:
-            self.journal.append(self.world.snapshot())
+        applied = applied_fields(move, cells, result.robot, result.light)
+        if self.journal:  # the state after the step, and the step's messages to send again
+            state, observation = self._pre
+            self.journal.append({**self.world.snapshot(), 'sent': {
+                'state': state, 'observation': observation, 'applied': applied}})
         if result.outcome:
             self.episode_pub.publish(episode_to_ros(episode, result.outcome,
                                                     result.episode_steps, step))
+        self._sent += ((self.applied_pub, applied_to_ros(step, applied)),)
+        self.applied_pub.publish(self._sent[-1][1])
         self._awaiting = 'record'
         self._advance()
 
@@ -189,8 +238,22 @@ class WorldNode(RmlgsNode):
         if self.journal:
             self.journal.close()
 
-    def _resume(self, path: str) -> None:
-        """Go on from the newest whole state of the journal, or refuse to start."""
+    def _resume_applied(self, state: dict, observation: str, applied: dict) -> None:
+        """Wait for the record of the step the journal says was applied, as before the restart."""
+        step = self.world.step - 1
+        self._sent_step, self._pre = step, (state, observation)
+        self._sent = ((self.state_pub, state_to_ros(step, state)),
+                      (self.obs_pub, bits_to_ros(step, observation)),
+                      (self.applied_pub, applied_to_ros(step, applied)))
+        self._awaiting = 'record'
+
+    def _resume(self, path: str):
+        """
+        Go on from the newest whole state of the journal, or refuse to start.
+
+        Return the messages of the step it had applied (``sent``: its state, its observation,
+        what was applied), or None (a journal without them: it goes on at the next step).
+        """
         try:
             states = read_journal(path, 2)
         except ValueError as e:
@@ -199,13 +262,29 @@ class WorldNode(RmlgsNode):
         for snapshot in reversed(states):
             try:
                 self.world.restore(snapshot)
+                sent = _sent_of(snapshot, self.world.step)
             except ValueError as e:
                 self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
                 continue
-            self.get_logger().info(f'resumed from {path} at step {self.world.step}')
-            return
+            self.get_logger().info(f'resumed from {path} at step {self.world.step}' + (
+                f', waiting for the record of step {self.world.step - 1}' if sent else ''))
+            return sent
         raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
                           f'state: refusing to start fresh in the middle of a run')
+
+
+def _sent_of(snapshot: dict, step: int):
+    """Return a journal entry's messages of the step before ``step``, checked; None if none."""
+    sent = snapshot.get('sent')
+    if sent is None or step < 1:
+        return None
+    try:
+        state, observation, applied = sent['state'], sent['observation'], sent['applied']
+        state_to_ros(step - 1, state), bits_to_ros(step - 1, observation)
+        applied_to_ros(step - 1, applied)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f'invalid world journal entry: {e!r:.80}') from None
+    return state, observation, applied
 
 
 def main(args=None):

@@ -172,6 +172,8 @@ def _run_title(report: Report) -> str:
     text = f'env type {env} ({ENV_NAMES.get(env, "?")})' if env in ENV_NAMES else 'env type ?'
     if env in ENV_TYPES and ENV_TYPES[env][0] != robots:
         text += f' - but steps.csv has {robots} robot{"s" * (robots > 1)}'
+    if c.get('architecture'):  # the run's variant: a flat LCS, the schedule, the credit
+        text = f'{variant_label(c)}, {text}'
     return (f'{text}, seed {c.get("seed", "?")}, {len(report.steps["step"])} steps'
             f'{", " + c["mode"] if c.get("mode") else ""}')
 

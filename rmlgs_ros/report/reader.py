@@ -14,7 +14,7 @@ from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 from rmlgs_ros.core.hierarchy import FLAT, SPECS
-from rmlgs_ros.report.writer import EPISODE_COLUMNS, STEP_COLUMNS
+from rmlgs_ros.report.writer import APPLIED_COLUMNS, EPISODE_COLUMNS, STEP_COLUMNS
 import yaml
 
 DEFAULT_GRID = (20, 20, (10, 10))
@@ -114,7 +114,7 @@ def read_steps(path: str) -> Dict[str, np.ndarray]:
     try:
         steps = {name: np.array(cols[name], dtype=np.int64)
                  for name in ('step', 'light_x', 'light_y', 'active', 'lcs_c_correct',
-                              'lcs_correct')}
+                              'lcs_correct', *APPLIED_COLUMNS)}
         steps.update({name: np.array(cols[name], dtype=np.float64)
                       for name in ('lcs_c_reward', 'lcs_reward')})
         steps.update({name: np.array(cols[name], dtype=str)

@@ -23,9 +23,15 @@ import numpy as np
 import rmlgs_ros
 from rmlgs_ros.core.files import write_text
 from rmlgs_ros.core.hierarchy import POPULATION_FIELDS
+from rmlgs_ros.core.record import APPLIED_FIELDS
 
+# Beside the LCS's action, what the world applied (the record's APPLIED_FIELDS): the move in
+# cells, where the active robot and the light ended.
+APPLIED_COLUMNS = ('applied_dx', 'applied_dy', 'robot_after_x', 'robot_after_y', 'light_after_x',
+                   'light_after_y')
 STEP_COLUMNS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation', 'lcs_c_action',
-                'lcs', 'action', 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct', 'lcs_correct')
+                'lcs', 'action', *APPLIED_COLUMNS, 'lcs_c_reward', 'lcs_reward', 'lcs_c_correct',
+                'lcs_correct')
 EPISODE_COLUMNS = ('episode', 'outcome', 'steps', 'end_step')
 EVENT_COLUMNS = ('time_s', 'step', 'node', 'event', 'detail')
 POPULATION_COLUMNS = POPULATION_FIELDS
@@ -64,7 +70,8 @@ def step_row(record: dict) -> list:
     """Return the CSV row of a step record."""
     robots = ';'.join(f'{x}:{y}' for x, y in record['robots'])
     return [record['step'], *record['light'], robots, record['active'], record['observation'],
-            record['lcs_c_action'], record['lcs'], record['action'], record['lcs_c_reward'],
+            record['lcs_c_action'], record['lcs'], record['action'],
+            *(v for k in APPLIED_FIELDS for v in record[k]), record['lcs_c_reward'],
             record['lcs_reward'], int(record['lcs_c_correct']), int(record['lcs_correct'])]
 
 

@@ -1,0 +1,81 @@
+"""Child processes (pure, no rclpy): a supervised child never outlives its supervisor."""
+
+import fcntl
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from rmlgs_ros.isolation import DomainLock
+from rmlgs_ros.processes import _alive, SUPERVISOR_ENV
+
+# A node's life in miniature: it learns it is supervised only after its supervisor died (a slow
+# start), then waits for the stop flag as a node does, or ignores the signal (a stuck main thread).
+CHILD = textwrap.dedent("""
+    import signal, sys, time
+    from rmlgs_ros.processes import die_with_parent, StopRequest
+    time.sleep(1.0)
+    with StopRequest() as stop:
+        if sys.argv[2] == 'stuck':
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        die_with_parent(grace=1.0, period=0.1)
+        while not stop.requested:
+            time.sleep(0.05)
+    open(sys.argv[1], 'w').write('stopped')
+""")
+
+# The supervisor: starts the child and dies at once. Nobody reaps it while the child starts.
+PARENT = textwrap.dedent("""
+    import os, subprocess, sys
+    child = subprocess.Popen([sys.executable, '-c', sys.argv[1], *sys.argv[2:]],
+                             env={**os.environ, %r: str(os.getpid())}, start_new_session=True)
+    print(child.pid, flush=True)
+    os._exit(0)
+""" % SUPERVISOR_ENV)
+
+
+def wait_gone(pid, timeout):
+    """Wait until ``pid`` has ended; return whether it did."""
+    deadline = time.monotonic() + timeout
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not _alive(pid)
+
+
+@pytest.mark.parametrize('how', ['stops', 'stuck'])
+def test_a_child_ends_when_its_supervisor_died_unreaped_before_it_looked(tmp_path, how):
+    """The supervisor is a zombie when the child starts watching: the child ends all the same."""
+    flag = tmp_path / 'flag'
+    parent = subprocess.Popen([sys.executable, '-c', PARENT, CHILD, str(flag), how],
+                              stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    try:
+        time.sleep(0.3)
+        assert not _alive(parent.pid)  # a zombie: dead, not reaped
+        assert wait_gone(child, 8.0), 'the orphan runs on'
+        assert flag.exists() == (how == 'stops')  # the handler ran, or the grace ran out
+    finally:
+        parent.wait()
+        if _alive(child):
+            os.kill(child, 9)
+
+
+def test_an_inherited_domain_lock_holds_the_domain_until_the_child_ends():
+    """The supervisor's lock passed to a child: the domain is not free while the child lives."""
+    lock = DomainLock()
+    domain = lock.acquire()
+    child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'],
+                             pass_fds=(lock.fileno(),))
+    try:
+        lock.release()
+        with open(DomainLock.path_of(domain), 'a') as f:
+            with pytest.raises(OSError):
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            child.kill()
+            child.wait()
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)  # free once the child has ended
+    finally:
+        child.kill()
+        child.wait()
