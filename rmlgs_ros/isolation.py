@@ -11,6 +11,11 @@ import os
 import tempfile
 
 FIRST_DOMAIN, LAST_DOMAIN = 1, 101  # 0 is everyone's default; > 101 clashes with ports on Linux
+# A node restarted after a crash talks UDP only. Fast DDS's shared-memory transport can leave a
+# SIGKILLed process's successor matched but without data from some old peers (eProsima/Fast-DDS
+# issues 2811, 5053, 5469; here: a restarted world never got the supervisor's grants). A user's
+# own choice of transports stays (``transports_after_crash``).
+TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
 
 
 class DomainLock:
@@ -73,3 +78,8 @@ def isolated_env(domain_id: int, localhost: bool = True, base=None) -> dict:
         env.pop('ROS_LOCALHOST_ONLY', None)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
     return env
+
+
+def transports_after_crash(env) -> dict:
+    """Return what a node restarted after a crash adds to ``env``: UDP only, unless set there."""
+    return {} if TRANSPORTS in env else {TRANSPORTS: 'UDPv4'}

@@ -50,6 +50,7 @@ class Respawn:
     max_delay: float = 8.0    # the delay doubles with each respawn up to this
     max_retries: int = 5      # respawns before giving up
     fatal: tuple = ()         # exit statuses that are not respawned (a respawn would fail too)
+    env: Dict[str, str] = dataclasses.field(default_factory=dict)  # added for a respawn
 
     def delay_of(self, retry: int) -> float:
         """Return the delay before respawn number ``retry`` (0 for the first)."""
@@ -141,6 +142,7 @@ class Process:
                 return None
             self.respawn_at = None
             self.retries += 1
+            self.env.update(self.respawn.env)
             self.start()
             return Event('respawned')
         code = self.returncode
@@ -232,8 +234,9 @@ def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
     Two ways, so that no node outlives its supervisor: the kernel sends ``sig`` when the parent
     dies (``PR_SET_PDEATHSIG``), and a daemon thread looks every ``period`` seconds whether the
     supervisor is still there. It sends ``sig`` too when it is gone (also when it died before the
-    ``prctl``, or is a zombie nobody reaped), and ends the process ``grace`` seconds later if
-    ``sig``'s handler did not (a main thread stuck in C code runs no Python handler).
+    ``prctl``, or is a zombie nobody reaped), and the kernel ends the process ``grace`` seconds
+    later if ``sig``'s handler did not (:func:`end_within`: a main thread stuck in C code runs no
+    Python handler).
     """
     pid = supervisor_pid()
     if pid is None:
@@ -248,12 +251,22 @@ def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
     return True
 
 
+def end_within(seconds: float) -> None:
+    """
+    Make the kernel end this process ``seconds`` from now unless it has ended (SIGALRM).
+
+    SIGALRM's default action ends the process without running any Python, so this holds also
+    when the main thread is stuck in C code that keeps the GIL (a DDS call at shutdown), where
+    neither a Python handler nor another thread can run.
+    """
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+
+
 def _watch_parent(pid: int, sig: int, grace: float, period: float) -> None:
     while _alive(pid):
         time.sleep(period)
+    end_within(grace)  # before the signal: its handler may lead the main thread into a hang
     os.kill(os.getpid(), sig)
-    time.sleep(grace)
-    os._exit(128 + int(sig))
 
 
 def _alive(pid: int) -> bool:

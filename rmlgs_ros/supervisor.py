@@ -35,7 +35,7 @@ from rmlgs_ros.conversions import grant_to_ros, performance_line
 from rmlgs_ros.core.hierarchy import ARCHITECTURES, CREDITS, FLAT, Options, SCHEDULES
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
-from rmlgs_ros.isolation import DomainLock, isolated_env
+from rmlgs_ros.isolation import DomainLock, isolated_env, transports_after_crash
 from rmlgs_ros.monitor import Monitor
 from rmlgs_ros.nodes.common import ConfigError, make_executor, names_taken, spin_for
 from rmlgs_ros.processes import (EXIT_CONFIG, EXIT_IO, find_executable, Process, Respawn,
@@ -405,7 +405,7 @@ class Run:
                 self.executor.add_node(node)
             return
         respawn = Respawn(respawn=True, max_retries=args.max_restarts,
-                          fatal=(EXIT_CONFIG, EXIT_IO))
+                          fatal=(EXIT_CONFIG, EXIT_IO), env=transports_after_crash(self.env))
         for name in args.nodes:
             self.processes[name] = Process(
                 name, [find_executable(PACKAGE, name),

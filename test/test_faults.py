@@ -66,6 +66,12 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     pid = child_pid(tag, name)
     assert pid, f'{name} not found'
     os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while (child_pid(tag, name) or pid) == pid and time.monotonic() < deadline:
+        time.sleep(0.05)
+    restarted = child_pid(tag, name)
+    with open(f'/proc/{restarted}/environ', 'rb') as f:  # UDP only after a crash (isolation)
+        assert b'FASTDDS_BUILTIN_TRANSPORTS=UDPv4' in f.read().split(b'\0')
     out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert f'{name} died (exit -9)' in out

@@ -124,3 +124,37 @@ def test_lcs_c_takes_the_next_step_before_its_step_done_once_rewarded(ros_contex
         assert node.last_step == 1 and node.dropped == 2
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('reward', ['comes', 'lost'])
+def test_lcs_c_asks_again_for_a_reward_lost_before_the_trainer_matched_it(ros_context, reward):
+    """
+    The trainer recorded step 0 (step_done) and the world sent step 1; LCS-C has no reward.
+
+    A reward published before the trainer's writer matched LCS-C is lost (Kilted CI: LCS-C
+    dropped the world's step 1 for 30 s). The world's next step makes LCS-C send its action again,
+    which the trainer answers with the reward; without one, after GIVE_UP asks it goes on.
+    """
+    from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
+    from rmlgs_ros.nodes.lcs_node import GIVE_UP, LcsNode
+    node = LcsNode('lcs_c', context=ros_context)
+    sent = []
+    node.action_pub.publish = sent.append
+    try:
+        node.on_input(bits_to_ros(0, '01100'))
+        node.on_step_done(step_done_to_ros(0))
+        assert node.recorded.last == -1 and len(sent) == 1  # held until the reward comes
+        node.on_input(bits_to_ros(1, '00011'))
+        assert len(sent) == 2 and node.dropped == 0  # its action again: the trainer answers it
+        if reward == 'comes':
+            node.on_reward(reward_to_ros(0, 3.0))
+            assert node.lcs.system.counters['rewards'] == 1
+        else:
+            for _ in range(GIVE_UP - 1):
+                node.on_input(bits_to_ros(1, '00011'))
+            assert node.lcs.system.counters['rewards'] == 0
+        assert node.recorded.last == 0 and node.pending_step is None
+        node.on_input(bits_to_ros(1, '00011'))
+        assert node.last_step == 1 and node.pending_step == 1 and node.dropped == 0
+    finally:
+        node.destroy_node()

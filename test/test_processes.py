@@ -8,13 +8,15 @@ import textwrap
 import time
 
 import pytest
-from rmlgs_ros.isolation import DomainLock
-from rmlgs_ros.processes import _alive, SUPERVISOR_ENV
+from rmlgs_ros.isolation import DomainLock, TRANSPORTS, transports_after_crash
+from rmlgs_ros.processes import _alive, Process, Respawn, SUPERVISOR_ENV
 
 # A node's life in miniature: it learns it is supervised only after its supervisor died (a slow
-# start), then waits for the stop flag as a node does, or ignores the signal (a stuck main thread).
+# start), then waits for the stop flag as a node does, or ignores the signal (a stuck main thread),
+# or stops and then hangs in C code that keeps the GIL (a DDS call at shutdown: ``PyDLL`` calls
+# keep it), where no thread of Python can run.
 CHILD = textwrap.dedent("""
-    import signal, sys, time
+    import ctypes, signal, sys, time
     from rmlgs_ros.processes import die_with_parent, StopRequest
     time.sleep(1.0)
     with StopRequest() as stop:
@@ -23,6 +25,8 @@ CHILD = textwrap.dedent("""
         die_with_parent(grace=1.0, period=0.1)
         while not stop.requested:
             time.sleep(0.05)
+    if sys.argv[2] == 'hangs':
+        ctypes.PyDLL(None).sleep(60)
     open(sys.argv[1], 'w').write('stopped')
 """)
 
@@ -44,7 +48,7 @@ def wait_gone(pid, timeout):
     return not _alive(pid)
 
 
-@pytest.mark.parametrize('how', ['stops', 'stuck'])
+@pytest.mark.parametrize('how', ['stops', 'stuck', 'hangs'])
 def test_a_child_ends_when_its_supervisor_died_unreaped_before_it_looked(tmp_path, how):
     """The supervisor is a zombie when the child starts watching: the child ends all the same."""
     flag = tmp_path / 'flag'
@@ -79,3 +83,29 @@ def test_an_inherited_domain_lock_holds_the_domain_until_the_child_ends():
     finally:
         child.kill()
         child.wait()
+
+
+def test_a_respawned_process_gets_the_respawn_environment(tmp_path):
+    """``Respawn.env`` is added for a respawn only: the first start has the plain environment."""
+    log = tmp_path / 'child.log'
+    child = Process('child', [sys.executable, '-c',
+                              'import os; print(os.environ.get("RMLGS_TEST_T", "-"))'],
+                    log_path=str(log), env={'PATH': os.environ.get('PATH', '')},
+                    respawn=Respawn(respawn=True, delay=0.0, env={'RMLGS_TEST_T': 'UDPv4'}))
+    child.start()
+    events = []
+    deadline = time.monotonic() + 20
+    while len(events) < 3 and time.monotonic() < deadline:  # died, respawned, died
+        event = child.update()
+        if event:
+            events.append(event.what)
+        time.sleep(0.02)
+    assert events == ['died', 'respawned', 'died']
+    assert log.read_text().split() == ['-', 'UDPv4']
+    child.stop()
+
+
+def test_a_crash_restart_talks_udp_unless_the_user_chose_the_transports():
+    """The supervisor's restarts use UDP only (Fast DDS SHM after SIGKILL); a user's choice stays."""
+    assert transports_after_crash({}) == {TRANSPORTS: 'UDPv4'}
+    assert transports_after_crash({TRANSPORTS: 'SHM'}) == {}

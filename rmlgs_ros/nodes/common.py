@@ -18,7 +18,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rmlgs_ros.nodes.params import build, name_of, to_ros
-from rmlgs_ros.processes import die_with_parent, EXIT_CONFIG, EXIT_IO, StopRequest
+from rmlgs_ros.processes import (die_with_parent, end_within, EXIT_CONFIG, EXIT_IO, ORPHAN_GRACE,
+                                 StopRequest)
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
@@ -193,7 +194,7 @@ def run(make_node: Callable[[], Node], args=None) -> int:
     parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 74.
     """
     code = 0
-    node = None
+    node, supervised = None, False
     with StopRequest() as stop:
         try:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -229,6 +230,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
             print(f'error: {node.get_name() if node else "node"}: {e}', file=sys.stderr)
             code = EXIT_IO
         finally:
+            if supervised:  # a shutdown stuck in DDS must not outlive the supervisor
+                end_within(ORPHAN_GRACE)
             if node is not None:
                 try:
                     node.close()

@@ -152,6 +152,12 @@ class LcsNode(RmlgsNode):
             # step_done may come after the world's next observation (another publisher): take
             # the observation now instead of waiting for a resend.
             return self._accept(step, bits)
+        if step == pending + 1 and not self.cells and self.pending_step == pending \
+                and self._done_early == pending:
+            # The trainer recorded the pending step and the world sent the next, but the reward
+            # is not here: one sent before the trainer matched this node is lost. Ask again, as
+            # for a resend of the pending step (the trainer answers its action again).
+            return self._blocked_resend()
         # The steps after its last one up to the pending one (a forged step_done may have moved
         # that one early), and for LCS-1/2 the next one, held until it is pending.
         if step < self.last_step or step > pending + 1 or (step == pending + 1 and not self.cells):
