@@ -106,6 +106,6 @@ def test_a_respawned_process_gets_the_respawn_environment(tmp_path):
 
 
 def test_a_crash_restart_talks_udp_unless_the_user_chose_the_transports():
-    """The supervisor's restarts use UDP only (Fast DDS SHM after SIGKILL); a user's choice stays."""
+    """A restarted node talks UDP only (Fast DDS SHM after SIGKILL); a user's choice stays."""
     assert transports_after_crash({}) == {TRANSPORTS: 'UDPv4'}
     assert transports_after_crash({TRANSPORTS: 'SHM'}) == {}
