@@ -11,11 +11,9 @@ import os
 import tempfile
 
 FIRST_DOMAIN, LAST_DOMAIN = 1, 101  # 0 is everyone's default; > 101 clashes with ports on Linux
-# A node restarted after a crash talks UDP only. Fast DDS's shared-memory transport can leave a
-# SIGKILLed process's successor matched but without data from some old peers (eProsima/Fast-DDS
-# issues 2811, 5053, 5469; here: a restarted world never got the supervisor's grants). A user's
-# own choice of transports stays (``transports_after_crash``).
-TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+# What a user may have chosen of Fast DDS's transports: then a restart keeps it.
+TRANSPORT_CHOICES = ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+                     'FASTDDS_DEFAULT_PROFILES_FILE', 'ROS_LOCALHOST_ONLY')
 
 
 class DomainLock:
@@ -80,6 +78,32 @@ def isolated_env(domain_id: int, localhost: bool = True, base=None) -> dict:
     return env
 
 
-def transports_after_crash(env) -> dict:
-    """Return what a node restarted after a crash adds to ``env``: UDP only, unless set there."""
-    return {} if TRANSPORTS in env else {TRANSPORTS: 'UDPv4'}
+def transports_after_crash(env, profile: str, maps: str = '/proc/self/maps') -> dict:
+    """
+    Return what a node restarted after a crash adds to ``env``: Fast DDS on UDP alone.
+
+    Fast DDS's shared-memory transport can leave a SIGKILLed process's successor matched but
+    without data from some old peers (eProsima/Fast-DDS issues 2811, 5053, 5469; here, a restarted
+    world never got the supervisor's grants). rmw_fastrtps sets shared memory and UDP itself
+    under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, whatever the environment says, so there
+    the successor takes the middleware's own settings (``SYSTEM_DEFAULT``) from ``profile``, an
+    XML file that sets up what LOCALHOST does, on UDP alone; on a wider range
+    ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` does it. Nothing when the user chose the transports,
+    or when this process (which has loaded its RMW) does not run Fast DDS (read from ``maps``).
+    """
+    if any(name in env for name in TRANSPORT_CHOICES):
+        return {}
+    try:
+        with open(maps) as f:
+            loaded = f.read()
+    except OSError:
+        return {}
+    if 'libfastdds.so' in loaded:  # Fast DDS 3 (Kilted on)
+        variable = 'FASTDDS_DEFAULT_PROFILES_FILE'
+    elif 'libfastrtps.so' in loaded:  # Fast DDS 2 (Jazzy)
+        variable = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+    else:
+        return {}
+    if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST':
+        return {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT', variable: profile}
+    return {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}

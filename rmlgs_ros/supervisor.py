@@ -313,6 +313,7 @@ class Run:
         args = self.args
         try:
             params_file = args.params_file or share_file('config', 'rmlgs.yaml')
+            self.udp_profile = share_file('config', 'udp_localhost.xml')  # restarts (isolation)
         except FileNotFoundError as e:
             raise SetupError(str(e)) from None
         self.domain, self.env, self.namespace, hint, self.lock_fds = ros_settings(args, stack)
@@ -405,7 +406,8 @@ class Run:
                 self.executor.add_node(node)
             return
         respawn = Respawn(respawn=True, max_retries=args.max_restarts,
-                          fatal=(EXIT_CONFIG, EXIT_IO), env=transports_after_crash(self.env))
+                          fatal=(EXIT_CONFIG, EXIT_IO),
+                          env=transports_after_crash(self.env, self.udp_profile))
         for name in args.nodes:
             self.processes[name] = Process(
                 name, [find_executable(PACKAGE, name),

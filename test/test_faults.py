@@ -35,6 +35,12 @@ def child_pid(tag, name):
     return None
 
 
+def shared_memory(pid):
+    """Return the Fast DDS shared-memory segments that process ``pid`` has mapped."""
+    with open(f'/proc/{pid}/maps') as f:
+        return {line.split()[-1] for line in f if '/dev/shm/fast' in line}
+
+
 def rows_of(folder, name):
     """Return the rows of a CSV file of the report."""
     with open(os.path.join(folder, name)) as f:
@@ -65,13 +71,13 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
         time.sleep(0.05)
     pid = child_pid(tag, name)
     assert pid, f'{name} not found'
+    assert shared_memory(pid)  # Fast DDS's default here: shared memory (and UDP)
     os.kill(pid, signal.SIGKILL)
-    deadline = time.monotonic() + 30
-    while (child_pid(tag, name) or pid) == pid and time.monotonic() < deadline:
+    deadline = time.monotonic() + 60
+    while len(rows_of(folder, 'steps.csv')) < kill_at + 100 and time.monotonic() < deadline:
         time.sleep(0.05)
     restarted = child_pid(tag, name)
-    with open(f'/proc/{restarted}/environ', 'rb') as f:  # UDP only after a crash (isolation)
-        assert b'FASTDDS_BUILTIN_TRANSPORTS=UDPv4' in f.read().split(b'\0')
+    assert restarted not in (None, pid) and not shared_memory(restarted)  # UDP alone (isolation)
     out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert f'{name} died (exit -9)' in out

@@ -8,7 +8,7 @@ import textwrap
 import time
 
 import pytest
-from rmlgs_ros.isolation import DomainLock, TRANSPORTS, transports_after_crash
+from rmlgs_ros.isolation import DomainLock, TRANSPORT_CHOICES, transports_after_crash
 from rmlgs_ros.processes import _alive, Process, Respawn, SUPERVISOR_ENV
 
 # A node's life in miniature: it learns it is supervised only after its supervisor died (a slow
@@ -105,7 +105,20 @@ def test_a_respawned_process_gets_the_respawn_environment(tmp_path):
     child.stop()
 
 
-def test_a_crash_restart_talks_udp_unless_the_user_chose_the_transports():
-    """A restarted node talks UDP only (Fast DDS SHM after SIGKILL); a user's choice stays."""
-    assert transports_after_crash({}) == {TRANSPORTS: 'UDPv4'}
-    assert transports_after_crash({TRANSPORTS: 'SHM'}) == {}
+@pytest.mark.parametrize('lib, variable', [
+    ('libfastrtps.so.2.14', 'FASTRTPS_DEFAULT_PROFILES_FILE'),  # Fast DDS 2 (Jazzy)
+    ('libfastdds.so.3.2', 'FASTDDS_DEFAULT_PROFILES_FILE'),  # Fast DDS 3 (Kilted)
+])
+def test_a_crash_restart_talks_udp_unless_the_user_chose_the_transports(tmp_path, lib, variable):
+    """A restarted node: UDP alone (Fast DDS SHM after SIGKILL); a user's choice stays."""
+    maps = tmp_path / 'maps'
+    maps.write_text(f'7f00-7f01 r-xp 0 08:01 1 /opt/ros/lib/{lib}\n')
+    local = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    assert transports_after_crash(local, 'p.xml', str(maps)) == {
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT', variable: 'p.xml'}
+    assert transports_after_crash({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, 'p.xml',
+                                  str(maps)) == {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
+    for choice in TRANSPORT_CHOICES:
+        assert transports_after_crash({**local, choice: 'x'}, 'p.xml', str(maps)) == {}
+    maps.write_text('7f00-7f01 r-xp 0 08:01 1 /opt/ros/lib/librmw_cyclonedds_cpp.so\n')
+    assert transports_after_crash(local, 'p.xml', str(maps)) == {}  # not Fast DDS: nothing
