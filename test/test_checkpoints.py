@@ -45,6 +45,26 @@ def test_the_world_goes_on_from_its_last_whole_step(make_node, tmp_path):
     assert node.world.step == 40 and node.world.snapshot() == world.snapshot()
 
 
+@pytest.mark.parametrize('grants, restored', [
+    ({'0': 540}, {0: 540}), (None, {}), ({'0': -1}, {}), ({'5': 540}, {}), ([1], {})])
+def test_a_restarted_world_keeps_the_grants_it_had(make_node, tmp_path, grants, restored):
+    """
+    The journal's grants come back: the world may run as far as its recorder had allowed.
+
+    A restarted world once got no grant in 25 s (fifth session's CI) and held the run at the
+    next step. An invalid entry (a reader that is not one, a negative step) gives none.
+    """
+    path = tmp_path / 'world.jsonl'
+    world = world_journal(path, 40)
+    journal = Journal(path)
+    journal.append({**world.snapshot(), **({'grants': grants} if grants is not None else {})})
+    journal.close()
+    node = make_node(WorldNode, cli_args=[*resume_args(path), '-p', 'recorders:=1'])
+    assert node.world.step == 40 and node._grants == restored
+    node._granters = 1  # the supervisor's publisher on `recorded`
+    assert node._held_back() == (not restored)
+
+
 @pytest.mark.parametrize('damage', ['empty', 'torn', 'missing'])
 def test_a_cut_world_journal_falls_back_to_the_previous_file(make_node, tmp_path, damage):
     """The journal cut to nothing after a rotation: the previous file's last step, not step 0."""

@@ -15,6 +15,8 @@ also the step's own messages (the state and observation it sent, what it applied
 restarted from it waits, like the one that died, for the trainer to record that step, and sends
 it again until then. So a trainer that died too (before recording it) gets the step again; a
 world that resumed at the next step would wait for a record of a step that nobody sends again.
+The entry holds the recorders' grants too: a restarted world may run as far as they had allowed
+before any grant reaches it again (one restarted world got none in 25 s, fifth session's CI).
 """
 
 from __future__ import annotations
@@ -67,6 +69,8 @@ class WorldNode(RmlgsNode):
         self.world = World(config['world'], stream_seed(config[''].seed, 'world'))
         path = config['checkpoint'].path
         applied = None  # resumed: the step it had applied (its messages), until it is recorded
+        self._recorders = self.get_parameter('recorders').value
+        self._grants, self._granters = {}, 0  # reader -> the highest step it allowed; publishers
         if config['checkpoint'].resume and path and has_checkpoint(path):
             applied = self._resume(path)
         self.journal = Journal(path) if path else None
@@ -75,7 +79,6 @@ class WorldNode(RmlgsNode):
         self.done = False
         self.resends = 0
         self._sent_at = 0.0
-        self._recorders = self.get_parameter('recorders').value
         self.options = config['experiment']
         self._endpoints = _endpoints(self._recorders, self.options)
         self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
@@ -92,7 +95,6 @@ class WorldNode(RmlgsNode):
         for lcs in self.options.movers:
             c.subscribe(self, c.lcs_topic(lcs, 'cmd_move'), self.on_move)
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
-        self._grants, self._granters = {}, 0  # reader -> the highest step it allowed; publishers
         self.create_subscription(UInt32MultiArray, c.RECORDED, self.on_grant, c.GRANT_QOS)
         self._born = time.monotonic()
         self.create_timer(0.05, self._tick)
@@ -224,7 +226,8 @@ class WorldNode(RmlgsNode):
         if self.journal:  # the state after the step, and the step's messages to send again
             state, observation = self._pre
             self.journal.append({**self.world.snapshot(), 'sent': {
-                'state': state, 'observation': observation, 'applied': applied}})
+                'state': state, 'observation': observation, 'applied': applied},
+                'grants': {str(r): a for r, a in self._grants.items()}})
         if result.outcome:
             self.episode_pub.publish(episode_to_ros(episode, result.outcome,
                                                     result.episode_steps, step))
@@ -266,8 +269,10 @@ class WorldNode(RmlgsNode):
             except ValueError as e:
                 self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
                 continue
+            self._grants = _grants_of(snapshot, self._recorders)
             self.get_logger().info(f'resumed from {path} at step {self.world.step}' + (
-                f', waiting for the record of step {self.world.step - 1}' if sent else ''))
+                f', waiting for the record of step {self.world.step - 1}' if sent else '') + (
+                f', grants {self._grants}' if self._grants else ''))
             return sent
         raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
                           f'state: refusing to start fresh in the middle of a run')
@@ -285,6 +290,18 @@ def _sent_of(snapshot: dict, step: int):
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise ValueError(f'invalid world journal entry: {e!r:.80}') from None
     return state, observation, applied
+
+
+def _grants_of(snapshot: dict, recorders: int) -> dict:
+    """Return a journal entry's grants (reader -> the step it allowed); none if any is invalid."""
+    grants = snapshot.get('grants')
+    try:
+        found = {int(r): a for r, a in grants.items()}
+    except (AttributeError, TypeError, ValueError):
+        return {}
+    valid = all(0 <= r < recorders and isinstance(a, int) and not isinstance(a, bool) and a >= 0
+                for r, a in found.items())
+    return found if valid else {}
 
 
 def main(args=None):
