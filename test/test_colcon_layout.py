@@ -99,10 +99,11 @@ def test_ament_index_and_share(workspace):
 
 
 def test_config_installed(workspace):
-    source = sorted(p.name for p in (PACKAGE_ROOT / 'config').glob('*.yaml'))
-    assert source, 'no config/*.yaml in the checkout'
+    """The parameters file and the Fast DDS profile of a restart (``udp_localhost.xml``)."""
+    source = sorted(p.name for p in (PACKAGE_ROOT / 'config').glob('*.*'))
+    assert {'rmlgs.yaml', 'udp_localhost.xml'} <= set(source), source
     share = workspace / 'install' / PACKAGE / 'share' / PACKAGE / 'config'
-    installed = sorted(p.name for p in share.glob('*.yaml'))
+    installed = sorted(p.name for p in share.glob('*.*'))
     assert installed == source
     for name in source:
         assert (share / name).read_bytes() == (PACKAGE_ROOT / 'config' / name).read_bytes()
