@@ -24,6 +24,20 @@ def resume_args(path):
     return ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true']
 
 
+def drop(executor, node):
+    """
+    Take ``node`` out of a spinning ``executor`` and destroy it, as a process that died.
+
+    Its timers are cancelled and the executor spins a little first: an event already queued for
+    it (Kilted's EventsExecutor) would otherwise run on a destroyed node (``InvalidHandle``).
+    """
+    for timer in node.timers:
+        timer.cancel()
+    executor.remove_node(node)
+    spin_until(executor, lambda: False, 0.2)
+    node.destroy_node()
+
+
 def world_journal(path, steps, rotate=1000):
     """Write the world journal of ``steps`` steps as the world node does; return the world."""
     world = World(WorldConfig(), stream_seed(0, 'world'))
@@ -170,8 +184,7 @@ def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp
     first.on_input(bits_to_ros(0, message))
     first.on_reward(reward_to_ros(0, 3.0))  # rewarded: the checkpoint of step 0 is written
     assert spin_until(executor, lambda: len(got) == 1, 10)
-    executor.remove_node(first)
-    first.destroy_node()  # as a SIGKILL: no checkpoint at shutdown
+    drop(executor, first)  # as a SIGKILL: no checkpoint at shutdown
     again = make_node(LcsNode, name, cli_args=resume_args(path) + ['-p', 'checkpoint.period:=1'])
     executor.add_node(again)
     assert again.last_step == 0
@@ -210,9 +223,8 @@ def test_a_world_killed_while_writing_its_journal_resumes_and_the_run_completes(
     try:
         with pytest.raises(Killed):
             spin_until(s.executor, lambda: False, 60)
-        s.executor.remove_node(s.world)
         s.world.close()
-        s.world.destroy_node()
+        drop(s.executor, s.world)
         s.nodes.remove(s.world)
         if damage == 'rotated':
             whole = path.read_text().rsplit('\n', 1)[0] + '\n'
