@@ -26,6 +26,13 @@ one; tried or not; on a message new to that LCS or not). Tables give the median 
 interquartile range over seeds. ``--ablation`` runs the default against each mechanism switched
 off instead.
 
+The prior-free expectation of a run (``prior_free``) is what a learner that knows nothing of
+which actions are right, and generalises nothing from one message to another, is expected to get
+wrong: it tries a message's untried actions in an order that does not depend on which one is
+right, so its mistakes on a message with ``c`` right actions of ``K``, had ``m`` times, are
+``sum(P(the first i tries all wrong), i = 1..m)``. Given the messages each LCS had in that run, a
+learner's mistakes minus this is the gain (below 0) that generalisation earned it.
+
   scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
                             [--learners rmlgs table xcs random optimal] [--json PATH]
                             [--workers N]
@@ -37,6 +44,7 @@ import argparse
 import collections
 import concurrent.futures
 import json
+import math
 import os
 import platform
 import statistics
@@ -46,6 +54,7 @@ import time
 import numpy as np
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.hierarchy import Experiment, SPECS, stream_seed
+from rmlgs_ros.core.reinforcement import judge
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 import yaml
 
@@ -63,6 +72,8 @@ LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
 # Before this round (README, commit cdf613b): mean catch rate per env type over 10 seeds.
 CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
 FORGETTING_TARGET = 20
+MOVERS = ('lcs_1', 'lcs_2')
+SWAPS = 20000  # random label swaps of exchangeable_chance
 LCS_C_TARGET = 4
 XCS_PARAMS = {
     'pop_size': 400, 'beta': 0.2, 'alpha': 0.1, 'nu': 5, 'e0': 10.0, 'delta': 0.1,
@@ -211,12 +222,26 @@ def watch_winners(experiment) -> dict:
     return kinds
 
 
+def prior_free(name: str, had: collections.Counter) -> float:
+    """Return the expected mistakes of a prior-free learner on the messages ``had`` (see top)."""
+    bits = SPECS[name].action_bits
+    actions = [format(a, f'0{bits}b') for a in range(1 << bits)]
+    total = 0.0
+    for message, times in had.items():
+        observation = message if name == 'lcs_c' else '0' + message
+        wrong = sum(not judge(name, observation, a) for a in actions)
+        total += sum(math.comb(wrong, i) / math.comb(len(actions), i)
+                     for i in range(1, min(times, wrong) + 1))
+    return total
+
+
 def one_run(env_type, seed, steps, learner, overrides=None):
     """Run one learner on one (environment type, seed); return its figures."""
     experiment = make_experiment(env_type, seed, learner, overrides or {})
     winners = watch_winners(experiment)
     why = {name: collections.Counter() for name in LCS}  # 'new specific untried': count
     seen = {name: set() for name in LCS}
+    had = {name: collections.Counter() for name in LCS}
     mistakes = dict.fromkeys(LCS, 0)
     forgetting = dict.fromkeys(LCS, 0)
     responses = dict.fromkeys((*LCS, 'system'), 0)
@@ -232,6 +257,7 @@ def one_run(env_type, seed, steps, learner, overrides=None):
         for name, ok, message in (('lcs_c', r['lcs_c_correct'], observation),
                                   (r['lcs'], r['lcs_correct'], observation[1:])):
             responses[name] += 1
+            had[name][message] += 1
             correct[name] += ok
             block[name] += ok
             if ok:
@@ -266,6 +292,7 @@ def one_run(env_type, seed, steps, learner, overrides=None):
             'P': {n: correct[n] / responses[n] if responses[n] else None for n in responses},
             'episodes': episodes, 'catch_rate': caught / episodes if episodes else None,
             'mistakes_by_winner': why,
+            'prior_free': {n: prior_free(n, had[n]) for n in LCS},
             'steps_per_second': steps / elapsed}
 
 
@@ -370,6 +397,46 @@ def targets(runs, env_types, row='rmlgs'):
             more = len(d) - fewer - same
             parts.append(f'{LABEL[n]} {median_iqr(d, ", ")} {fewer}/{same}/{more}')
         lines.append(f'env {e}: ' + '; '.join(parts))
+    chance = exchangeable_chance(ours, table, env_types, MOVERS)
+    if chance is not None:
+        lines.append('If rmlgs and the table were interchangeable on every seed (the labels '
+                     f'of each pair swapped at random, {SWAPS} times), the median comparisons '
+                     f'of LCS-1 and LCS-2 would all hold in {chance:.1%} of the draws')
+    return lines
+
+
+def exchangeable_chance(ours, table, env_types, names, swaps=None, seed=0):
+    """
+    Return how often all median comparisons of ``names`` hold, each seed's pair swapped at random.
+
+    That is the chance of meeting the target for two learners that are the same in law.
+    """
+    pairs = [[(a['mistakes'][n], b['mistakes'][n]) for a in ours for b in table
+              if a['env_type'] == b['env_type'] == e and a['seed'] == b['seed']]
+             for e in env_types for n in names]
+    if not all(pairs):
+        return None
+    rng = np.random.default_rng(seed)
+    swaps = swaps or SWAPS
+    held = np.ones(swaps, bool)
+    for pair in pairs:
+        a, b = np.array(pair, dtype=float).T
+        swap = rng.random((swaps, len(pair))) < 0.5
+        held &= np.median(np.where(swap, b, a), axis=1) <= np.median(np.where(swap, a, b), axis=1)
+    return float(held.mean())
+
+
+def prior_free_lines(runs, rows, env_types):
+    """Return, per row and LCS, mistakes minus the run's prior-free expectation over the runs."""
+    lines = []
+    for label in rows:
+        rs = [r for r in runs if r['row'] == label and r['env_type'] in env_types]
+        parts = []
+        for n in LCS:
+            d = [r['mistakes'][n] - r['prior_free'][n] for r in rs]
+            parts.append(f'{LABEL[n]} {statistics.mean(d):+6.1f} '
+                         f'({statistics.mean(r["prior_free"][n] for r in rs):5.1f} expected)')
+        lines.append(f'{label[:33]:<34}' + '; '.join(parts))
     return lines
 
 
@@ -428,6 +495,10 @@ def main(argv=None):
           '(new: a message that LCS had not had before; untried: never rewarded nor punished), '
           f'summed over the {per_job} runs of a row')
     print('\n'.join(why_lines(runs, rows, args.envs)))
+    print()
+    print('Mistakes minus the prior-free expectation of the same run (see the top of '
+          f'scripts/bench_learning.py), mean over the {per_job} runs of a row')
+    print('\n'.join(prior_free_lines(runs, rows, args.envs)))
     print()
     print('Targets (rmlgs, default parameters):' if not args.ablation else
           'Targets (default row):')

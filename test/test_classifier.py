@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from rmlgs_ros.core.classifier import (ClassifierSystem, Cycle, MessageList, NoPendingActionError,
                                        Params)
+from rmlgs_ros.core.reinforcement import move_correct
 
 REL = 1e-12
 # The 9 directions of the light that the detectors can report (none, N, NE, E, SE, S, SW, W, NW).
@@ -1127,3 +1128,59 @@ def test_known_wrong_needs_an_unambiguous_record_and_can_be_off():
     off.add_rule('1###', '0001', 50.0)
     assert off.act('1000') == '0001'
     assert off.size == 2
+
+
+class Uncached(ClassifierSystem):
+    """The same system, matching every message anew and checking every general rule each time."""
+
+    def _matching(self, bits):
+        self._matches = {}
+        return super()._matching(bits)
+
+
+@pytest.mark.parametrize('seed', range(3))
+@pytest.mark.parametrize('values', [{}, {'remove_punished_general': False},
+                                    {'remove_punished_general': False, 'action_set': False,
+                                     'others_punishment': 0.0},
+                                    {'punish_removes': True, 'strength_floor': 5.0}])
+@pytest.mark.parametrize('task', ['direction', 'copy the first bit'])
+def test_the_kept_match_sets_change_nothing(tmp_path, seed, values, task):
+    """
+    Kept match sets and known-wrong checks change nothing: the run is that of a system without.
+
+    A message's match set is kept until the store changes, and a message with no general rule
+    known wrong is not checked again until a rule is first rewarded or punished. The run is
+    exactly that of a system that matches and checks anew every cycle (covering, the GA,
+    removals, replacement, rules added by hand and a load included).
+    """
+    gen = np.random.default_rng(seed)
+    if task == 'direction':  # LCS-1's: 16 messages, 16 actions, nothing general is right
+        bits, messages, right = (4, 4), [random_message(gen, 4) for _ in range(16)], move_correct
+    else:  # LCS-C's: general rules are right; 6 messages, so the store is soon left unchanged
+        bits, messages = (5, 1), [random_message(gen, 5) for _ in range(6)]
+
+        def right(message, action):
+            return action == message[0]
+    params = Params(max_size=60, ga_period=40, initial_size=30, **values)
+    kept, anew = ClassifierSystem(*bits, params, seed=seed), Uncached(*bits, params, seed=seed)
+    for i in range(800):
+        message = messages[gen.integers(len(messages))]
+        found = kept.match(message)
+        kept.match(message)[:] = 0  # match() gives a copy: the kept set is not changed
+        assert kept.match(message).tolist() == found.tolist()
+        actions = {kept.act(message), anew.act(message)}
+        assert len(actions) == 1
+        action = actions.pop()
+        if action is not None:
+            reward = 3.0 if right(message, action) else -20.0
+            kept.reinforce(reward)
+            anew.reinforce(reward)
+        if i % 50 == 0:
+            rule = (random_message(gen, bits[0]).replace('1', '#'),
+                    random_message(gen, bits[1]))
+            kept.add_rule(*rule)
+            anew.add_rule(*rule)
+        if i % 97 == 0:
+            kept.save(tmp_path / 'store.json')
+            kept.load(tmp_path / 'store.json')
+        assert kept.state() == anew.state()

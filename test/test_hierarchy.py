@@ -7,6 +7,8 @@ The learning tests run LCS-C, LCS-1 and LCS-2 with the default Params on each en
 
 import collections
 import functools
+import importlib.util
+import os
 import re
 import zlib
 
@@ -322,3 +324,41 @@ def test_lcs_c_generalises_to_messages_it_never_saw():
                 good += ok
     assert lost <= 2 and known >= len(GENERAL_SEEDS) * 10, (lost, known)
     assert unseen >= len(GENERAL_SEEDS) * 2 and 3 * good >= 2 * unseen, (good, unseen)
+
+
+def bench_learning():
+    """Return the module of scripts/bench_learning.py."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'scripts',
+                        'bench_learning.py')
+    spec = importlib.util.spec_from_file_location('bench_learning', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_prior_free_expectation_by_hand():
+    """
+    The benchmark's expectation for a learner that generalises nothing, worked out by hand.
+
+    LCS-1 on north (``1000``: ``1000`` and ``1101`` are right, 14 of 16 wrong), had 3 times:
+    14/16 + 14*13/(16*15) + 14*13*12/(16*15*14); on north-east (1 right), once: 15/16. LCS-C
+    (1 of 2 right) on any message had at least once: 1/2.
+    """
+    bench = bench_learning()
+    had = collections.Counter({'1000': 3, '1100': 1})
+    assert bench.prior_free('lcs_1', had) == pytest.approx(
+        14 / 16 + 14 * 13 / (16 * 15) + 14 * 13 * 12 / (16 * 15 * 14) + 15 / 16)
+    assert bench.prior_free('lcs_c', collections.Counter({'10000': 5, '01100': 1})) == 1.0
+
+
+def test_the_chance_of_the_median_comparisons_of_interchangeable_learners():
+    """Pairs the same: every swap keeps them (1.0); one pair, ours worse: half the swaps."""
+    bench = bench_learning()
+
+    def runs(mistakes):
+        return [{'env_type': 1, 'seed': s, 'mistakes': {'lcs_1': m}}
+                for s, m in enumerate(mistakes)]
+    same = runs([40, 50, 60])
+    assert bench.exchangeable_chance(same, same, [1], ['lcs_1'], 1000) == 1.0
+    chance = bench.exchangeable_chance(runs([50]), runs([40]), [1], ['lcs_1'], 4000)
+    assert 0.45 < chance < 0.55

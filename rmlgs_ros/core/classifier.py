@@ -66,6 +66,25 @@ class Rule(NamedTuple):
 
 
 _SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
+_MATCHES_KEPT = 4096  # messages whose match sets are kept while the store does not change
+
+
+class _Match:
+    """The rules that match one message, as the store is now (``ClassifierSystem._matching``)."""
+
+    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked')
+
+    def __init__(self, system: 'ClassifierSystem', bits: int):
+        n = system._n
+        self.rules = np.flatnonzero(((system._value[:n] ^ np.uint64(bits))
+                                     & system._care[:n]) == 0)
+        self.specificity = system._spec[self.rules]
+        self.actions = system._action[self.rules]
+        is_specific = self.specificity == system.condition_bits
+        self.specific = self.rules[is_specific]
+        self.general = self.rules[~is_specific]
+        self.full = False  # the specific rules advocate every action (covering has nothing to do)
+        self.checked = -1  # ClassifierSystem._tried when no general rule was known wrong here
 
 
 def _is_number(value) -> bool:
@@ -343,9 +362,7 @@ class ClassifierSystem:
 
     def match(self, message: str) -> np.ndarray:
         """Return the store indices of the rules whose condition matches ``message``."""
-        bits = np.uint64(int(check_bits(message, self.condition_bits), 2))
-        n = self._n
-        return np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
+        return self._matching(int(check_bits(message, self.condition_bits), 2)).rules.copy()
 
     def bids(self, indices) -> np.ndarray:
         """Return the deterministic bids ``B`` of the rules at ``indices``."""
@@ -367,7 +384,7 @@ class ClassifierSystem:
 
     def act(self, message: str) -> Optional[str]:
         """Run one cycle on ``message`` and return the winner's action (None: no rule matched)."""
-        bits = np.uint64(int(check_bits(message, self.condition_bits), 2))
+        bits = int(check_bits(message, self.condition_bits), 2)
         p = self.params
         if self._pending is not None:
             self.counters['unrewarded'] += 1
@@ -375,28 +392,27 @@ class ClassifierSystem:
         if p.learning and p.ga_period and self.counters['cycles'] \
                 and self.counters['cycles'] % p.ga_period == 0:
             self._ga()
-        n = self._n
-        matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
-        if p.covering and self._cover_missing(message, matched):
-            n = self._n
-            matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
-        if p.learning and p.remove_known_wrong and self._remove_known_wrong(matched):
-            n = self._n
-            matched = np.flatnonzero(((self._value[:n] ^ bits) & self._care[:n]) == 0)
+        found = self._matching(bits)
+        if p.covering and self._cover_missing(message, found):
+            found = self._matching(bits)
+        if p.learning and p.remove_known_wrong and self._remove_known_wrong(found):
+            found = self._matching(bits)
         self.counters['cycles'] += 1
+        n, matched = self._n, found.rules
         if matched.size == 0:
             self.counters['no_match'] += 1
             if p.learning and p.tax_life:
                 self._strength[:n] -= p.tax_life * self._strength[:n]
             return None
         strength = self._strength[matched]
-        bid = p.c_bid * (p.bid1 + p.bid2 * self._spec[matched]) * strength
+        bid = p.c_bid * (p.bid1 + p.bid2 * found.specificity) * strength
         effective = bid
         if p.learning and p.sigma_bid > 0:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
-        k = int(np.argmax(effective))
+        k = int(effective.argmax())
         winner = int(matched[k])
-        same = self._action[matched] == self._action[winner]
+        same = found.actions == found.actions[k]
+        others = matched[~same]
         if not p.action_set:
             same = np.zeros(matched.size, bool)
             same[k] = True
@@ -408,10 +424,10 @@ class ClassifierSystem:
             self._strength[matched[same]] -= pay
         self._pending = winner
         self._pending_set = matched[same]
-        self._pending_others = matched[self._action[matched] != self._action[winner]]
+        self._pending_others = others
         # What the winner was charged (the bucket brigade passes it on).
         self._last_bid = float(bid[k] if p.pay_specificity else p.c_bid * p.bid1 * strength[k])
-        return self._action_string(self._action[winner])
+        return self._action_string(found.actions[k])
 
     def reinforce(self, reward: float) -> None:
         """Pay ``reward`` (> 0 reward, < 0 punishment) to the winner of the last cycle."""
@@ -429,14 +445,14 @@ class ClassifierSystem:
             return
         self._strength[winners] += reward
         if reward > 0:
-            self._rewarded[winners] += 1
+            self._count(self._rewarded, winners)
             if p.others_punishment > 0 and others.size:
                 pay = self.bids(others) if p.pay_specificity \
                     else p.c_bid * p.bid1 * self._strength[others]
                 self._strength[others] -= pay + p.others_punishment
-                self._punished[others] += 1
+                self._count(self._punished, others)
         elif reward < 0:
-            self._punished[winners] += 1
+            self._count(self._punished, winners)
         doomed = []
         if p.punish_removes:
             doomed.append(winners[self._strength[winners] < p.strength_floor])
@@ -576,6 +592,7 @@ class ClassifierSystem:
         if n:
             self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
+        self._matches = {}
         self.counters = dict(counters)
         self._pending = pending
         self._pending_set, self._pending_others = sets
@@ -612,6 +629,8 @@ class ClassifierSystem:
         self._pending_set = np.zeros(0, np.int64)
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
+        self._matches = {}
+        self._tried = 0  # counts the rules that became rewarded or punished for the first time
 
     def _rules(self, indices: np.ndarray) -> list:
         """Return the rules at ``indices``."""
@@ -672,6 +691,7 @@ class ClassifierSystem:
         self._punished[n:n + k] = 0
         self._offspring[n:n + k] = False
         self._n = n + k
+        self._matches = {}
 
     def _put(self, i, care, value, action, strength) -> None:
         self._care[i] = care
@@ -682,6 +702,7 @@ class ClassifierSystem:
         self._rewarded[i] = 0
         self._punished[i] = 0
         self._offspring[i] = False
+        self._matches = {}
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -699,6 +720,7 @@ class ClassifierSystem:
         for array in self._arrays():
             array[i] = array[last]
         self._n = last
+        self._matches = {}
         self.counters['removed'] += 1
 
     def _arrays(self):
@@ -715,35 +737,53 @@ class ClassifierSystem:
             key[spared] = np.inf
         return key
 
-    def _remove_known_wrong(self, matched: np.ndarray) -> int:
-        """Remove the general rules of ``matched`` whose action the specific ones show wrong."""
-        specific = self._spec[matched] == self.condition_bits
-        rules = matched[specific]
-        if rules.size == 0 or rules.size == matched.size:
+    def _matching(self, bits: int) -> _Match:
+        """Return the rules that match the message ``bits`` (kept until the store changes)."""
+        found = self._matches.get(bits)
+        if found is None:
+            if len(self._matches) >= _MATCHES_KEPT:
+                self._matches.clear()
+            found = self._matches[bits] = _Match(self, bits)
+        return found
+
+    def _count(self, counts: np.ndarray, rules: np.ndarray) -> None:
+        """Add one to ``counts`` of ``rules``; note a rule's first (``_remove_known_wrong``)."""
+        before = counts[rules]
+        counts[rules] = before + 1
+        if not before.all():
+            self._tried += 1
+
+    def _remove_known_wrong(self, found: _Match) -> int:
+        """Remove the general matching rules whose action the specific ones show wrong."""
+        rules, general = found.specific, found.general
+        if rules.size == 0 or general.size == 0 or found.checked == self._tried:
             return 0
         rewarded, punished = self._rewarded[rules] > 0, self._punished[rules] > 0
         actions = self._action[rules]
         wrong = set(actions[punished & ~rewarded].tolist())
         right = set(actions[rewarded & ~punished].tolist())
-        if not (wrong or right):
-            return 0
-        general = matched[~specific]  # a few rules: plain Python is quicker than numpy here
+        # A few rules: plain Python is quicker than numpy here.
         doomed = [i for i, a in zip(general.tolist(), self._action[general].tolist())
-                  if a in wrong or (right and a not in right)]
+                  if a in wrong or (right and a not in right)] if wrong or right else []
+        if not doomed:
+            found.checked = self._tried  # nothing to remove until a rule here is first tried
         for i in sorted(doomed, reverse=True):
             self._remove(i)
         return len(doomed)
 
-    def _cover_missing(self, message: str, matched: np.ndarray) -> int:
+    def _cover_missing(self, message: str, found: _Match) -> int:
         """Covering: return how many rules were made for ``message`` (``cover_all_actions``)."""
         if not (self.params.cover_all_actions and self.action_bits <= 8):
-            if matched.size:
+            if found.rules.size:
                 return 0
             self._cover(message)
             return 1
+        if found.full:
+            return 0
         actions = 1 << self.action_bits
-        have = set(self._action[matched[self._spec[matched] == self.condition_bits]].tolist())
+        have = set(self._action[found.specific].tolist())
         if len(have) == actions:
+            found.full = True
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
         for a in self._rng.permutation(missing):
@@ -820,6 +860,7 @@ class ClassifierSystem:
                 array[:n] = array[:self._n][keep]
             self.counters['removed'] += self._n - n
             self._n = n
+            self._matches = {}
 
     @staticmethod
     def _keys(care, value, action) -> np.ndarray:
