@@ -240,8 +240,7 @@ def one_run(env_type, seed, steps, learner, overrides=None):
     experiment = make_experiment(env_type, seed, learner, overrides or {})
     winners = watch_winners(experiment)
     why = {name: collections.Counter() for name in LCS}  # 'new specific untried': count
-    seen = {name: set() for name in LCS}
-    had = {name: collections.Counter() for name in LCS}
+    had = {name: collections.Counter() for name in LCS}  # message: times that LCS had it
     mistakes = dict.fromkeys(LCS, 0)
     forgetting = dict.fromkeys(LCS, 0)
     responses = dict.fromkeys((*LCS, 'system'), 0)
@@ -267,9 +266,8 @@ def one_run(env_type, seed, steps, learner, overrides=None):
                 if first_perfect[name] is not None and message in known[name]:
                     forgetting[name] += 1
                 if winners.get(name):
-                    kind = ('seen ' if message in seen[name] else 'new ') + winners[name]
+                    kind = ('seen ' if had[name][message] > 1 else 'new ') + winners[name]
                     why[name][kind] += 1
-            seen[name].add(message)
             if responses[name] % BLOCK == 0:
                 if block[name] == BLOCK and first_perfect[name] is None:
                     first_perfect[name] = r['step']

@@ -592,7 +592,6 @@ class ClassifierSystem:
         if n:
             self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
-        self._matches = {}
         self.counters = dict(counters)
         self._pending = pending
         self._pending_set, self._pending_others = sets
