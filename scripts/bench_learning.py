@@ -53,7 +53,7 @@ import time
 
 import numpy as np
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import Experiment, SPECS, stream_seed
+from rmlgs_ros.core.hierarchy import Experiment, MOVERS, SPECS, stream_seed
 from rmlgs_ros.core.reinforcement import judge
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 import yaml
@@ -72,7 +72,6 @@ LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
 # Before this round (README, commit cdf613b): mean catch rate per env type over 10 seeds.
 CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
 FORGETTING_TARGET = 20
-MOVERS = ('lcs_1', 'lcs_2')
 SWAPS = 20000  # random label swaps of exchangeable_chance
 LCS_C_TARGET = 4
 XCS_PARAMS = {
