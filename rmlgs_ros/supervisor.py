@@ -37,7 +37,8 @@ from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.isolation import DomainLock, isolated_env, transports_after_crash
 from rmlgs_ros.monitor import Monitor
-from rmlgs_ros.nodes.common import ConfigError, make_executor, names_taken, spin_for
+from rmlgs_ros.nodes.common import (ConfigError, make_executor, names_taken, NEWCOMER_AGE,
+                                    spin_for)
 from rmlgs_ros.processes import (EXIT_CONFIG, EXIT_IO, find_executable, Process, Respawn,
                                  stop_all, StopRequest)
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
@@ -440,12 +441,15 @@ class Run:
     def _wait_for_nodes(self):
         """Spin until every node is in the graph; return None, or why not."""
         timeout = self.args.discovery_timeout
-        deadline = time.monotonic() + timeout
+        began = time.monotonic()
+        deadline = began + timeout
         while time.monotonic() < deadline:
             self._spin()
-            if not (self.args.isolated and self.args.namespace is None):
+            if not (self.args.isolated and self.args.namespace is None) \
+                    and time.monotonic() - began < NEWCOMER_AGE:
                 # Discovery under load can be slower than the first look: a name twice now is
-                # another run's (before this run's world sends its first step).
+                # another run's. Only while this run is young, as a node started by hand: an
+                # older run that meets a newcomer goes on, and the newcomer refuses.
                 ours = (*self.args.nodes, 'supervisor')
                 self._refuse(names_taken(self.monitor, ours, wait=0, ours=ours))
             missing = missing_nodes(self.monitor, self.run_nodes)
