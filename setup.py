@@ -16,7 +16,7 @@ CONSOLE_SCRIPTS = {
     'lcs_2': 'rmlgs_ros.nodes.lcs_node:main_lcs_2',
     'flat': 'rmlgs_ros.nodes.lcs_node:main_flat',
     'trainer': 'rmlgs_ros.nodes.trainer_node:main',
-    'supervisor': 'rmlgs_ros.supervisor:main',
+    'supervisor': 'rmlgs_ros.supervisor.cli:main',
     'demo': 'rmlgs_ros.demo:main',
     'figures': 'rmlgs_ros.report.figures:main',
     'sweep': 'rmlgs_ros.sweep:main',

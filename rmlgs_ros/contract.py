@@ -32,7 +32,7 @@ from typing import Optional
 
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.core.hierarchy import FLAT, FLAT_SPECS, SPECS
+from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, SPECS
 from std_msgs.msg import Float64MultiArray, Int32MultiArray, String, UInt32MultiArray
 
 LCS_NAMES = tuple(SPECS)  # the names (and shapes) of the LCS are defined by the core

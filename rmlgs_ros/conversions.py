@@ -35,12 +35,12 @@ from __future__ import annotations
 from array import array
 import math
 import os
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Twist, TwistStamped, Vector3
-from rmlgs_ros.core.hierarchy import POPULATION_FIELDS
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES
+from rmlgs_ros.core.roles import POPULATION_FIELDS
 from std_msgs.msg import (Float64MultiArray, Header, Int32MultiArray, MultiArrayDimension,
                           MultiArrayLayout, UInt32MultiArray)
 
@@ -396,20 +396,6 @@ def performance_from_ros(msg: Float64MultiArray) -> dict:
         raise ValueError(f'performance: episodes {episodes}, caught {caught}')
     result.update(episodes=int(episodes), caught=int(caught), catch_rate=fraction(data[-1]))
     return result
-
-
-def performance_line(step: int, summary: dict) -> str:
-    """Return the labelled line of ``/performance`` for people (nothing parses it)."""
-    def fmt(value: Optional[float]) -> str:
-        return '-' if value is None else f'{value:.3f}'
-
-    parts = [f'step={step}']
-    for name in summary['performance']:
-        p = summary['performance'][name]
-        parts.append(f'{name}: all={fmt(p["cumulative"])} last50={fmt(p["last_block"])}')
-    parts.append(f'episodes={summary["episodes"]} caught={summary["caught"]} '
-                 f'catch_rate={fmt(summary["catch_rate"])}')
-    return ' | '.join(parts)
 
 
 # --- geometry: the world's state and the motion command ----------------------------------------

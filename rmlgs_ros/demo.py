@@ -3,8 +3,8 @@
 import argparse
 import time
 
-from rmlgs_ros.conversions import performance_line
-from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.reinforcement import performance_line
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 
 

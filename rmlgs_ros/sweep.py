@@ -3,7 +3,7 @@ Results over seeds: ``sweep`` runs the pure core over environment types x seeds 
 
 A variant is an architecture (``hierarchy`` / ``flat``), a training schedule (``holistic`` /
 ``modular``), a credit (``immediate`` / ``bucket_brigade``) and a named parameter set. Every run
-is ``rmlgs_ros.core.hierarchy.Experiment`` (no ROS), in a process pool (``--workers``), and writes
+is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``), and writes
 a report folder as the supervisor does (``figures`` reads it: ``config.json``, ``steps.csv``,
 ``episodes.csv``, ``population.csv``, ``summary.json``, ``rules/<lcs>.json``). The sweep writes
 ``sweep.csv``, one row per run: every figure of the run's ``summary.json`` (``table_row``), and
@@ -30,10 +30,11 @@ import time
 from typing import Dict, List, NamedTuple, Optional
 
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import (ARCHITECTURES, check_options, CREDITS, Experiment,
-                                      FLAT_SPECS, SCHEDULES, SPECS)
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.record import Episodes
 from rmlgs_ros.core.reinforcement import Performance, TrainerConfig
+from rmlgs_ros.core.roles import (ARCHITECTURES, check_options, CREDITS, FLAT_SPECS, SCHEDULES,
+                                  SPECS)
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.report.writer import RunReport
 

@@ -2,7 +2,7 @@
 """
 Learning benchmark: RMLGS against other learners, on every environment type, same world seeds.
 
-Every learner runs in the same pure-core loop (``rmlgs_ros.core.hierarchy.Experiment``: the same
+Every learner runs in the same pure-core loop (``rmlgs_ros.core.experiment.Experiment``: the same
 world, routing, reinforcement program and +3 / -20 as the ROS 2 nodes, which give records
 identical to it); only the three responders (LCS-C, LCS-1, LCS-2) are swapped:
 
@@ -53,8 +53,9 @@ import time
 
 import numpy as np
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import Experiment, MOVERS, SPECS, stream_seed
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import judge
+from rmlgs_ros.core.roles import MOVERS, SPECS, stream_seed
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 import yaml
 

@@ -23,7 +23,8 @@ import sys
 import time
 
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import Experiment, SPECS
+from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.roles import SPECS
 from rmlgs_ros.core.world import WorldConfig
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

@@ -124,15 +124,15 @@ class MemoryWatch:
 
 
 def stop(proc):
-    """Stop a process this script started: SIGINT, SIGTERM, SIGKILL (rmlgs_ros.processes)."""
-    from rmlgs_ros.processes import stop_popens
+    """Stop a process this script started: SIGINT, SIGTERM, SIGKILL (supervisor.processes)."""
+    from rmlgs_ros.supervisor.processes import stop_popens
     stop_popens({'proc': proc}, group=False)
 
 
 # --- (i) the pure core ---------------------------------------------------------------------
 
 def bench_pure(steps: int, env_type: int, seed: int) -> float:
-    from rmlgs_ros.core.hierarchy import Experiment
+    from rmlgs_ros.core.experiment import Experiment
     from rmlgs_ros.core.world import WorldConfig
     experiment = Experiment(WorldConfig(env_type=env_type), seed=seed)
     start = time.perf_counter()
@@ -233,7 +233,7 @@ RECORD = '{"step": 123456, ' + 'x' * 280 + '}'  # about the size of a step recor
 def _messages(topics):
     """Return one message of each topic, of the contract's type (the ring's: a String)."""
     from rmlgs_ros import contract, conversions as cv
-    from rmlgs_ros.core.reinforcement import ReinforcementProgram
+    from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
     from std_msgs.msg import String
     state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}
     build = {
@@ -249,7 +249,7 @@ def _messages(topics):
         'applied': lambda: cv.applied_to_ros(123456, {'applied': (1, 0), 'robot_after': (1, 0),
                                                       'light_after': (3, 4)}),
         'step_record': lambda: String(data=RECORD),
-        'performance': lambda: String(data=cv.performance_line(
+        'performance': lambda: String(data=performance_line(
             123456, ReinforcementProgram().summary())),
         'performance_data': lambda: cv.performance_to_ros(
             123456, ReinforcementProgram().summary()),
@@ -312,7 +312,7 @@ def pattern_driver(pattern: str, steps: int, namespace: str, domain: int, local:
     """
     import rclpy
     from rclpy.task import Future
-    from rmlgs_ros.nodes.common import make_executor, spin_for, SPIN_TIMEOUT
+    from rmlgs_ros.nodes.base import make_executor, spin_for, SPIN_TIMEOUT
     context = rclpy.Context()
     context.init(domain_id=domain)
     executor = make_executor(context)
@@ -369,7 +369,7 @@ def pattern_node(pattern: str, name: str, namespace: str, domain: int) -> int:
     """Run one node of a pattern as its own process until SIGINT."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rmlgs_ros.nodes.common import make_executor, spin_for
+    from rmlgs_ros.nodes.base import make_executor, spin_for
     rclpy.init(domain_id=domain)
     node, _, _ = _pattern_node(None, pattern, name, namespace)
     executor = make_executor()
@@ -387,7 +387,7 @@ def pattern_node(pattern: str, name: str, namespace: str, domain: int) -> int:
 
 def bench_pattern(pattern: str, steps: int, processes: bool, timeout: float):
     """Run a pattern once in a domain of its own; return (steps/s, {process: VmHWM KiB})."""
-    from rmlgs_ros.isolation import DomainLock, isolated_env
+    from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
     me = os.path.abspath(__file__)
     names = list(PATTERNS[pattern])
     lock = DomainLock()

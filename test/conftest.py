@@ -18,7 +18,8 @@ import time
 import uuid
 
 import pytest
-from rmlgs_ros.core.hierarchy import Experiment, Options
+from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report.writer import step_row
 
@@ -35,7 +36,7 @@ else:
     from rmlgs_ros import contract as c
     from rmlgs_ros.conversions import performance_from_ros, population_from_ros
     from rmlgs_ros.core.record import check_record
-    from rmlgs_ros.nodes.common import make_executor
+    from rmlgs_ros.nodes.base import make_executor
     from rmlgs_ros.nodes.lcs_node import LcsNode
     from rmlgs_ros.nodes.trainer_node import TrainerNode
     from rmlgs_ros.nodes.world_node import WorldNode
@@ -46,7 +47,7 @@ BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the install
 @pytest.fixture
 def ros_context():
     """Yield an initialised private rclpy Context on a domain no other run is using."""
-    from rmlgs_ros.isolation import DomainLock, isolated_env
+    from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
     saved = dict(os.environ)
     with DomainLock() as domain_id:
         os.environ.update({k: v for k, v in isolated_env(domain_id).items()

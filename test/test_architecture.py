@@ -1,5 +1,5 @@
 """
-The instruments of the paper's claims in the pure core (rmlgs_ros.core.hierarchy.Experiment).
+The instruments of the paper's claims in the pure core (rmlgs_ros.core.experiment.Experiment).
 
 The flat architecture's encoding and judgement, the modular schedule (frozen stores do not
 change), the bucket brigade's payments (exact numbers on hand-built stores) and the population
@@ -10,10 +10,10 @@ import math
 
 import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.hierarchy import (check_options, Experiment, FLAT, move_and_cells, Options,
-                                      population_row, Responder, route, stream_seed)
+from rmlgs_ros.core.experiment import Experiment, population_row, Responder
 from rmlgs_ros.core.record import check_record
 from rmlgs_ros.core.reinforcement import flat_correct, FLAT_MEASURES, move_correct
+from rmlgs_ros.core.roles import check_options, FLAT, move_and_cells, Options, route, stream_seed
 from rmlgs_ros.core.world import World, WorldConfig
 
 # Hand-built stores: no noise, no taxes, no GA, no covering, no removal.

@@ -18,7 +18,7 @@ import rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, payment_from_ros, payment_to_ros,
                                    reward_to_ros, step_done_to_ros)
-from rmlgs_ros.nodes.common import make_executor
+from rmlgs_ros.nodes.base import make_executor
 from rmlgs_ros.nodes.lcs_node import LcsNode
 from rmlgs_ros.report.figures import _run_title
 from rmlgs_ros.report.reader import load_report

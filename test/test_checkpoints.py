@@ -10,11 +10,12 @@ import rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import bits_to_ros, reward_to_ros
 from rmlgs_ros.core.files import Journal, previous
-from rmlgs_ros.core.hierarchy import stream_seed
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
+from rmlgs_ros.core.roles import stream_seed
 from rmlgs_ros.core.world import World, WorldConfig
-from rmlgs_ros.nodes.common import ConfigError, make_executor
+from rmlgs_ros.nodes.base import make_executor
 from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
 

@@ -3,8 +3,8 @@
 import os
 
 import pytest
+from rmlgs_ros.nodes.config import declared
 from rmlgs_ros.nodes.lcs_node import LcsNode
-from rmlgs_ros.nodes.params import declared
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
 import yaml
@@ -32,7 +32,7 @@ def test_the_parameter_file_holds_every_parameter_with_its_default(name):
 
 @pytest.mark.parametrize('name', sorted(NODES))
 def test_the_node_declares_the_declared_parameters(ros_context, name):
-    """What ros2 param list/describe shows is rmlgs_ros.nodes.params: names, docs, read-only."""
+    """What ros2 param list/describe shows is rmlgs_ros.nodes.config: names, docs, read-only."""
     node = NODES[name](context=ros_context, use_global_arguments=False)
     try:
         names = set(node.get_parameters_by_prefix('')) - {'use_sim_time',

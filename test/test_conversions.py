@@ -7,7 +7,7 @@ from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Twist, TwistSt
 import pytest
 from rmlgs_ros import contract
 from rmlgs_ros import conversions as cv
-from rmlgs_ros.core.reinforcement import ReinforcementProgram
+from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
 from std_msgs.msg import Float64MultiArray, Header, UInt32MultiArray
 
 
@@ -159,7 +159,8 @@ def test_payment_refused(data, limit):
 
 def test_population_round_trip():
     """The core's population rows come back as they went (the LCS named by the topic)."""
-    from rmlgs_ros.core.hierarchy import Experiment, POPULATION_FIELDS
+    from rmlgs_ros.core.experiment import Experiment
+    from rmlgs_ros.core.roles import POPULATION_FIELDS
     from rmlgs_ros.core.world import WorldConfig
     experiment = Experiment(WorldConfig(env_type=3), seed=4)
     experiment.run(400)
@@ -198,7 +199,7 @@ def test_flat_performance_round_trip():
     assert back['flat'] == back['system'] == (2 / 3, None)
     assert (back['step'], back['episodes'], back['caught']) == (3, 1, 1)
     assert 'lcs_c' not in back
-    assert 'flat: all=0.667' in cv.performance_line(3, program.summary())
+    assert 'flat: all=0.667' in performance_line(3, program.summary())
 
 
 def test_messages_equal_what_the_constructors_build():

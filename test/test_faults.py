@@ -18,7 +18,7 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.contract import LCS_NAMES, OBSERVATION
 from rmlgs_ros.conversions import bits_from_ros
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import move_and_cells
+from rmlgs_ros.core.roles import move_and_cells
 from rmlgs_ros.nodes.lcs_node import LcsNode
 from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
 

@@ -6,7 +6,7 @@ import shutil
 import struct
 
 import pytest
-from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import Performance
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report import figures

@@ -9,10 +9,11 @@ import rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, grant_to_ros,
                                    MAX_STEP, move_to_ros, state_to_ros)
-from rmlgs_ros.core.hierarchy import Experiment, move_and_cells
+from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.roles import move_and_cells
 from rmlgs_ros.core.world import move_of, sense, WorldConfig
-from rmlgs_ros.monitor import Monitor
 from rmlgs_ros.report.writer import RunReport, step_row
+from rmlgs_ros.supervisor.monitor import Monitor
 from std_msgs.msg import String, UInt32MultiArray
 
 STEPS, ATTACK_AT = 400, 100

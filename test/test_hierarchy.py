@@ -1,5 +1,5 @@
 """
-Tests of the two-level hierarchy and the pure experiment loop (rmlgs_ros.core.hierarchy).
+Tests of the two-level hierarchy and the pure experiment loop (core.roles, core.experiment).
 
 The learning tests run LCS-C, LCS-1 and LCS-2 with the default Params on each environment type
 (seeds 0-9, 2,000 steps each) and check that each LCS learns its behaviour.
@@ -15,10 +15,10 @@ import zlib
 from conftest import best_rule
 import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.hierarchy import (Experiment, make_record, Responder, route, SPECS,
-                                      stream_seed)
-from rmlgs_ros.core.record import applied_fields, check_record, disagreements
+from rmlgs_ros.core.experiment import Experiment, Responder
+from rmlgs_ros.core.record import applied_fields, check_record, disagreements, make_record
 from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
+from rmlgs_ros.core.roles import route, SPECS, stream_seed
 from rmlgs_ros.core.world import move_of, walk, WorldConfig
 
 DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')

@@ -3,7 +3,7 @@
 import io
 
 import pytest
-from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report.live import CLEAR, LiveView, move_trail, render
 from rmlgs_ros.report.reader import grid_size

@@ -6,11 +6,11 @@ import os
 
 import pytest
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import Options
 from rmlgs_ros.core.reinforcement import TrainerConfig
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.core.world import WorldConfig
-from rmlgs_ros.nodes import params
-from rmlgs_ros.nodes.params import build, declared, groups, table
+from rmlgs_ros.nodes import config as params
+from rmlgs_ros.nodes.config import build, declared, groups, table
 
 ROOT = os.path.join(os.path.dirname(__file__), '..')
 NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2', 'flat')
@@ -25,7 +25,7 @@ def readme_table():
 
 
 def test_the_readme_table_is_the_declared_parameters():
-    """The README shows each declared parameter (``python -m rmlgs_ros.nodes.params``)."""
+    """The README shows each declared parameter (``python -m rmlgs_ros.nodes.config``)."""
     assert readme_table() == table()
 
 

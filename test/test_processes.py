@@ -8,8 +8,9 @@ import textwrap
 import time
 
 import pytest
-from rmlgs_ros.isolation import DomainLock, TRANSPORT_CHOICES, transports_after_crash
-from rmlgs_ros.processes import _alive, Process, Respawn, SUPERVISOR_ENV
+from rmlgs_ros.lifecycle import _alive, SUPERVISOR_ENV
+from rmlgs_ros.supervisor.isolation import DomainLock, TRANSPORT_CHOICES, transports_after_crash
+from rmlgs_ros.supervisor.processes import Process, Respawn
 
 # A node's life in miniature: it learns it is supervised only after its supervisor died (a slow
 # start), then waits for the stop flag as a node does, or ignores the signal (a stuck main thread),
@@ -17,7 +18,7 @@ from rmlgs_ros.processes import _alive, Process, Respawn, SUPERVISOR_ENV
 # keep it), where no thread of Python can run.
 CHILD = textwrap.dedent("""
     import ctypes, signal, sys, time
-    from rmlgs_ros.processes import die_with_parent, StopRequest
+    from rmlgs_ros.lifecycle import die_with_parent, StopRequest
     time.sleep(1.0)
     with StopRequest() as stop:
         if sys.argv[2] == 'stuck':

@@ -9,9 +9,9 @@ from conftest import leftovers, supervisor
 from rmlgs_ros.contract import topics
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
                                    performance_from_ros, reward_from_ros, step_done_from_ros)
-from rmlgs_ros.nodes.params import TrainerParams
-from rmlgs_ros.recorder import typestore
+from rmlgs_ros.nodes.config import TrainerParams
 from rmlgs_ros.report.writer import APPLIED_COLUMNS, step_row
+from rmlgs_ros.supervisor.recorder import typestore
 from rosbags import rosbag2
 import yaml
 

@@ -11,9 +11,9 @@ from conftest import BIN, command_of, diagnosis, finish, leftovers, supervisor
 import pytest
 import rclpy
 from rmlgs_ros.contract import PERFORMANCE, STATUS_QOS
-from rmlgs_ros.isolation import DomainLock, isolated_env
-from rmlgs_ros.nodes.common import NEWCOMER_AGE
+from rmlgs_ros.nodes.graph import NEWCOMER_AGE
 from rmlgs_ros.nodes.world_node import WAIT_LOG_PERIOD
+from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 from std_msgs.msg import String
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')

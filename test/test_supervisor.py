@@ -59,10 +59,10 @@ def test_invalid_parameter_is_one_clear_line():
 
 def test_the_monitors_grant_goes_out_again(monkeypatch):
     """A grant lost (or sent before the world listens) must not hold the run: it is repeated."""
-    import types
-    from rmlgs_ros import supervisor as sv
+    from rmlgs_ros.supervisor import cli as sv
     from rmlgs_ros.contract import GRANT_REPEAT
     from rmlgs_ros.conversions import grant_from_ros
+    import types
     sent, now = [], [100.0]
     monkeypatch.setattr(sv.time, 'monotonic', lambda: now[0])
     run = types.SimpleNamespace(monitor=types.SimpleNamespace(steps=0), _granted=-sv.GRANT_EVERY,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rmlgs_ros import sweep
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.hierarchy import Experiment
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report import figures
 

@@ -7,7 +7,7 @@ import uuid
 
 from conftest import BIN, core_rows, leftovers, report_rows
 import pytest
-from rmlgs_ros.isolation import DomainLock, isolated_env
+from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 
 ADDRESSES = ('10.213.7.1/24', '10.213.7.2/24')  # a private test network inside our namespaces
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')

@@ -18,7 +18,8 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-from rmlgs_ros.core.reinforcement import judge
+from rmlgs_ros.core.reinforcement import flat_correct, judge, switch_correct
+from rmlgs_ros.core.roles import FLAT, move_and_cells, Options, route
 from rmlgs_ros.core.world import active_robot, episode_outcome, sense
 
 MAX_STEP = 2 ** 31 - 1
@@ -48,6 +49,14 @@ def make_record(step: int, state: dict, observation: str, decision: str, lcs: st
             **{k: list(applied[k]) for k in APPLIED_FIELDS},
             'lcs_c_reward': rewards[0], 'lcs_reward': rewards[1],
             'lcs_c_correct': correct[0], 'lcs_correct': correct[1]}
+
+
+def flat_record(step: int, state: dict, observation: str, action: str, reward: float,
+                applied: dict) -> dict:
+    """Return the record of a flat step: ``lcs_c_action`` is the speed bit (see the README)."""
+    return make_record(step, state, observation, action[4], FLAT, action, (0.0, reward),
+                       (switch_correct(observation, action[4]), flat_correct(observation, action)),
+                       applied)
 
 
 def check_applied(robot, light, applied: dict) -> dict:
@@ -121,7 +130,6 @@ def disagreements(record: dict, previous: Optional[dict] = None) -> list:
     ``previous``: the positions against where the previous step left the robots and the light
     (unless it ended an episode: then the world started a new one).
     """
-    from rmlgs_ros.core.hierarchy import move_and_cells  # the hierarchy imports this module
     found = []
     move, cells = move_and_cells(record['lcs'], record['action'])
     meant = [move[0] * cells, move[1] * cells]
@@ -168,11 +176,10 @@ def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
     the LCS is the one LCS-C's decision routes to; both
     verdicts follow the judging rule, and the rewards their sign. With ``previous`` (the record
     before it): the next step, the same goal and the same number of robots. ``options`` (a
-    ``hierarchy.Options``; default the paper's run) says what the run's records are: the flat
+    ``roles.Options``; default the paper's run) says what the run's records are: the flat
     LCS's, LCS-C silent in the modular schedule's first phase, the bucket brigade's payment as
     LCS-C's reward (any finite amount) and the acting LCS rewarded for the whole step.
     """
-    from rmlgs_ros.core.hierarchy import FLAT, Options, route  # the hierarchy imports this module
     options = options or Options()
     if not isinstance(record, dict) or set(record) != set(FIELDS):
         got = sorted(record) if isinstance(record, dict) else type(record).__name__

@@ -175,3 +175,17 @@ class ReinforcementProgram:
         """Return every measure as plain data."""
         return {'performance': {k: p.as_dict() for k, p in self.performance.items()},
                 'episodes': self.episodes, 'caught': self.caught, 'catch_rate': self.catch_rate}
+
+
+def performance_line(step: int, summary: dict) -> str:
+    """Return the labelled line of ``/performance`` for people (nothing parses it)."""
+    def fmt(value: Optional[float]) -> str:
+        return '-' if value is None else f'{value:.3f}'
+
+    parts = [f'step={step}']
+    for name in summary['performance']:
+        p = summary['performance'][name]
+        parts.append(f'{name}: all={fmt(p["cumulative"])} last50={fmt(p["last_block"])}')
+    parts.append(f'episodes={summary["episodes"]} caught={summary["caught"]} '
+                 f'catch_rate={fmt(summary["catch_rate"])}')
+    return ' | '.join(parts)

@@ -36,17 +36,39 @@ from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, move_to_ros, paym
                                    payment_to_ros, population_to_ros, reward_from_ros,
                                    step_done_from_ros)
 from rmlgs_ros.core.classifier import check_bits, ClassifierSystem, Params
+from rmlgs_ros.core.experiment import payment_of, population_row, Responder
 from rmlgs_ros.core.files import has_checkpoint, previous
-from rmlgs_ros.core.hierarchy import (FLAT, FLAT_SPECS, move_and_cells, MOVERS, payment_of,
-                                      population_row, Responder, route, stream_seed)
+from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, move_and_cells, MOVERS, route, stream_seed
 from rmlgs_ros.core.world import move_of
-from rmlgs_ros.nodes.common import (ConfigError, on_set, Parameters, RecordedSteps, RmlgsNode,
-                                    run)
-from rmlgs_ros.nodes.params import groups
+from rmlgs_ros.nodes.base import RmlgsNode, run
+from rmlgs_ros.nodes.config import groups
+from rmlgs_ros.nodes.parameters import ConfigError, on_set, Parameters
 
 CANDIDATES = 4  # different observations (and held inputs) kept per step
 KEEP = 2  # recorded steps whose observations are kept (a forged step_done may come early)
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
+
+
+class RecordedSteps:
+    """
+    The last step the trainer recorded, as a node of the step loop knows it (from step_done).
+
+    It moves one step at a time: a step_done for the step after the last one moves it, one for
+    an older step is a repeat (a resend, or the backlog a late subscriber gets), and one for any
+    later step is refused, so no message for a step far ahead can move it.
+    """
+
+    def __init__(self, last: int = -1, adopt: bool = False):
+        self.last = last
+        self._adopt = adopt  # the first one heard may be any later step: where the run is
+
+    def note(self, step: int) -> Optional[bool]:
+        """Take a recorded step: True if it moved, None for a repeat, False if refused."""
+        adopt, self._adopt = self._adopt, False
+        if step == self.last + 1 or (adopt and step > self.last):
+            self.last = step
+            return True
+        return None if step <= self.last else False
 
 
 class LcsNode(RmlgsNode):

@@ -25,15 +25,17 @@ from typing import Optional, Tuple
 
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
-                                   payment_from_ros, performance_line, performance_to_ros,
-                                   reward_to_ros, state_from_ros, step_done_to_ros)
+                                   payment_from_ros, performance_to_ros, reward_to_ros,
+                                   state_from_ros, step_done_to_ros)
 from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
-from rmlgs_ros.core.hierarchy import FLAT, flat_record, FLAT_SPECS, rewards_of, route, SPECS
-from rmlgs_ros.core.record import check_applied, make_record, outcome_of
-from rmlgs_ros.core.reinforcement import FLAT_MEASURES, judge, MEASURES, ReinforcementProgram
+from rmlgs_ros.core.record import check_applied, flat_record, make_record, outcome_of
+from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, judge, MEASURES, performance_line,
+                                          ReinforcementProgram)
+from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, rewards_of, route, SPECS
 from rmlgs_ros.core.world import active_robot, sense
-from rmlgs_ros.nodes.common import ConfigError, on_set, Parameters, RmlgsNode, run
-from rmlgs_ros.nodes.params import groups, LcsParams
+from rmlgs_ros.nodes.base import RmlgsNode, run
+from rmlgs_ros.nodes.config import groups, LcsParams
+from rmlgs_ros.nodes.parameters import ConfigError, on_set, Parameters
 from std_msgs.msg import String
 
 WINDOW = 16  # recorded steps whose rewards are kept, to answer resends

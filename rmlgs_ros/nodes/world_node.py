@@ -27,11 +27,12 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_to_ros, bits_to_ros, episode_to_ros, grant_from_ros,
                                    move_from_ros, state_to_ros, step_done_from_ros)
 from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
-from rmlgs_ros.core.hierarchy import MOVERS, Options, SPECS, stream_seed
 from rmlgs_ros.core.record import applied_fields
+from rmlgs_ros.core.roles import MOVERS, Options, SPECS, stream_seed
 from rmlgs_ros.core.world import World
-from rmlgs_ros.nodes.common import ConfigError, Parameters, RmlgsNode, run, WARN_PERIOD
-from rmlgs_ros.nodes.params import groups
+from rmlgs_ros.nodes.base import RmlgsNode, run, WARN_PERIOD
+from rmlgs_ros.nodes.config import groups
+from rmlgs_ros.nodes.parameters import ConfigError, Parameters
 from std_msgs.msg import UInt32MultiArray
 
 WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still waits for

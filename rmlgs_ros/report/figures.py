@@ -34,7 +34,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 import numpy as np
-from rmlgs_ros.core.hierarchy import FLAT, move_and_cells, SPECS
+from rmlgs_ros.core.roles import FLAT, move_and_cells, SPECS
 from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES, move_of, walk as world_walk
 from rmlgs_ros.report.reader import Cell, load_report, Report, ReportError
 

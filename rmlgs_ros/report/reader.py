@@ -13,7 +13,7 @@ import os
 from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
-from rmlgs_ros.core.hierarchy import FLAT, SPECS
+from rmlgs_ros.core.roles import FLAT, SPECS
 from rmlgs_ros.report.writer import APPLIED_COLUMNS, EPISODE_COLUMNS, STEP_COLUMNS
 import yaml
 

@@ -22,8 +22,8 @@ import numpy as np
 
 import rmlgs_ros
 from rmlgs_ros.core.files import write_text
-from rmlgs_ros.core.hierarchy import POPULATION_FIELDS
 from rmlgs_ros.core.record import APPLIED_FIELDS
+from rmlgs_ros.core.roles import POPULATION_FIELDS
 
 # Beside the LCS's action, what the world applied (the record's APPLIED_FIELDS): the move in
 # cells, where the active robot and the light ended.

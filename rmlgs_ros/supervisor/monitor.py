@@ -26,9 +26,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import performance_from_ros, population_from_ros
-from rmlgs_ros.core.hierarchy import Options
 from rmlgs_ros.core.record import check_record, disagreements, Episodes
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES, ReinforcementProgram
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.report.writer import RunReport
 
 WARN_PERIOD = 5.0

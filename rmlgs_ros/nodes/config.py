@@ -8,7 +8,7 @@ node-level dataclasses below. Each dataclass checks its values when it is built,
 of a node's groups validates a whole batch of parameters before any of it is applied.
 
 Plain Python (no rclpy): the nodes declare their parameters from here, ``test/test_config.py``
-checks ``config/rmlgs.yaml`` against it, and ``python -m rmlgs_ros.nodes.params`` prints the
+checks ``config/rmlgs.yaml`` against it, and ``python -m rmlgs_ros.nodes.config`` prints the
 README's parameter table (``test/test_params.py`` checks that the README shows it).
 """
 
@@ -20,8 +20,8 @@ from typing import ClassVar, Dict, List, NamedTuple, Sequence, Tuple
 
 from rmlgs_ros.core.classifier import MAX_BITS, Params
 from rmlgs_ros.core.files import check_writable
-from rmlgs_ros.core.hierarchy import FLAT_SPECS, Options, SPECS
 from rmlgs_ros.core.reinforcement import TrainerConfig
+from rmlgs_ros.core.roles import FLAT_SPECS, Options, SPECS
 from rmlgs_ros.core.world import WorldConfig
 
 ROLES = (*SPECS, *FLAT_SPECS)  # the hierarchy's LCS, and the flat architecture's one

@@ -14,7 +14,7 @@ cleanly: SIGINT, then SIGTERM, then SIGKILL, on Ctrl-C too.
 three; ``--schedule modular --pretrain-steps N`` and ``--credit bucket_brigade`` run the other
 instruments of issue 9 (every node reads them as its ``experiment.*`` parameters).
 
-Starting, respawning and stopping processes live in ``rmlgs_ros.processes``; here is the
+Starting, respawning and stopping processes live in ``rmlgs_ros.supervisor.processes``; here is the
 orchestration: every resource is entered on one ``contextlib.ExitStack``, so each is released
 once, in reverse order, however the run ends.
 """
@@ -31,17 +31,18 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
 from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, LCS_NAMES, PERFORMANCE, RECORDED
-from rmlgs_ros.conversions import grant_to_ros, performance_line
-from rmlgs_ros.core.hierarchy import ARCHITECTURES, CREDITS, FLAT, Options, SCHEDULES
-from rmlgs_ros.core.reinforcement import ReinforcementProgram
+from rmlgs_ros.conversions import grant_to_ros
+from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
+from rmlgs_ros.core.roles import ARCHITECTURES, CREDITS, FLAT, Options, SCHEDULES
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
-from rmlgs_ros.isolation import DomainLock, isolated_env, transports_after_crash
-from rmlgs_ros.monitor import Monitor
-from rmlgs_ros.nodes.common import (ConfigError, make_executor, names_taken, NEWCOMER_AGE,
-                                    spin_for)
-from rmlgs_ros.processes import (EXIT_CONFIG, EXIT_IO, find_executable, Process, Respawn,
-                                 stop_all, StopRequest)
+from rmlgs_ros.lifecycle import EXIT_CONFIG, EXIT_IO, StopRequest
+from rmlgs_ros.nodes.base import make_executor, spin_for
+from rmlgs_ros.nodes.graph import names_taken, NEWCOMER_AGE
+from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
+from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env, transports_after_crash
+from rmlgs_ros.supervisor.monitor import Monitor
+from rmlgs_ros.supervisor.processes import find_executable, Process, Respawn, stop_all
 from std_msgs.msg import UInt32MultiArray
 import yaml
 
@@ -74,7 +75,7 @@ def share_file(*parts) -> str:
     except (ImportError, LookupError, ValueError, OSError):
         pass
     candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
-    candidates.append(os.path.join(os.path.dirname(__file__), '..', *parts))
+    candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
     for path in candidates:
         if os.path.exists(path):
             return os.path.abspath(path)
@@ -357,7 +358,7 @@ class Run:
         self._granted, self._granted_at = -GRANT_EVERY, -math.inf
         self._grant()
         if args.record:
-            from rmlgs_ros.recorder import Recorder
+            from rmlgs_ros.supervisor.recorder import Recorder
             try:
                 self.recorder = Recorder(self.report.path('bag'), nodes=self.run_nodes,
                                          context=context, namespace=self.namespace)

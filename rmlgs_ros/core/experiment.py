@@ -1,5 +1,5 @@
 """
-The two-level hierarchy of RMLGS (section 4), and the whole experiment as one pure loop.
+The whole experiment as one pure loop: the two-level hierarchy of RMLGS (section 4).
 
 LCS-C reads the 5-bit environmental message and answers 1 bit: ``0`` sends the 4 direction bits
 to LCS-1 (chase: one cell toward the light), ``1`` to LCS-2 (approach: two cells, under
@@ -25,125 +25,20 @@ same ``Options``: the ``experiment.*`` parameters):
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Dict, Optional, Tuple
-import zlib
+from typing import Callable, Dict, Optional
 
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
-from rmlgs_ros.core.record import applied_fields, make_record
+from rmlgs_ros.core.record import applied_fields, flat_record, make_record
 from rmlgs_ros.core.reinforcement import (flat_correct, FLAT_MEASURES, MEASURES, move_correct,
                                           ReinforcementProgram, switch_correct, TrainerConfig)
+from rmlgs_ros.core.roles import (check_options, FLAT, FLAT_SPECS, move_and_cells, rewards_of,
+                                  route, SPECS, stream_seed)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
-
-
-@dataclasses.dataclass(frozen=True)
-class LcsSpec:
-    """The shape of one classifier system of the hierarchy."""
-
-    condition_bits: int
-    action_bits: int
-    cells: int  # cells moved per step; 0 for LCS-C, which routes instead of moving
-
-
-SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
-MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
-# The flat architecture's one LCS: the cells it moves come from its action's speed bit.
-FLAT = 'flat'
-FLAT_SPECS = {FLAT: LcsSpec(5, 5, 0)}
-ARCHITECTURES = ('hierarchy', 'flat')
-SCHEDULES = ('holistic', 'modular')
-CREDITS = ('immediate', 'bucket_brigade')
-POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
-                     'offspring', 'offspring_winners', 'removed')
-
-
-@dataclasses.dataclass(frozen=True)
-class Options:
-    """
-    The options of a run's instruments (the nodes' ``experiment.*`` parameters, all read-only).
-
-    The same values as ``Experiment``'s keywords; ``check_options`` checks them when built.
-    """
-
-    architecture: str = dataclasses.field(default='hierarchy', metadata={
-        'doc': "'hierarchy' (LCS-C, LCS-1, LCS-2) or 'flat' (one LCS: 5 bits -> 4 move flags "
-               'and a speed bit)', 'read_only': True})
-    schedule: str = dataclasses.field(default='holistic', metadata={
-        'doc': "'holistic' (all learn at once) or 'modular' (LCS-1 and LCS-2 learn alone for "
-               'pretrain_steps steps, then LCS-C with them frozen)', 'read_only': True})
-    credit: str = dataclasses.field(default='immediate', metadata={
-        'doc': "'immediate' (the trainer pays every LCS) or 'bucket_brigade' (LCS-1/2 pay their "
-               'bid to LCS-C on lcs_c/payment; the trainer pays only the LCS that moved)',
-        'read_only': True})
-    pretrain_steps: int = dataclasses.field(default=1000, metadata={
-        'doc': "steps of LCS-1's and LCS-2's training alone (schedule 'modular')",
-        'read_only': True})
-    population_period: int = dataclasses.field(default=100, metadata={
-        'doc': 'cycles of an LCS between its population samples (<lcs>/population)',
-        'read_only': True})
-
-    def __post_init__(self):
-        """Check the combination; raise ``ValueError`` naming the parameter."""
-        try:
-            check_options(self.architecture, self.schedule, self.credit, self.pretrain_steps,
-                          self.population_period)
-        except ValueError as e:
-            text = str(e)
-            name = next((f.name for f in dataclasses.fields(self) if text.startswith(f.name)),
-                        'architecture' if 'flat' in text else 'credit')
-            raise ValueError(f'parameter {name}: {text}') from None
-
-    @property
-    def lcs_names(self) -> tuple:
-        """Return the names of the run's LCS (its nodes)."""
-        return tuple(FLAT_SPECS if self.architecture == 'flat' else SPECS)
-
-    @property
-    def movers(self) -> tuple:
-        """Return the LCS that move the robot (LCS-1 and LCS-2, or the flat LCS)."""
-        return (FLAT,) if self.architecture == 'flat' else MOVERS
-
-    def pretraining(self, step: int) -> bool:
-        """Whether ``step`` is in the modular schedule's first phase (LCS-C does not respond)."""
-        return self.schedule == 'modular' and step < self.pretrain_steps
-
-    def frozen(self, step: int) -> bool:
-        """Whether LCS-1 and LCS-2 are frozen at ``step`` (the modular schedule's second phase)."""
-        return self.schedule == 'modular' and step >= self.pretrain_steps
-
-
-def rewards_of(credit: str, program: ReinforcementProgram, ok_switch: Optional[bool],
-               ok_move: bool, payment: float = 0.0) -> Tuple[float, float]:
-    """
-    Return a hierarchy step's rewards: (LCS-C's, the acting LCS's); see ``Experiment.step``.
-
-    ``ok_switch`` None: LCS-C did not respond (its reward is 0). ``payment``: the bid the acting
-    LCS's winner paid to LCS-C's (the bucket brigade).
-    """
-    if credit == 'bucket_brigade':
-        return (0.0 if ok_switch is None else payment,
-                program.reward_for(ok_switch is not False and ok_move))
-    return (0.0 if ok_switch is None else program.reward_for(ok_switch),
-            program.reward_for(ok_move))
-
-
-def flat_record(step: int, state: dict, observation: str, action: str, reward: float,
-                applied: dict) -> dict:
-    """Return the record of a flat step: ``lcs_c_action`` is the speed bit (see the README)."""
-    return make_record(step, state, observation, action[4], FLAT, action, (0.0, reward),
-                       (switch_correct(observation, action[4]), flat_correct(observation, action)),
-                       applied)
 
 
 def payment_of(system: ClassifierSystem) -> float:
     """Return what an acting LCS's winner pays to LCS-C's (its bid; 0 when none won)."""
     return system.last_bid if system.pending else 0.0
-
-
-def move_and_cells(lcs: str, action: str) -> Tuple[Tuple[int, int], int]:
-    """Return the unit move and the cells of an acting LCS's action (flat: 4 flags + speed)."""
-    if lcs == FLAT:
-        return move_of(action[:4]), 2 if action[4] == '1' else 1
-    return move_of(action), SPECS[lcs].cells
 
 
 def population_row(name: str, system: ClassifierSystem, step: int,
@@ -167,16 +62,6 @@ def population_row(name: str, system: ClassifierSystem, step: int,
             'mean_specificity': round(spec, 6), 'covered': c['covered'],
             'offspring': c['offspring'], 'offspring_winners': offspring_winners,
             'removed': c['removed']}
-
-
-def route(decision: str) -> str:
-    """Return the LCS that LCS-C's decision sends the direction bits to."""
-    return 'lcs_2' if decision == '1' else 'lcs_1'
-
-
-def stream_seed(seed: int, name: str) -> list:
-    """Return the seed of one component's random stream, derived from the run's seed."""
-    return [int(seed), zlib.crc32(name.encode())]
 
 
 class Responder:
@@ -316,22 +201,3 @@ class Experiment:
             if on_record:
                 on_record(record)
         return self.program.summary()
-
-
-def check_options(architecture: str, schedule: str, credit: str, pretrain_steps: int = 1000,
-                  population_period: int = 100) -> None:
-    """Raise ``ValueError`` naming the option when a combination is invalid or meaningless."""
-    for name, value, allowed in (('architecture', architecture, ARCHITECTURES),
-                                 ('schedule', schedule, SCHEDULES), ('credit', credit, CREDITS)):
-        if value not in allowed:
-            raise ValueError(f'{name} {value!r}: expected one of {", ".join(allowed)}')
-    for name, value in (('pretrain_steps', pretrain_steps),
-                        ('population_period', population_period)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f'{name} {value!r}: expected an integer >= 1')
-    if architecture == 'flat' and (schedule, credit) != ('holistic', 'immediate'):
-        raise ValueError('the flat architecture has one LCS: only schedule holistic and credit '
-                         'immediate apply to it')
-    if schedule == 'modular' and credit == 'bucket_brigade':
-        raise ValueError('schedule modular with credit bucket_brigade: LCS-C would learn only '
-                         'from the bids of frozen LCSs, which do not depend on its choice')

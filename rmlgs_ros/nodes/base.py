@@ -1,0 +1,121 @@
+"""What every RMLGS node shares: the executor, the base node and the process loop."""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from typing import Callable, Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from rmlgs_ros.lifecycle import (die_with_parent, end_within, EXIT_CONFIG, EXIT_IO, ORPHAN_GRACE,
+                                 StopRequest)
+from rmlgs_ros.nodes.graph import GRAPH_CHECK_PERIOD, names_taken, NEWCOMER_AGE, refuse_duplicate
+from rmlgs_ros.nodes.parameters import ConfigError
+
+try:  # Jazzy (7.1.4+) and Kilted; Humble has none
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # pragma: no cover - depends on the distribution
+    EventsExecutor = None
+
+SPIN_TIMEOUT = 0.1  # seconds; nothing spins without a timeout (rclpy 9.1.2's EventsExecutor)
+WARN_PERIOD = 5.0  # seconds between repeats of a warning about bad input
+
+
+def make_executor(context=None):
+    """Return the fastest executor there is: EventsExecutor, else SingleThreadedExecutor."""
+    cls = EventsExecutor or SingleThreadedExecutor
+    return cls(context=context)
+
+
+def spin_for(executor, timeout_sec: float = SPIN_TIMEOUT, until: Optional[Future] = None):
+    """
+    Run callbacks as they come for ``timeout_sec`` seconds, or until ``until`` is done.
+
+    One call serves every callback that comes meanwhile: ``spin_once`` serves one and returns,
+    and the EventsExecutor pays for each return to Python (on a loaded machine each one also
+    gives the CPU away), which was a good part of a step. Always with a timeout (Kilted).
+    """
+    executor.spin_until_future_complete(until if until is not None else Future(),
+                                        timeout_sec=timeout_sec)
+
+
+class RmlgsNode(Node):
+    """A node of the step loop: counts and warns (rate-limited) about what it drops."""
+
+    def __init__(self, default_name: str, **kwargs):
+        super().__init__(kwargs.pop('node_name', default_name), **kwargs)
+        self.dropped = 0
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        self.get_logger().warning(why, throttle_duration_sec=WARN_PERIOD)
+
+    def close(self) -> None:
+        """Finish before the node is destroyed (nothing to do by default)."""
+
+
+def run(make_node: Callable[[], Node], args=None) -> int:
+    """
+    Run one node until Ctrl-C, SIGTERM or shutdown; return the exit status.
+
+    SIGINT and SIGTERM only set a flag (``StopRequest``): the callback that runs finishes, and
+    the node is closed and destroyed between two spins, so a stop never lands in the middle of a
+    checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
+    name runs already (seen within GRAPH_WAIT before it spins, or while it is younger than
+    NEWCOMER_AGE); a supervised one leaves that to its supervisor and dies with it. A bad
+    parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 74.
+    """
+    code = 0
+    node, supervised = None, False
+    with StopRequest() as stop:
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except _rclpy.RCLError as e:  # --ros-args that rcl cannot parse (a bad -p or params file)
+            reason = re.sub(r', at \S+:\d+', '', str(e))
+            print(f'error: invalid ROS arguments: {reason}', file=sys.stderr)
+            return EXIT_CONFIG
+        try:
+            supervised = die_with_parent()
+            node = make_node()
+            if not supervised:
+                refuse_duplicate(node)
+            executor = make_executor()
+            executor.add_node(node)
+            born = next_check = time.monotonic()
+            while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
+                spin_for(executor)
+                if not supervised and time.monotonic() >= next_check:
+                    next_check = time.monotonic() + GRAPH_CHECK_PERIOD
+                    if time.monotonic() - born < NEWCOMER_AGE:
+                        refuse_duplicate(node, wait=0)  # it was there first
+                    elif names_taken(node, wait=0):
+                        node.get_logger().warning(
+                            f'another node named {node.get_fully_qualified_name()} appeared in '
+                            'this domain: it should refuse to start; if it does not, stop it',
+                            throttle_duration_sec=60.0)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass  # a Ctrl-C before the handler was in place; a shutdown from elsewhere
+        except ConfigError as e:
+            print(f'error: {e}', file=sys.stderr)
+            code = EXIT_CONFIG
+        except OSError as e:  # a checkpoint that cannot be written (a full disk, ...)
+            print(f'error: {node.get_name() if node else "node"}: {e}', file=sys.stderr)
+            code = EXIT_IO
+        finally:
+            if supervised:  # a shutdown stuck in DDS must not outlive the supervisor
+                end_within(ORPHAN_GRACE)
+            if node is not None:
+                try:
+                    node.close()
+                except OSError as e:
+                    print(f'error: {node.get_name()}: {e}', file=sys.stderr)
+                    code = code or EXIT_IO
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return code
