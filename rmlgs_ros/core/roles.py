@@ -92,6 +92,11 @@ class Options:
         return tuple(FLAT_SPECS if self.architecture == 'flat' else SPECS)
 
     @property
+    def nodes(self) -> tuple:
+        """Return the nodes of the run: the world, the trainer and the LCS of its architecture."""
+        return ('world', 'trainer', *self.lcs_names)
+
+    @property
     def movers(self) -> tuple:
         """Return the LCS that move the robot (LCS-1 and LCS-2, or the flat LCS)."""
         return (FLAT,) if self.architecture == 'flat' else MOVERS

@@ -21,7 +21,6 @@ once, in reverse order, however the run ends.
 
 import argparse
 import contextlib
-import dataclasses
 import math
 import os
 import sys
@@ -30,7 +29,7 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.utilities import remove_ros_args
-from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, LCS_NAMES, PERFORMANCE, RECORDED
+from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, LCS_NAMES, RECORDED
 from rmlgs_ros.conversions import grant_to_ros
 from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
 from rmlgs_ros.core.roles import ARCHITECTURES, CREDITS, FLAT, Options, SCHEDULES
@@ -40,13 +39,14 @@ from rmlgs_ros.nodes.base import make_executor, spin_for
 from rmlgs_ros.nodes.graph import names_taken, NEWCOMER_AGE
 from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
-from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env, transports_after_crash
+from rmlgs_ros.supervisor.isolation import transports_after_crash
 from rmlgs_ros.supervisor.monitor import Monitor
 from rmlgs_ros.supervisor.processes import find_executable, Process, Respawn, stop_all
+from rmlgs_ros.supervisor.settings import (node_arguments, PACKAGE, ros_settings, run_parameters,
+                                           SetupError, share_file)
 from std_msgs.msg import UInt32MultiArray
 import yaml
 
-PACKAGE = 'rmlgs_ros'
 NODES = ('world', 'trainer', *LCS_NAMES)  # the hierarchy's run
 BAG_QUIET = 0.5  # seconds without a message after the last step: the bag holds it all
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
@@ -55,31 +55,10 @@ DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last
 # back instead of losing a record and stalling.
 GRANT_WINDOW, GRANT_EVERY = 500, 50
 GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
-DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
-
-
-class SetupError(Exception):
-    """The run cannot start (bad settings, no domain, an unwritable report folder): exit 2."""
 
 
 class Interrupted(Exception):
     """SIGINT or SIGTERM came (exit 128 + the signal)."""
-
-
-def share_file(*parts) -> str:
-    """Return a file of the package's share folder (installed, or in the source checkout)."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
-    candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
-    candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
-    for path in candidates:
-        if os.path.exists(path):
-            return os.path.abspath(path)
-    raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
 
 
 def parse_args(argv):
@@ -157,56 +136,12 @@ def parse_args(argv):
                                args.pretrain_steps)
     except ValueError as e:
         parser.error(str(e).replace('parameter ', '--', 1).replace('_', '-', 1))
-    nodes = run_nodes(args.options)
+    nodes = args.options.nodes
     args.nodes = [n for n in (args.nodes or ','.join(nodes)).split(',') if n]
     unknown = sorted(set(args.nodes) - set(nodes))
     if unknown:
         parser.error(f'--nodes: unknown node(s) {", ".join(unknown)}; they are {", ".join(nodes)}')
     return args
-
-
-def run_nodes(options: Options = Options()) -> tuple:
-    """Return the nodes of a run: the world, the trainer and the LCS of its architecture."""
-    return ('world', 'trainer', *options.lcs_names)
-
-
-def run_parameters(args, params_file: str, report: RunReport) -> str:
-    """
-    Write the run's own parameter file into the report: the given one plus this run's settings.
-
-    Each node's settings go in its own ``/**/<node>`` section (on the command line, ``-p`` would
-    lose to a node section of the file).
-    """
-    with open(params_file) as f:
-        params = yaml.safe_load(f)
-    if not isinstance(params, dict):
-        raise ValueError(f'{params_file}: not a ROS 2 parameter file')
-
-    def section(name):
-        return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
-    params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
-    options = {f'experiment.{k}': v for k, v in dataclasses.asdict(args.options).items()}
-    # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
-    section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
-                             'recorders': 1 + bool(args.record)})
-    # Checkpoints: a node that is restarted goes on from where it was.
-    for name in run_nodes(args.options):
-        lcs = name not in ('world', 'trainer')
-        folder = 'rules' if lcs else 'state'
-        section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
-                              'checkpoint.resume': True, **options})  # the run's instruments
-        if lcs:
-            section(name)['checkpoint.period'] = args.checkpoint_period
-    path = report.path('parameters.yaml')
-    with open(path, 'w') as f:
-        yaml.safe_dump(params, f, sort_keys=False)
-    return path, section('world')
-
-
-def node_arguments(name: str, params_file: str, namespace: str) -> list:
-    """Return the ROS arguments of one node of the run."""
-    return ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
-            '--params-file', params_file]
 
 
 def print_summary(summary: dict, out=sys.stdout) -> None:
@@ -226,54 +161,13 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
           f' ({0 if rate is None else 100 * rate:.1f}%); report: {summary["report"]}', file=out)
 
 
-def ros_settings(args, stack: contextlib.ExitStack):
-    """
-    Return the run's (domain, environment of the nodes, namespace, watch hint, lock fds).
-
-    By default the environment's domain and discovery range and the root namespace; with
-    ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
-    that inherits the lock fds when it ends), localhost discovery and ``/rmlgs_<pid>_<domain>``.
-    """
-    discovery = args.discovery or ('localhost' if args.isolated else None)
-    fds = ()
-    if args.isolated:
-        lock = DomainLock(args.domain_id)
-        try:
-            domain = lock.acquire()
-        except RuntimeError as e:
-            raise SetupError(str(e)) from None
-        stack.callback(lock.release)
-        fds = (lock.fileno(),)
-    elif args.domain_id is not None:
-        domain = args.domain_id
-    else:
-        text = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
-        if not text.isdigit() or int(text) > 232:
-            raise SetupError(f'ROS_DOMAIN_ID={text!r} is not a domain ID (0 to 232)')
-        domain = int(text)
-    if discovery:
-        env = isolated_env(domain, discovery == 'localhost')
-    else:
-        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
-    namespace = args.namespace or (f'/rmlgs_{os.getpid()}_{domain}' if args.isolated else '/')
-    return domain, env, namespace, watch_hint(domain, env, namespace), fds
-
-
-def watch_hint(domain: int, env: dict, namespace: str) -> str:
-    """Return the command that shows the run from another terminal of this machine."""
-    words = [] if domain == 0 else [f'ROS_DOMAIN_ID={domain}']
-    words += [f'{k}={env[k]}' for k in DISCOVERY_ENV if k in env and env[k] != os.environ.get(k)]
-    topic = namespace.rstrip('/') + '/' + PERFORMANCE
-    return ' '.join(words + ['ros2', 'topic', 'echo', topic])
-
-
 class Run:
     """One experiment: its settings, its resources (on an ExitStack) and how it ended."""
 
     def __init__(self, args, log=print, stop: StopRequest = None):
         self.args, self.log, self.stop = args, log, stop or StopRequest()
         self.mode = 'in-process' if args.in_process else 'processes'
-        self.run_nodes = run_nodes(args.options)
+        self.run_nodes = args.options.nodes
         self.failure, self.status = None, 1
         self.domain = self.report = self.monitor = self.recorder = None
         self.folder = None

@@ -1,0 +1,119 @@
+"""
+A run's settings: its parameter file, each node's ROS arguments, its domain and namespace.
+
+The supervisor and the benchmarks build a run's settings here, so both start the same nodes the
+same way.
+"""
+
+import contextlib
+import dataclasses
+import os
+import sys
+
+from rmlgs_ros.contract import PERFORMANCE
+from rmlgs_ros.report.writer import RunReport
+from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
+import yaml
+
+PACKAGE = 'rmlgs_ros'
+DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
+
+
+class SetupError(Exception):
+    """The run cannot start (bad settings, no domain, an unwritable report folder): exit 2."""
+
+
+def share_file(*parts) -> str:
+    """Return a file of the package's share folder (installed, or in the source checkout)."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
+    except (ImportError, LookupError, ValueError, OSError):
+        pass
+    candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
+    candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
+    for path in candidates:
+        if os.path.exists(path):
+            return os.path.abspath(path)
+    raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
+
+
+def run_parameters(args, params_file: str, report: RunReport) -> str:
+    """
+    Write the run's own parameter file into the report: the given one plus this run's settings.
+
+    Each node's settings go in its own ``/**/<node>`` section (on the command line, ``-p`` would
+    lose to a node section of the file).
+    """
+    with open(params_file) as f:
+        params = yaml.safe_load(f)
+    if not isinstance(params, dict):
+        raise ValueError(f'{params_file}: not a ROS 2 parameter file')
+
+    def section(name):
+        return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
+    params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
+    options = {f'experiment.{k}': v for k, v in dataclasses.asdict(args.options).items()}
+    # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
+    section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
+                             'recorders': 1 + bool(args.record)})
+    # Checkpoints: a node that is restarted goes on from where it was.
+    for name in args.options.nodes:
+        lcs = name not in ('world', 'trainer')
+        folder = 'rules' if lcs else 'state'
+        section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
+                              'checkpoint.resume': True, **options})  # the run's instruments
+        if lcs:
+            section(name)['checkpoint.period'] = args.checkpoint_period
+    path = report.path('parameters.yaml')
+    with open(path, 'w') as f:
+        yaml.safe_dump(params, f, sort_keys=False)
+    return path, section('world')
+
+
+def node_arguments(name: str, params_file: str, namespace: str) -> list:
+    """Return the ROS arguments of one node of the run."""
+    return ['--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
+            '--params-file', params_file]
+
+
+def ros_settings(args, stack: contextlib.ExitStack):
+    """
+    Return the run's (domain, environment of the nodes, namespace, watch hint, lock fds).
+
+    By default the environment's domain and discovery range and the root namespace; with
+    ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
+    that inherits the lock fds when it ends), localhost discovery and ``/rmlgs_<pid>_<domain>``.
+    """
+    discovery = args.discovery or ('localhost' if args.isolated else None)
+    fds = ()
+    if args.isolated:
+        lock = DomainLock(args.domain_id)
+        try:
+            domain = lock.acquire()
+        except RuntimeError as e:
+            raise SetupError(str(e)) from None
+        stack.callback(lock.release)
+        fds = (lock.fileno(),)
+    elif args.domain_id is not None:
+        domain = args.domain_id
+    else:
+        text = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
+        if not text.isdigit() or int(text) > 232:
+            raise SetupError(f'ROS_DOMAIN_ID={text!r} is not a domain ID (0 to 232)')
+        domain = int(text)
+    if discovery:
+        env = isolated_env(domain, discovery == 'localhost')
+    else:
+        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
+    namespace = args.namespace or (f'/rmlgs_{os.getpid()}_{domain}' if args.isolated else '/')
+    return domain, env, namespace, watch_hint(domain, env, namespace), fds
+
+
+def watch_hint(domain: int, env: dict, namespace: str) -> str:
+    """Return the command that shows the run from another terminal of this machine."""
+    words = [] if domain == 0 else [f'ROS_DOMAIN_ID={domain}']
+    words += [f'{k}={env[k]}' for k in DISCOVERY_ENV if k in env and env[k] != os.environ.get(k)]
+    topic = namespace.rstrip('/') + '/' + PERFORMANCE
+    return ' '.join(words + ['ros2', 'topic', 'echo', topic])
