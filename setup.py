@@ -11,10 +11,10 @@ package_name = 'rmlgs_ros'
 # `ros2 run rmlgs_ros <name>` finds it; `pip install -e .` puts it in bin/.
 CONSOLE_SCRIPTS = {
     'world': 'rmlgs_ros.nodes.world_node:main',
-    'lcs_c': 'rmlgs_ros.nodes.lcs_node:main_lcs_c',
-    'lcs_1': 'rmlgs_ros.nodes.lcs_node:main_lcs_1',
-    'lcs_2': 'rmlgs_ros.nodes.lcs_node:main_lcs_2',
-    'flat': 'rmlgs_ros.nodes.lcs_node:main_flat',
+    'lcs_c': 'rmlgs_ros.nodes.router_node:main',
+    'lcs_1': 'rmlgs_ros.nodes.mover_node:main_lcs_1',
+    'lcs_2': 'rmlgs_ros.nodes.mover_node:main_lcs_2',
+    'flat': 'rmlgs_ros.nodes.flat_node:main',
     'trainer': 'rmlgs_ros.nodes.trainer_node:main',
     'supervisor': 'rmlgs_ros.supervisor.cli:main',
     'demo': 'rmlgs_ros.demo:main',

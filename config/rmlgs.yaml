@@ -1,12 +1,12 @@
 # RMLGS parameters: the supervisor passes this file to every node; by hand:
 #   ros2 run rmlgs_ros world --ros-args --params-file <share>/rmlgs_ros/config/rmlgs.yaml
-# Every key here is a declared parameter (test_config checks it); the README's table says what
+# Every key here is a declared parameter (test_config checks it); docs/parameters.md says what
 # each means. Values here equal the nodes' own defaults. Sections are /**/<node> so that they apply
 # in any namespace (the supervisor puts each run in one of its own).
 /**:
   ros__parameters:
     seed: 0                       # the run's seed; each node derives its own stream from it
-    # The run's instruments (issue 9): every node reads them (the supervisor's --architecture, ...).
+    # The run's variant: every node reads them (the supervisor's --architecture, ...).
     experiment.architecture: hierarchy   # or flat: the world, the trainer and the node flat
     experiment.schedule: holistic        # or modular: LCS-1 and LCS-2 first, then LCS-C
     experiment.credit: immediate         # or bucket_brigade: lcs_c/payment
@@ -58,7 +58,7 @@
     recorders: 0                  # step_record subscribers to wait for (the supervisor: 1)
     checkpoint.path: ''           # the world saved after each step (the supervisor: the report)
     checkpoint.resume: false
-    world.env_type: 1             # 1..4, see the README
+    world.env_type: 1             # 1..4, see docs/architecture.md
     world.width: 20
     world.height: 20
     world.goal: [10, 10]

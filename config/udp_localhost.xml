@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of a node that the supervisor restarted after a crash (rmlgs_ros/isolation.py):
-  what ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sets up in rmw_fastrtps (no multicast, localhost
-  as the initial peer, 32 participants), with UDP alone instead of shared memory and UDP.
+  Fast DDS profile of a node that the supervisor restarted after a crash
+  (rmlgs_ros/supervisor/isolation.py): what ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sets up in
+  rmw_fastrtps (no multicast, localhost as the initial peer, 32 participants), with UDP alone
+  instead of shared memory and UDP.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -32,10 +32,9 @@ from typing import Optional
 
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, SPECS
+from rmlgs_ros.core.roles import ALL_LCS, FLAT, MOVERS
 from std_msgs.msg import Float64MultiArray, Int32MultiArray, String, UInt32MultiArray
 
-LCS_NAMES = tuple(SPECS)  # the names (and shapes) of the LCS are defined by the core
 # The bucket brigade's payment, from the acting LCS's winner to LCS-C's: Float64MultiArray
 # [step, amount] (the bid that winner paid).
 PAYMENT = 'lcs_c/payment'
@@ -94,17 +93,15 @@ def topics() -> dict:
         PERFORMANCE_DATA: (Float64MultiArray, STATUS_QOS),
         RECORDED: (UInt32MultiArray, GRANT_QOS),
     }
-    for lcs in LCS_NAMES:
+    for lcs in ALL_LCS:
         table[lcs_topic(lcs, 'action')] = (UInt32MultiArray, STEP_QOS)
         table[lcs_topic(lcs, 'reward')] = (Float64MultiArray, STEP_QOS)
-        if SPECS[lcs].cells:
+        if lcs in MOVERS:
             table[lcs_topic(lcs, 'input')] = (UInt32MultiArray, STEP_QOS)
+        if lcs in (*MOVERS, FLAT):
             table[lcs_topic(lcs, 'cmd_move')] = (TwistStamped, STEP_QOS)
-    table[lcs_topic(FLAT, 'action')] = (UInt32MultiArray, STEP_QOS)
-    table[lcs_topic(FLAT, 'reward')] = (Float64MultiArray, STEP_QOS)
-    table[lcs_topic(FLAT, 'cmd_move')] = (TwistStamped, STEP_QOS)
     table[PAYMENT] = (Float64MultiArray, STEP_QOS)
-    for lcs in (*LCS_NAMES, *FLAT_SPECS):  # off the step's path, kept for a late subscriber
+    for lcs in ALL_LCS:  # off the step's path, kept for a late subscriber
         table[lcs_topic(lcs, 'population')] = (Float64MultiArray, EVENT_QOS)
     return table
 

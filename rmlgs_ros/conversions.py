@@ -39,12 +39,12 @@ from typing import Dict, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Twist, TwistStamped, Vector3
+from rmlgs_ros.core.record import MAX_STEP
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES
 from rmlgs_ros.core.roles import POPULATION_FIELDS
 from std_msgs.msg import (Float64MultiArray, Header, Int32MultiArray, MultiArrayDimension,
                           MultiArrayLayout, UInt32MultiArray)
 
-MAX_STEP = 2 ** 31 - 1
 FRAME = 'grid'
 # The episode's outcome as a number: its index here. 'stopped': the world's last message, the
 # run ended in this episode (so a reader knows it has every ended episode before it).
@@ -62,7 +62,7 @@ def _new(cls):
 
     The generated ``__init__`` builds a default for each field before taking the given value
     (a ``MultiArrayLayout`` for each array, a ``Point`` and a ``Quaternion`` for each pose, an
-    import statement each): that was most of what a dozen messages a step cost. The fields are
+    import statement each): most of what a dozen messages a step would cost. The fields are
     then set through the class's own properties, which check them as the class does.
     """
     msg = cls.__new__(cls)
@@ -103,13 +103,9 @@ LAYOUTS = {name: _layout(fields) for name, fields in FIELDS.items()}
 _BITS_LAYOUTS = {5: 'observation', 4: 'direction', 1: 'switch'}  # bits -> layout name
 
 
-def bits_fields(length: int) -> str:
-    """Return the name of the layout of a bit message of ``length`` bits."""
-    return _BITS_LAYOUTS.get(length, f'bits{length}')
-
-
-def _layout_for(length: int) -> MultiArrayLayout:
-    name = _BITS_LAYOUTS.get(length) or bits_fields(length)
+def _bits_layout(length: int) -> MultiArrayLayout:
+    """Return the layout of a bit message of ``length`` bits (another length: b0, b1, ...)."""
+    name = _BITS_LAYOUTS.get(length, f'bits{length}')
     if name not in LAYOUTS:
         LAYOUTS[name] = _layout(('step', *(f'b{i}' for i in range(length))))
     return LAYOUTS[name]
@@ -150,7 +146,7 @@ def bits_to_ros(step: int, bits: str) -> UInt32MultiArray:
     if not bits or bits.strip('01'):
         raise ValueError(f'bits {bits!r} are not 0/1')
     msg = _new(UInt32MultiArray)
-    msg.layout = _layout_for(len(bits))
+    msg.layout = _bits_layout(len(bits))
     msg.data = array('I', (step, *map(int, bits)))
     return msg
 
@@ -160,7 +156,7 @@ def bits_from_ros(msg: UInt32MultiArray, length: int) -> Tuple[int, str]:
     data = msg.data
     if len(data) != length + 1:
         raise ValueError(f'{len(data)} elements: expected the step and {length} bits')
-    _check_layout(msg, _layout_for(length), 'bits')
+    _check_layout(msg, _bits_layout(length), 'bits')
     values = data.tolist()[1:]
     if max(values, default=0) > 1:
         raise ValueError(f'bits {values} are not 0/1')
@@ -213,7 +209,7 @@ def payment_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[i
 # --- population (a sample of an LCS's store) ---------------------------------------------------
 
 def population_to_ros(row: dict) -> Float64MultiArray:
-    """Return the message of a ``hierarchy.population_row`` (its ``lcs`` is the topic's)."""
+    """Return the message of an ``experiment.population_row`` (its ``lcs`` is the topic's)."""
     msg = Float64MultiArray()
     msg.layout = LAYOUTS['population']
     values = [row[f] for f in FIELDS['population']]

@@ -33,14 +33,13 @@ from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.record import Episodes
 from rmlgs_ros.core.reinforcement import Performance, TrainerConfig
-from rmlgs_ros.core.roles import (ARCHITECTURES, check_options, CREDITS, FLAT_SPECS, SCHEDULES,
-                                  SPECS)
+from rmlgs_ros.core.roles import (ALL_LCS, ARCHITECTURES, check_options, CREDITS, Options,
+                                  SCHEDULES)
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.report.writer import RunReport
 
 CHECKPOINTS = (1000, 5000, 20000)
-LCS_NAMES = (*SPECS, *FLAT_SPECS)
-MEASURES = ('lcs_c', 'lcs_1', 'lcs_2', 'flat', 'system')
+MEASURES = (*ALL_LCS, 'system')
 KEYS = ('env_type', 'seed', 'architecture', 'schedule', 'credit', 'params', 'steps')
 
 
@@ -50,20 +49,25 @@ class Job(NamedTuple):
     env_type: int
     seed: int
     steps: int
-    architecture: str = 'hierarchy'
-    schedule: str = 'holistic'
-    credit: str = 'immediate'
+    options: Options = Options()
     params_name: str = 'defaults'
     params: Optional[dict] = None  # lcs name -> Params fields (all given)
-    pretrain_steps: int = 1000
     folder: Optional[str] = None   # the report folder (None: no report, the measures only)
 
     @property
     def variant(self) -> str:
         """Return the variant's name: architecture, schedule, credit and parameter set."""
-        if self.architecture == 'flat':
+        o = self.options
+        if o.architecture == 'flat':
             return f'flat_{self.params_name}'
-        return f'{self.architecture}_{self.schedule}_{self.credit}_{self.params_name}'
+        return f'{o.architecture}_{o.schedule}_{o.credit}_{self.params_name}'
+
+    def variant_keys(self) -> dict:
+        """Return the variant as config.json and summary.json name it."""
+        o = self.options
+        return {'architecture': o.architecture, 'schedule': o.schedule, 'credit': o.credit,
+                'params': self.params_name,
+                'pretrain_steps': o.pretrain_steps if o.schedule == 'modular' else 0}
 
 
 class Tracker:
@@ -89,16 +93,12 @@ def run_one(job: Job) -> dict:
     params = {name: Params(**values) for name, values in (job.params or {}).items()}
     world = WorldConfig(env_type=job.env_type)
     trainer = TrainerConfig()
-    experiment = Experiment(world, trainer, params, seed=job.seed, architecture=job.architecture,
-                            schedule=job.schedule, credit=job.credit,
-                            pretrain_steps=job.pretrain_steps)
+    experiment = Experiment(world, trainer, params, seed=job.seed, options=job.options)
     report = None
     if job.folder:
         report = RunReport(job.folder, {
             'env_type': job.env_type, 'steps': job.steps, 'seed': job.seed,
-            'mode': f'pure core, {job.variant}', 'architecture': job.architecture,
-            'schedule': job.schedule, 'credit': job.credit, 'params': job.params_name,
-            'pretrain_steps': experiment.pretrain_steps,
+            'mode': f'pure core, {job.variant}', **job.variant_keys(),
             'world': {'width': world.width, 'height': world.height, 'goal': list(world.goal),
                       'emergency_distance': world.emergency_distance},
             'trainer': dataclasses.asdict(trainer),
@@ -120,9 +120,7 @@ def run_one(job: Job) -> dict:
     seconds = time.perf_counter() - started
     summary = {
         'env_type': job.env_type, 'seed': job.seed, 'steps': job.steps,
-        'steps_done': job.steps, 'architecture': job.architecture, 'schedule': job.schedule,
-        'credit': job.credit, 'params': job.params_name,
-        'pretrain_steps': experiment.pretrain_steps, 'mode': 'pure core',
+        'steps_done': job.steps, **job.variant_keys(), 'mode': 'pure core',
         **experiment.program.summary(),
         'first_perfect_block': tracker.first_perfect, 'P_at': tracker.at,
         'mistakes': {n: p.total - p.correct for n, p in experiment.program.performance.items()},
@@ -142,7 +140,7 @@ def table_columns(checkpoints=CHECKPOINTS) -> List[str]:
     for name in MEASURES:
         columns += [f'{name}_P', f'{name}_last50', f'{name}_first_perfect', f'{name}_mistakes',
                     *(f'{name}_P@{c}' for c in checkpoints)]
-    columns += ['episodes', 'caught', 'catch_rate', *(f'rules_{n}' for n in LCS_NAMES),
+    columns += ['episodes', 'caught', 'catch_rate', *(f'rules_{n}' for n in ALL_LCS),
                 'rules_total', 'seconds', 'us_per_step', 'report']
     return columns
 
@@ -161,7 +159,7 @@ def table_row(summary: dict, checkpoints=CHECKPOINTS) -> dict:
             row[f'{name}_P@{c}'] = summary['P_at'].get(str(c), {}).get(name)
     row.update({'episodes': summary['episodes'], 'caught': summary['caught'],
                 'catch_rate': summary['catch_rate']})
-    for name in LCS_NAMES:
+    for name in ALL_LCS:
         row[f'rules_{name}'] = summary['rules'].get(name)
     row['rules_total'] = sum(summary['rules'].values())
     row['seconds'] = summary['seconds']
@@ -213,9 +211,9 @@ def read_params_sets(path: Optional[str]) -> Dict[str, dict]:
 
 def full_params(values: dict) -> dict:
     """Return lcs -> every Params field, from common values and per-LCS sections."""
-    common = {k: v for k, v in values.items() if k not in LCS_NAMES}
+    common = {k: v for k, v in values.items() if k not in ALL_LCS}
     result = {}
-    for lcs in LCS_NAMES:
+    for lcs in ALL_LCS:
         own = values.get(lcs) or {}
         if not isinstance(own, dict):
             raise ValueError(f'{lcs}: expected a mapping of parameters')
@@ -244,8 +242,8 @@ def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
     jobs = []
     for (architecture, schedule, credit), (name, params), env_type, seed in itertools.product(
             combos, params_sets.items(), env_types, seeds):
-        job = Job(env_type, seed, steps, architecture, schedule, credit, name, params,
-                  pretrain_steps)
+        job = Job(env_type, seed, steps, Options(architecture, schedule, credit, pretrain_steps),
+                  name, params)
         folder = os.path.join(out, f'{job.variant}_env{env_type}_seed{seed}') if out else None
         jobs.append(job._replace(folder=folder))
     return jobs

@@ -17,14 +17,13 @@ LCS it chose were both right).
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_architecture.py``.
 """
 
-import argparse
-import json
 import os
 import platform
 import statistics
 import sys
 import time
 
+import benchlib
 from rmlgs_ros import sweep
 from rmlgs_ros.core.world import ENV_TYPES
 
@@ -103,7 +102,8 @@ def paired(runs, env_types, a, b):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    """Run the benchmark."""
+    parser = benchlib.Arguments(__doc__, quick={'seeds': 2, 'steps': 2000})
     parser.add_argument('--seeds', type=int, default=10, help='seeds per environment type')
     parser.add_argument('--steps', type=int, default=20000, help='steps per run')
     parser.add_argument('--env-types', type=int, nargs='+', default=sorted(ENV_TYPES))
@@ -111,11 +111,7 @@ def main(argv=None):
     parser.add_argument('--pretrain-steps', type=int, default=1000,
                         help='modular: steps LCS-1 and LCS-2 learn before they freeze')
     parser.add_argument('--workers', type=int, default=1, help='processes (default 1)')
-    parser.add_argument('--quick', action='store_true', help='smoke run: 2 seeds, 2000 steps')
-    parser.add_argument('--json', metavar='PATH', help='write every run summary here as JSON')
     args = parser.parse_args(argv)
-    if args.quick:
-        args.seeds, args.steps = 2, 2000
     seeds = range(args.seeds)
     params = sweep.read_params_sets(None)
     jobs, names = [], []
@@ -142,12 +138,10 @@ def main(argv=None):
         if 'hierarchy' in args.variants and other in args.variants:
             print('\n'.join(paired(runs, args.env_types, 'hierarchy', other)))
     print(f'\n{len(runs)} runs in {wall:.0f} s wall')
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({'definition': DEFINITION, 'steps': args.steps, 'seeds': list(seeds),
-                       'env_types': args.env_types, 'pretrain_steps': args.pretrain_steps,
-                       'wall_s': wall, 'runs': runs}, f, indent=1)
-        print(f'results: {args.json}')
+    benchlib.write_json(args.json, {'definition': DEFINITION, 'steps': args.steps,
+                                    'seeds': list(seeds), 'env_types': args.env_types,
+                                    'pretrain_steps': args.pretrain_steps, 'wall_s': wall,
+                                    'runs': runs})
     return 0
 
 

@@ -13,41 +13,30 @@ with 10,000 rules takes less than 1 ms.
     scripts/bench_engine.py [--bits 16] [--runs 5] [--seconds 0.5] [--json PATH]
     scripts/bench_engine.py --profile 10000      # where the time goes, for one store size
 
-Runs from a checkout (the package need not be installed). Not a test: nothing is asserted; the
-exit code is 1 when a target fails.
+Run it with a venv's python. Not a test: nothing is asserted; the exit code is 1 when a target
+fails.
 """
 
-import argparse
 import cProfile
 import io
-import json
 import os
-from pathlib import Path
 import platform
 import pstats
 import statistics
 import sys
 import time
 
+import benchlib
 import numpy as np
+from rmlgs_ros.core.classifier import ClassifierSystem, Params
 
-ROOT = Path(__file__).resolve().parents[1]
 SIZES = (100, 1000, 10000, 100000)
 ACTION_BITS = 4
 TARGET_US_AT_10000 = 1000.0
 
 
-def engine():
-    """Import the engine from this checkout; return (ClassifierSystem, Params)."""
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
-    from rmlgs_ros.core.classifier import ClassifierSystem, Params
-    return ClassifierSystem, Params
-
-
 def make_system(size, bits, ga, seed):
     """Return a full store of ``size`` random rules, covering on, GA at its default or off."""
-    ClassifierSystem, Params = engine()
     values = {'initial_size': size, 'max_size': size, 'covering': True}
     if not ga:
         values['ga_period'] = 0
@@ -164,17 +153,15 @@ def profile(size, bits, ga, cycles):
 
 def main(argv=None):
     """Run the benchmark; return 1 when a target fails."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser = benchlib.Arguments(__doc__)
     parser.add_argument('--bits', type=int, default=16, help='message length (default 16)')
     parser.add_argument('--sizes', type=lambda s: [int(v) for v in s.split(',')],
                         default=list(SIZES), help='store sizes, comma separated')
     parser.add_argument('--runs', type=int, default=5, help='runs per size (median)')
     parser.add_argument('--seconds', type=float, default=0.5, help='about how long one run is')
-    parser.add_argument('--json', metavar='PATH', help='also write the results as JSON')
     parser.add_argument('--profile', type=int, metavar='SIZE',
                         help='only profile one store size (GA on), and print the top functions')
     args = parser.parse_args(argv)
-    _, Params = engine()
     ga_period = Params().ga_period or 100
     if args.profile:
         profile(args.profile, args.bits, True,
@@ -189,13 +176,11 @@ def main(argv=None):
                   f'{results[-1]["us_per_cycle"]:.1f} us/cycle', file=sys.stderr)
     checks = check_targets(results)
     print_table(results, checks, args.bits)
-    if args.json:
-        data = {'bits': args.bits, 'action_bits': ACTION_BITS, 'ga_period': ga_period,
-                'python': platform.python_version(), 'numpy': np.__version__,
-                'machine': platform.machine(), 'cpus': os.cpu_count(),
-                'params': Params().to_dict(), 'results': results, 'targets': checks,
-                'all_targets_ok': all(c['ok'] for c in checks)}
-        Path(args.json).write_text(json.dumps(data, indent=1) + '\n')
+    benchlib.write_json(args.json, {
+        'bits': args.bits, 'action_bits': ACTION_BITS, 'ga_period': ga_period,
+        'python': platform.python_version(), 'numpy': np.__version__,
+        'machine': platform.machine(), 'cpus': os.cpu_count(), 'params': Params().to_dict(),
+        'results': results, 'targets': checks, 'all_targets_ok': all(c['ok'] for c in checks)})
     return 0 if all(c['ok'] for c in checks) else 1
 
 

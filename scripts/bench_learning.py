@@ -40,10 +40,8 @@ learner's mistakes minus this is the gain (below 0) that generalisation earned i
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
 
-import argparse
 import collections
 import concurrent.futures
-import json
 import math
 import os
 import platform
@@ -70,7 +68,7 @@ BLOCK = 50
 CHECKPOINTS = (1000, 5000, 20000)
 WIDTH = {'lcs_c': 16, 'lcs_1': 17, 'lcs_2': 17}
 LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
-# Before this round (README, commit cdf613b): mean catch rate per env type over 10 seeds.
+# The reference catch rate each env type must reach: the mean over 10 seeds of 20,000 steps.
 CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
 FORGETTING_TARGET = 20
 SWAPS = 20000  # random label swaps of exchangeable_chance
@@ -438,8 +436,14 @@ def prior_free_lines(runs, rows, env_types):
     return lines
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+def name_value(item: str) -> tuple:
+    """Return the (name, YAML value) of a ``NAME=VALUE`` of ``--set``."""
+    name, _, value = item.partition('=')
+    return name, yaml.safe_load(value)
+
+
+def add_arguments(parser):
+    """Add the benchmark's options to ``parser``; return it."""
     parser.add_argument('--seeds', type=int, default=10, help='seeds per environment type')
     parser.add_argument('--steps', type=int, default=20000, help='steps per run')
     parser.add_argument('--envs', type=int, nargs='+', default=sorted(ENV_TYPES),
@@ -447,17 +451,19 @@ def main(argv=None):
     parser.add_argument('--learners', nargs='+', default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument('--ablation', action='store_true',
                         help='the default against each mechanism switched off (and the table)')
-    parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE',
+    parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE', type=name_value,
                         help='classifier-system parameters other than the defaults (YAML values)')
-    parser.add_argument('--json', metavar='PATH', help='write every result here as JSON')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                         help='runs at once (processes; default: the CPUs)')
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None):
+    """Run the benchmark."""
+    import benchlib  # next to this script (the tests import this module by its path)
+    args = add_arguments(benchlib.Arguments(__doc__)).parse_args(argv)
     seeds = list(range(args.seeds))
-    base = {}
-    for item in args.set:
-        name, _, value = item.partition('=')
-        base[name] = yaml.safe_load(value)
+    base = dict(args.set)
     if args.ablation:
         jobs = [(label, 'rmlgs', {**base, **o}) for label, o in ABLATIONS.items()] \
             + [('table', 'table', {})]
@@ -504,12 +510,9 @@ def main(argv=None):
     rate = median([r['steps_per_second'] for r in runs if r['learner'] == 'rmlgs'])
     rate = 'no' if rate is None else f'{rate:.0f}'
     print(f'\n{len(runs)} runs in {wall:.0f} s; rmlgs median {rate} steps/s per run')
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({'steps': args.steps, 'seeds': seeds, 'env_types': args.envs,
-                       'ablation': args.ablation, 'xcs_params': XCS_PARAMS,
-                       'wall_s': wall, 'runs': runs}, f, indent=1)
-        print(f'results: {args.json}')
+    benchlib.write_json(args.json, {'steps': args.steps, 'seeds': seeds,
+                                    'env_types': args.envs, 'ablation': args.ablation,
+                                    'xcs_params': XCS_PARAMS, 'wall_s': wall, 'runs': runs})
     return 0
 
 

@@ -16,14 +16,13 @@ its bid noise, covering and the GA). For each parameter set the table shows the 
 Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_multiplexer.py``.
 """
 
-import argparse
 import collections
-import json
 import multiprocessing
 import statistics
 import sys
 import time
 
+import benchlib
 import numpy as np
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
 
@@ -87,7 +86,8 @@ def fmt(value):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    """Run the benchmark."""
+    parser = benchlib.Arguments(__doc__, quick={'seeds': 1, 'steps': 10000})
     parser.add_argument('--seeds', type=int, default=3)
     parser.add_argument('--steps', type=int, default=50000)
     parser.add_argument('--reward', type=float, default=3.0)
@@ -95,11 +95,7 @@ def main(argv=None):
     parser.add_argument('--params', nargs='+', choices=sorted(PARAM_SETS),
                         default=list(PARAM_SETS))
     parser.add_argument('--workers', type=int, default=2)
-    parser.add_argument('--quick', action='store_true', help='smoke run: 1 seed, 10,000 steps')
-    parser.add_argument('--json', metavar='PATH')
     args = parser.parse_args(argv)
-    if args.quick:
-        args.seeds, args.steps = 1, 10000
     jobs = [(size, name, PARAM_SETS[name], seed, args.steps, args.reward, args.punishment)
             for size in PROBLEMS for name in args.params for seed in range(args.seeds)]
     print(f'bench_multiplexer: ClassifierSystem alone, {args.seeds} seeds x {args.steps} steps, '
@@ -139,12 +135,10 @@ def main(argv=None):
                   + f' | {firsts:<34} | {rules:>5.0f} | {rate:>7.0f}')
     print(f'\n(acc@n: mean over seeds of the proportion right in responses n-{WINDOW + 1}..n; '
           f'{len(results)} runs in {wall:.0f} s wall)')
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({'window': WINDOW, 'reward': args.reward, 'punishment': args.punishment,
-                       'param_sets': {n: PARAM_SETS[n] for n in args.params},
-                       'results': results}, f, indent=1)
-        print(f'results: {args.json}')
+    benchlib.write_json(args.json, {'window': WINDOW, 'reward': args.reward,
+                                    'punishment': args.punishment,
+                                    'param_sets': {n: PARAM_SETS[n] for n in args.params},
+                                    'results': results})
     return 0
 
 

@@ -6,29 +6,22 @@ Every LCS starts full: ``initial_size = max_size = n`` random rules, for n from 
 (the other engine parameters are the defaults). The pure core (``Experiment``) runs
 ``--steps`` steps of environment type 1 (one robot, fixed start) and 3 (three robots, fixed
 starts) for each n; with ``--in-process`` the five nodes in one process (the supervisor with
-``--in-process``, through scripts/bench_speed.py's parameter file) run too.
+``--in-process``, the stores' size in its parameter file) run too.
 
   scripts/bench_scale.py [--quick] [--sizes 100 1000 10000 100000] [--in-process] [--json PATH]
 
 Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_scale.py``.
 """
 
-import argparse
-import importlib
-import json
-import os
-import shlex
 import statistics
 import sys
 import time
 
+import benchlib
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.roles import SPECS
 from rmlgs_ros.core.world import WorldConfig
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-bench_speed = importlib.import_module('bench_speed')  # the supervisor runs, the machine
 
 ENV_TYPES = (1, 3)
 
@@ -39,6 +32,7 @@ def steps_for(n: int, steps: int) -> int:
 
 
 def bench_pure(n: int, env_type: int, steps: int, seed: int):
+    """Run the pure core with full stores of ``n`` rules; return (steps/s, system P, sizes)."""
     params = Params(initial_size=n, max_size=n)
     experiment = Experiment(WorldConfig(env_type=env_type),
                             params={name: params for name in SPECS}, seed=seed)
@@ -50,7 +44,9 @@ def bench_pure(n: int, env_type: int, steps: int, seed: int):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    """Run the benchmark."""
+    parser = benchlib.Arguments(__doc__, quick={'sizes': [100, 10000], 'steps': 300,
+                                                'repeats': 1}, supervisor=True)
     parser.add_argument('--sizes', type=int, nargs='+', default=[100, 1000, 10000, 100000])
     parser.add_argument('--steps', type=int, default=3000,
                         help='steps per point (above 10,000 rules: steps / (n / 10,000), '
@@ -59,21 +55,11 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--in-process', action='store_true',
                         help='also run the five nodes in one process (the supervisor)')
-    parser.add_argument('--supervisor-args', default='',
-                        help='more arguments for the supervisor, e.g. "--checkpoint-period 0"')
-    parser.add_argument('--quick', action='store_true',
-                        help='smoke run: sizes 100 and 10000, 300 steps, 1 run')
-    parser.add_argument('--json', metavar='PATH')
     args = parser.parse_args(argv)
-    if args.quick:
-        args.sizes, args.steps, args.repeats = [100, 10000], 300, 1
-    info = bench_speed.machine()
-    info['code'] = bench_speed.code_version()
-    extra = shlex.split(args.supervisor_args)
-    print(f'bench_scale: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}; '
-          f'initial_size = max_size = n for every LCS; median of {args.repeats} runs'
-          + (f'; supervisor {" ".join(extra)}' if extra and args.in_process else ''))
-    print(f'code: {info["code"]}', flush=True)
+    info, extra = benchlib.machine(), args.supervisor_args
+    benchlib.announce('bench_scale', info, f'; initial_size = max_size = n for every LCS; '
+                      f'median of {args.repeats} runs'
+                      + (f'; supervisor {" ".join(extra)}' if extra and args.in_process else ''))
     results = []
     for n in args.sizes:
         for env_type in ENV_TYPES:
@@ -85,8 +71,8 @@ def main(argv=None):
                    'store_sizes_at_end': runs[0][2]}
             if args.in_process:
                 lcs = {'initial_size': n, 'max_size': n}
-                rates = [bench_speed.bench_supervisor(steps, env_type, args.seed, True, 600.0,
-                                                      lcs, extra)[0]
+                rates = [benchlib.supervisor_run(steps, env_type, args.seed, 600.0,
+                                                 ['--in-process', *extra], lcs)
                          for _ in range(args.repeats)]
                 row['in_process'] = statistics.median(rates)
                 row['in_process_runs'] = rates
@@ -109,11 +95,8 @@ def main(argv=None):
         print(line)
     print('(pure core unless marked in-process; the stores stay full: covering and GA offspring'
           ' replace rules)')
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({'machine': info, 'supervisor_args': extra, 'results': results}, f,
-                      indent=1)
-        print(f'results: {args.json}')
+    benchlib.write_json(args.json, {'machine': info, 'supervisor_args': extra,
+                                    'results': results})
     return 0
 
 

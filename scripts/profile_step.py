@@ -26,8 +26,6 @@ import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 class Timer:
     """Exclusive thread CPU time of wrapped functions, by label."""
@@ -62,9 +60,10 @@ def instrument(timer: Timer) -> None:
     """Wrap what a step calls, before the nodes are imported (they import names directly)."""
     import rclpy.node
     import rclpy.publisher
-    from rmlgs_ros import conversions, monitor
-    from rmlgs_ros.core import classifier, files, record
+    from rmlgs_ros import conversions
+    from rmlgs_ros.core import classifier, files, record, reinforcement
     from rmlgs_ros.report import writer
+    from rmlgs_ros.supervisor import monitor
 
     create_subscription = rclpy.node.Node.create_subscription
 
@@ -77,8 +76,9 @@ def instrument(timer: Timer) -> None:
     for name in ('act', 'reinforce', 'post', 'save'):
         timer.patch(classifier.ClassifierSystem, name, f'engine {name}')
     for name in dir(conversions):
-        if name.endswith(('_to_ros', '_from_ros')) or name == 'performance_line':
+        if name.endswith(('_to_ros', '_from_ros')):
             timer.patch(conversions, name, f'conversion {name}')
+    timer.patch(reinforcement, 'performance_line', 'conversion performance_line')
     for name in ('dumps', 'loads'):
         timer.patch(json, name, f'json.{name}')
     timer.patch(files.Journal, 'append', 'Journal.append')
@@ -88,18 +88,17 @@ def instrument(timer: Timer) -> None:
 
 
 def main(argv=None):
+    """Run the supervisor in this process with every call timed; print where the time went."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--steps', type=int, default=2000)
     args, rest = parser.parse_known_args(argv)
-    sys.path.insert(0, ROOT)
     timer = Timer()
     instrument(timer)
-    from rmlgs_ros import supervisor
+    from rmlgs_ros.supervisor import cli
     with tempfile.TemporaryDirectory(prefix='profile_step_') as tmp:
         began = time.thread_time()
-        code = supervisor.main(['supervisor', '--isolated', '--in-process', '--steps',
-                                str(args.steps), '--report-dir', tmp, '--progress', '0',
-                                '--no-figures', *rest])
+        code = cli.main(['supervisor', '--isolated', '--in-process', '--steps', str(args.steps),
+                         '--report-dir', tmp, '--progress', '0', '--no-figures', *rest])
         cpu = time.thread_time() - began
         with open(glob.glob(os.path.join(tmp, '*', 'summary.json'))[0]) as f:
             summary = json.load(f)

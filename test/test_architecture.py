@@ -13,11 +13,12 @@ from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.experiment import Experiment, population_row, Responder
 from rmlgs_ros.core.record import check_record
 from rmlgs_ros.core.reinforcement import flat_correct, FLAT_MEASURES, move_correct
-from rmlgs_ros.core.roles import check_options, FLAT, move_and_cells, Options, route, stream_seed
+from rmlgs_ros.core.roles import (check_options, FLAT, LCS_NAMES, move_and_cells, MOVERS, Options,
+                                  route, stream_seed)
 from rmlgs_ros.core.world import World, WorldConfig
 
 # Hand-built stores: no noise, no taxes, no GA, no covering, no removal.
-# One rule per store, the arithmetic by hand: issue 8's removal of a punished general rule off.
+# One rule per store, the arithmetic by hand: the removal of a punished general rule off.
 EXACT = Params(initial_size=0, sigma_bid=0.0, tax_life=0.0, tax_bid=0.0, ga_period=0,
                covering=False, strength_floor=-1e9, c_bid=0.1, bid1=1.0, bid2=0.0,
                remove_punished_general=False)
@@ -58,7 +59,7 @@ def test_hierarchy_move_and_cells():
 @pytest.mark.parametrize('env_type', [1, 4])
 def test_flat_records_rewards_and_world(env_type):
     """Each record's verdict, reward and measures follow flat_correct; the world is replayed."""
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=5, architecture='flat')
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=5, options=Options('flat'))
     assert list(experiment.lcs) == [FLAT]
     system = experiment.lcs[FLAT].system
     assert (system.condition_bits, system.action_bits) == (5, 5)
@@ -89,7 +90,7 @@ def test_flat_records_rewards_and_world(env_type):
 
 def test_flat_and_hierarchy_share_the_world_stream():
     """The same seed gives both architectures the same first world (the same world stream)."""
-    flat = Experiment(WorldConfig(env_type=2), seed=9, architecture='flat')
+    flat = Experiment(WorldConfig(env_type=2), seed=9, options=Options('flat'))
     hierarchy = Experiment(WorldConfig(env_type=2), seed=9)
     assert flat.world.state() == hierarchy.world.state()
 
@@ -98,7 +99,7 @@ def test_flat_learns_over_seeds():
     """The flat LCS learns the task: over 5 seeds its last block at 3,000 steps is >= 0.9."""
     lasts = []
     for seed in range(5):
-        summary = Experiment(WorldConfig(env_type=2), seed=seed, architecture='flat').run(3000)
+        summary = Experiment(WorldConfig(env_type=2), seed=seed, options=Options('flat')).run(3000)
         lasts.append(summary['performance'][FLAT]['last_block'])
     assert sorted(lasts)[1] >= 0.9, lasts
 
@@ -116,7 +117,7 @@ def test_flat_learns_over_seeds():
 def test_invalid_options(kwargs, text):
     """An unknown or meaningless option is a ValueError naming it."""
     with pytest.raises(ValueError, match=text):
-        Experiment(WorldConfig(), **kwargs)
+        Experiment(WorldConfig(), options=Options(**kwargs))
     options = {'architecture': 'hierarchy', 'schedule': 'holistic', 'credit': 'immediate',
                **kwargs}
     with pytest.raises(ValueError, match=text):
@@ -129,8 +130,8 @@ def test_invalid_options(kwargs, text):
 def test_modular_schedule(env_type):
     """LCS-C is silent while LCS-1/2 learn; then their stores never change while frozen."""
     pretrain, steps = 400, 1600
-    experiment = Experiment(WorldConfig(env_type=env_type), seed=1, schedule='modular',
-                            pretrain_steps=pretrain)
+    experiment = Experiment(WorldConfig(env_type=env_type), seed=1,
+                            options=Options(schedule='modular', pretrain_steps=pretrain))
     frozen = None
     for k in range(steps):
         record = experiment.step()
@@ -142,9 +143,9 @@ def test_modular_schedule(env_type):
             assert record['lcs_c_action'] in ('0', '1')
             assert record['lcs'] == route(record['lcs_c_action'])
         if k == pretrain - 1:
-            frozen = {n: experiment.lcs[n].system.rules() for n in ('lcs_1', 'lcs_2')}
+            frozen = {n: experiment.lcs[n].system.rules() for n in MOVERS}
         elif k >= pretrain:
-            for name in ('lcs_1', 'lcs_2'):
+            for name in MOVERS:
                 assert experiment.lcs[name].system.rules() == frozen[name], (k, name)
                 assert experiment.lcs[name].system.params.learning is False
     assert experiment.lcs['lcs_c'].system.params.learning is True
@@ -160,8 +161,9 @@ def test_modular_schedule(env_type):
 
 def hand_built(credit, direction_of=None):
     """Return an experiment whose stores hold one rule each (LCS-C always routes to LCS-1)."""
-    params = {n: EXACT for n in ('lcs_c', 'lcs_1', 'lcs_2')}
-    experiment = Experiment(WorldConfig(env_type=1), params=params, seed=0, credit=credit)
+    params = {n: EXACT for n in LCS_NAMES}
+    experiment = Experiment(WorldConfig(env_type=1), params=params, seed=0,
+                            options=Options(credit=credit))
     experiment.lcs['lcs_c'].system.add_rule('#####', '0', 10.0)
     experiment.lcs['lcs_1'].system.add_rule('####', direction_of or '1100', 20.0)
     experiment.lcs['lcs_2'].system.add_rule('####', '1100', 20.0)
@@ -294,7 +296,7 @@ def test_population_row_by_hand():
     {'schedule': 'modular', 'pretrain_steps': 300}])
 def test_check_record_takes_each_runs_records(options):
     """Every record of a run passes check_record with the run's Options (and follows the last)."""
-    experiment = Experiment(WorldConfig(env_type=4), seed=2, **options)
+    experiment = Experiment(WorldConfig(env_type=4), seed=2, options=Options(**options))
     previous = None
     for _ in range(800):
         record = experiment.step()
@@ -306,7 +308,7 @@ def test_check_record_takes_each_runs_records(options):
 def test_check_record_refuses_what_the_run_cannot_make():
     """A flat record in a hierarchy run, a silent LCS-C after pretraining, wrong rewards."""
     def first(**options):
-        record = Experiment(WorldConfig(env_type=1), seed=0, **options).step()
+        record = Experiment(WorldConfig(env_type=1), seed=0, options=Options(**options)).step()
         record.pop('outcome', None)
         return record
 

@@ -1,5 +1,5 @@
 """
-The instruments of issue 9 in the nodes and the supervisor, each equal to the core's run.
+The run's instruments in the nodes and the supervisor, each equal to the core's run.
 
 The pure core's are in test_architecture.py. Here: the flat LCS node, the modular schedule, the
 bucket brigade's payment as a message of its own, and the population samples in supervised runs.
@@ -11,15 +11,16 @@ import math
 import os
 import subprocess
 
-from conftest import (BIN, core_rows, core_run, leftovers, option_args, report_rows,
-                      spin_until, supervisor)
+from helpers import (BIN, core_rows, core_run, leftovers, option_args, report_rows,
+                     spin_until, supervisor)
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, payment_from_ros, payment_to_ros,
                                    reward_to_ros, step_done_to_ros)
+from rmlgs_ros.core.roles import MOVERS
+from rmlgs_ros.nodes import factory
 from rmlgs_ros.nodes.base import make_executor
-from rmlgs_ros.nodes.lcs_node import LcsNode
 from rmlgs_ros.report.figures import _run_title
 from rmlgs_ros.report.reader import load_report
 from std_msgs.msg import Float64MultiArray
@@ -111,7 +112,7 @@ def test_modular_schedule_freezes_the_nodes(system_factory):
     s = system_factory(2, steps, seed=1, schedule='modular', pretrain_steps=pretrain)
     assert s.run(steps)
     assert all((r['lcs_c_action'] == '') == (r['step'] < pretrain) for r in s.records)
-    for name in ('lcs_1', 'lcs_2'):
+    for name in MOVERS:
         node = s.lcs[name]
         assert node.get_parameter('lcs.learning').value is False
         assert node.get_parameter('lcs.covering').value is False
@@ -171,7 +172,7 @@ def test_bad_and_stale_payments_change_nothing(system_factory, ros_context):
     ('lcs_c', {'credit': 'bucket_brigade'}, ('done', 'next', 'reward'))])
 def test_the_next_step_before_the_reward_is_held(make_node, ros_context, role, options, order):
     """The world's step k+1 before step_done k or the reward (payment) k: answered, no resend."""
-    node = make_node(LcsNode, role, cli_args=['--ros-args', *option_args(options)])
+    node = make_node(factory.make_node, role, cli_args=['--ros-args', *option_args(options)])
     probe = make_node(rclpy.create_node, 'probe')
     executor = make_executor(ros_context)
     for n in (node, probe):

@@ -4,17 +4,17 @@ import json
 import os
 import subprocess
 
-from conftest import BIN, core_records, spin_until, System
+from helpers import BIN, core_records, spin_until, System
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import bits_to_ros, reward_to_ros
 from rmlgs_ros.core.files import Journal, previous
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
-from rmlgs_ros.core.roles import stream_seed
+from rmlgs_ros.core.roles import MOVERS, stream_seed
 from rmlgs_ros.core.world import World, WorldConfig
+from rmlgs_ros.nodes import factory
 from rmlgs_ros.nodes.base import make_executor
-from rmlgs_ros.nodes.lcs_node import LcsNode
 from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
@@ -66,7 +66,7 @@ def test_a_restarted_world_keeps_the_grants_it_had(make_node, tmp_path, grants, 
     """
     The journal's grants come back: the world may run as far as its recorder had allowed.
 
-    A restarted world once got no grant in 25 s (fifth session's CI) and held the run at the
+    Without them a restarted world can wait 25 s and more for a grant, holding the run at the
     next step. An invalid entry (a reader that is not one, a negative step) gives none.
     """
     path = tmp_path / 'world.jsonl'
@@ -145,7 +145,7 @@ def test_a_cut_trainer_journal_goes_on_from_its_last_whole_entry(make_node, tmp_
 def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_path):
     """The rule-store checkpoint keeps the previous file: a torn one falls back to it."""
     path = tmp_path / 'lcs_1.json'
-    node = make_node(LcsNode, 'lcs_1',
+    node = make_node(factory.make_node, 'lcs_1',
                      cli_args=['--ros-args', '-p', f'checkpoint.path:={path}'])
     node.last_step = node.rewarded_step = 100
     node.save()
@@ -154,7 +154,7 @@ def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_pat
     node.last_step = node.rewarded_step = 150
     node.save()
     path.write_text(path.read_text()[:200])  # cut short
-    restarted = make_node(LcsNode, 'lcs_1', cli_args=resume_args(path))
+    restarted = make_node(factory.make_node, 'lcs_1', cli_args=resume_args(path))
     assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules
 
 
@@ -165,15 +165,15 @@ def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp
     Killed after its checkpoint of step 0: asked step 0 again, it answers as it did then.
 
     The checkpoint holds the last step's answer, so a restarted LCS-C forwards the message
-    again (before, it had nothing to re-send: LCS-1/2 never got the step, and the run stalled
-    with "no move" until the stall timeout, once in a CI run's pair kills).
+    again: with nothing to re-send, LCS-1/2 would never get the step, and the run would stall
+    with "no move" until the stall timeout (as a pair of kills can make it).
     """
     path = tmp_path / f'{name}.json'
     args = ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.period:=1']
-    first = make_node(LcsNode, name, cli_args=args)
+    first = make_node(factory.make_node, name, cli_args=args)
     probe = make_node(rclpy.node.Node, 'probe')
     got = []
-    topics = [c.lcs_topic(m, 'input') for m in ('lcs_1', 'lcs_2')] if name == 'lcs_c' \
+    topics = [c.lcs_topic(m, 'input') for m in MOVERS] if name == 'lcs_c' \
         else [c.lcs_topic(name, 'cmd_move')]
     for topic in topics:
         c.subscribe(probe, topic, lambda msg, topic=topic: got.append((topic, msg)))
@@ -186,7 +186,8 @@ def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp
     first.on_reward(reward_to_ros(0, 3.0))  # rewarded: the checkpoint of step 0 is written
     assert spin_until(executor, lambda: len(got) == 1, 10)
     drop(executor, first)  # as a SIGKILL: no checkpoint at shutdown
-    again = make_node(LcsNode, name, cli_args=resume_args(path) + ['-p', 'checkpoint.period:=1'])
+    again = make_node(factory.make_node, name,
+                      cli_args=resume_args(path) + ['-p', 'checkpoint.period:=1'])
     executor.add_node(again)
     assert again.last_step == 0
     again.on_input(bits_to_ros(0, message))  # the world sends step 0 again

@@ -11,7 +11,7 @@ import math
 import os
 import re
 
-from conftest import best_rule, matches
+from helpers import best_rule, matches
 import numpy as np
 import pytest
 from rmlgs_ros.core.classifier import (ClassifierSystem, Cycle, MessageList, NoPendingActionError,
@@ -33,7 +33,7 @@ def quiet(**values):
     Return Params for a hand-built store: no random rules, no bid noise, no GA, no covering.
 
     The values the hand computations use are all given here, so a change of a default
-    does not change these tests. The mechanisms added for issue 8 are off (``BASE``: the winner
+    does not change these tests. The learning mechanisms are off (``BASE``: the winner
     alone pays the whole bid and is reinforced, punished rules are removed, covering makes one
     rule when nothing matches); ``learning()`` turns them on for their own tests.
     """
@@ -907,7 +907,7 @@ def test_counters_after_learning_are_consistent(learned):
         assert collections.Counter(len(r.condition) for r in cs.rules()) == {4: cs.size}
 
 
-# --- the learning mechanisms of issue 8 (exact numbers on hand-built stores) -------------------
+# --- the learning mechanisms (exact numbers on hand-built stores) -------------------------------
 
 def learning(**values):
     """Return a hand-built system with the issue-8 mechanisms on (their defaults)."""

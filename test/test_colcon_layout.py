@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+from rmlgs_ros.core.roles import Options
 
 PACKAGE = 'rmlgs_ros'
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
@@ -153,6 +154,6 @@ def test_installed_supervisor_runs_from_install(workspace):
     config = json.loads((folder / 'config.json').read_text())
     share = install / PACKAGE / 'share' / PACKAGE / 'config' / 'rmlgs.yaml'
     assert config['params_file'] == str(share)
-    for name in ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2'):
+    for name in Options().nodes:
         log = (folder / 'logs' / f'{name}.log').read_text()
         assert 'Traceback' not in log, log

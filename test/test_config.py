@@ -3,16 +3,13 @@
 import os
 
 import pytest
+from rmlgs_ros.core.roles import ALL_LCS, FLAT, Options
 from rmlgs_ros.nodes.config import declared
-from rmlgs_ros.nodes.lcs_node import LcsNode
-from rmlgs_ros.nodes.trainer_node import TrainerNode
-from rmlgs_ros.nodes.world_node import WorldNode
+from rmlgs_ros.nodes.factory import make_node
 import yaml
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
-NODES = {'world': WorldNode, 'trainer': TrainerNode,
-         **{n: (lambda n: lambda **kw: LcsNode(n, **kw))(n)
-            for n in ('lcs_c', 'lcs_1', 'lcs_2', 'flat')}}
+NODES = (*Options().nodes, FLAT)  # every node of either architecture
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
@@ -22,7 +19,7 @@ def test_the_parameter_file_holds_every_parameter_with_its_default(name):
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']
     keys = dict(config[f'/**/{name}']['ros__parameters'])
-    if name not in ('world', 'trainer'):  # an LCS
+    if name in ALL_LCS:
         keys.update(shared)
     else:  # the run's options; the trainer draws no random numbers: it has no seed
         keys.update({k: v for k, v in shared.items() if k.startswith('experiment.')
@@ -33,7 +30,7 @@ def test_the_parameter_file_holds_every_parameter_with_its_default(name):
 @pytest.mark.parametrize('name', sorted(NODES))
 def test_the_node_declares_the_declared_parameters(ros_context, name):
     """What ros2 param list/describe shows is rmlgs_ros.nodes.config: names, docs, read-only."""
-    node = NODES[name](context=ros_context, use_global_arguments=False)
+    node = make_node(name, context=ros_context, use_global_arguments=False)
     try:
         names = set(node.get_parameters_by_prefix('')) - {'use_sim_time',
                                                           'start_type_description_service'}

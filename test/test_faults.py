@@ -7,22 +7,22 @@ import signal
 import subprocess
 import time
 
-from conftest import (BIN, core_records, core_rows, diagnosis, finish, leftovers,
-                      report_rows, supervisor, System)
 import geometry_msgs.msg as geometry
+from helpers import (BIN, core_records, core_rows, diagnosis, finish, leftovers,
+                     report_rows, supervisor, System)
 import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rmlgs_ros import contract as c
-from rmlgs_ros.contract import LCS_NAMES, OBSERVATION
+from rmlgs_ros.contract import OBSERVATION
 from rmlgs_ros.conversions import bits_from_ros
 from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.core.roles import move_and_cells
-from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.core.roles import LCS_NAMES, move_and_cells, MOVERS, Options
+from rmlgs_ros.nodes.factory import make_node
 from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
 
-NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
+NODES = Options().nodes
 
 
 def child_pid(tag, name):
@@ -133,9 +133,9 @@ def test_the_world_and_the_trainer_killed_together(tmp_path):
     """
     SIGKILL both, 0-1 s apart, three times (each first once): every step once, the pure core's.
 
-    The known failure was the trainer, then the world, 0.2-0.5 s apart: the world resumed at
-    the step after the one it had applied, the trainer had not recorded that one, and nobody
-    sent it again. The world and the trainer checkpoint every step (the world with the step it
+    The hard case is the trainer, then the world, 0.2-0.5 s apart: a world that resumes at the
+    step after the one it applied, which the trainer has not recorded, waits for a step nobody
+    sends again. The world and the trainer checkpoint every step (the world with the step it
     applied, until it is recorded), so the run is the one that nothing killed.
     """
     kills = [('trainer', 'world', 0.3), ('world', 'trainer', 0.6), ('world', 'trainer', 0.0)]
@@ -216,7 +216,7 @@ class Fuzzer:
                    if c.lcs_topic(n, t) in c.TOPICS]
         self.arrays = {t: c.advertise(node, t) for t in arrays}
         self.records = c.advertise(node, c.STEP_RECORD)
-        self.moves = [c.advertise(node, c.lcs_topic(n, 'cmd_move')) for n in ('lcs_1', 'lcs_2')]
+        self.moves = [c.advertise(node, c.lcs_topic(n, 'cmd_move')) for n in MOVERS]
         self.state = c.advertise(node, c.WORLD_STATE)
         c.subscribe(node, OBSERVATION, self.on_observation)
 
@@ -315,7 +315,7 @@ def test_invalid_parameter_at_start(exe, param):
 
 def test_invalid_parameter_at_run_time_is_refused(ros_context):
     """ros2 param set with a bad value: refused with a reason, nothing changes."""
-    node = LcsNode('lcs_1', context=ros_context)
+    node = make_node('lcs_1', context=ros_context)
     try:
         before = node.lcs.system.params
         result = node.set_parameters([Parameter('lcs.p_mutation', value=1.5)])[0]
@@ -334,7 +334,7 @@ def test_corrupt_checkpoint_starts_fresh_and_says_so(ros_context, tmp_path, cont
     """A corrupt or truncated checkpoint is refused: the node starts with a fresh store."""
     path = tmp_path / 'lcs_1.json'
     path.write_text(content)
-    node = LcsNode('lcs_1', context=ros_context, cli_args=[
+    node = make_node('lcs_1', context=ros_context, cli_args=[
         '--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true'])
     try:
         assert node.lcs.system.size == Params().initial_size
@@ -345,8 +345,8 @@ def test_corrupt_checkpoint_starts_fresh_and_says_so(ros_context, tmp_path, cont
 
 def test_bad_rules_file_at_run_time_keeps_the_store(ros_context, tmp_path):
     """Setting rules_file to a store for other bit lengths is refused; the store is unchanged."""
-    node = LcsNode('lcs_1', context=ros_context)
-    other = LcsNode('lcs_c', context=ros_context)  # 5-bit conditions, 1-bit actions
+    node = make_node('lcs_1', context=ros_context)
+    other = make_node('lcs_c', context=ros_context)  # 5-bit conditions, 1-bit actions
     try:
         other.save(str(tmp_path / 'lcs_c.json'))
         before = json.dumps(node.lcs.system.state())

@@ -8,7 +8,8 @@ import struct
 import pytest
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import Performance
-from rmlgs_ros.core.world import WorldConfig
+from rmlgs_ros.core.roles import LCS_NAMES
+from rmlgs_ros.core.world import move_of, walk, WorldConfig
 from rmlgs_ros.report import figures
 from rmlgs_ros.report.writer import RunReport
 
@@ -89,7 +90,7 @@ def test_curves_match_the_trainers_measure(run):
     folder, records = run
     report = figures.load_report(str(folder))
     curves = figures.performance_curves(report.steps, report.block)
-    measure = {name: Performance(50) for name in ('lcs_c', 'lcs_1', 'lcs_2')}
+    measure = {name: Performance(50) for name in LCS_NAMES}
     expected = {name: ([], [], []) for name in measure}  # steps, cumulative, block values
     for record in records:
         responses = (('lcs_c', record['lcs_c_correct']), (record['lcs'], record['lcs_correct']))
@@ -137,8 +138,8 @@ def test_episode_paths_follow_the_world(run):
             record = records[i]
             k = record['active']
             cells = 2 if record['lcs'] == 'lcs_2' else 1
-            end = figures.walk(tuple(record['robots'][k]), record['action'], cells,
-                               tuple(record['light']), report.width, report.height)
+            end = walk(tuple(record['robots'][k]), move_of(record['action']), cells,
+                       tuple(record['light']), report.width, report.height)
             assert end == tuple(records[i + 1]['robots'][k])
 
 

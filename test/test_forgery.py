@@ -1,9 +1,9 @@
-"""Issue 10's forged, stale and future messages (env type 4, seed 1): they change nothing."""
+"""Forged, stale and future messages (env type 4, seed 1): they change nothing."""
 
 import csv
 import json
 
-from conftest import core_records, spin_until, System
+from helpers import core_records, spin_until, System
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -67,7 +67,7 @@ def test_forged_observations_change_nothing(ros_context, attack):
         assert s.records == core_records(4, STEPS, 1)
         for lcs in s.lcs.values():
             assert lcs.last_step < STEPS and lcs.recorded.last < STEPS
-            assert all(step < STEPS for step in lcs._observed)
+            assert all(step < STEPS for step in getattr(lcs, '_observed', ()))  # a mover's
         assert s.lcs['lcs_c'].dropped > 0
         assert s.world.resends == 0  # it cost no resend (no wait of resend_timeout)
     finally:

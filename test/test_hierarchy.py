@@ -12,13 +12,13 @@ import os
 import re
 import zlib
 
-from conftest import best_rule
+from helpers import best_rule
 import pytest
 from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.experiment import Experiment, Responder
 from rmlgs_ros.core.record import applied_fields, check_record, disagreements, make_record
 from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
-from rmlgs_ros.core.roles import route, SPECS, stream_seed
+from rmlgs_ros.core.roles import LCS_NAMES, route, SPECS, stream_seed
 from rmlgs_ros.core.world import move_of, walk, WorldConfig
 
 DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
@@ -50,7 +50,7 @@ def test_stream_seed_is_stable_and_distinct():
     """Each component's stream seed is [seed, crc32(name)]: stable, different per component."""
     assert stream_seed(7, 'world') == [7, zlib.crc32(b'world')]
     assert stream_seed(7, 'lcs_1') == stream_seed(7, 'lcs_1')
-    seeds = {tuple(stream_seed(3, name)) for name in ('world', 'lcs_c', 'lcs_1', 'lcs_2')}
+    seeds = {tuple(stream_seed(3, name)) for name in ('world', *LCS_NAMES)}
     assert len(seeds) == 4
 
 
@@ -260,7 +260,7 @@ def test_strongest_rules_give_the_right_answers(env_type):
         assert good >= 9, (name, report)
 
 
-# --- issue 8: no forgetting, and LCS-C's generalisation ------------------------------------
+# --- no forgetting, and LCS-C's generalisation ---------------------------------------------
 
 GENERAL_SEEDS = range(10)
 GENERAL_STEPS = 3000
@@ -296,8 +296,8 @@ def test_no_forgetting_after_the_first_perfect_block():
     An LCS hardly ever errs, after its first perfect block, on an input it had answered right.
 
     The target is at most 20 such mistakes in 40 runs of 20,000 steps (scripts/bench_learning.py
-    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 1; the engine before
-    issue 8 made about 20 per run).
+    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 1; with the learning
+    mechanisms off, about 20 per run).
     """
     forgetting = [forgetting for _, forgetting, _ in general_runs()]
     assert sum(forgetting) <= 2, forgetting

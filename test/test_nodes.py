@@ -1,11 +1,13 @@
 """Integration tests: the five nodes spun in one process, on a private context and domain."""
 
-from conftest import best_rule, core_records, core_run, spin_until
+from helpers import best_rule, core_records, core_run, spin_until
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.contract import LCS_NAMES, OBSERVATION
+from rmlgs_ros.contract import OBSERVATION
 from rmlgs_ros.conversions import bits_to_ros
+from rmlgs_ros.core.reinforcement import MEASURES
+from rmlgs_ros.core.roles import LCS_NAMES, MOVERS
 from rmlgs_ros.core.world import move_of
 
 BUDGET = 3000  # steps after which every LCS is at 100% on its last-fifty block (seed 0)
@@ -25,7 +27,7 @@ def test_learns_in_each_environment(system_factory, env_type):
     late = s.records[-50:]
     for observation in {r['observation'] for r in late}:
         assert best_rule(s.lcs['lcs_c'].lcs.system, observation).action == observation[0]
-    for name in ('lcs_1', 'lcs_2'):
+    for name in MOVERS:
         seen = {r['observation'][1:] for r in late if r['lcs'] == name}
         for direction in seen:
             rule = best_rule(s.lcs[name].lcs.system, direction)
@@ -33,7 +35,7 @@ def test_learns_in_each_environment(system_factory, env_type):
     # ... and performance_data carries the same numbers, labelled (the line is for people).
     last = s.performance[-1]
     assert last['step'] == BUDGET - 1
-    for name in (*LCS_NAMES, 'system'):
+    for name in MEASURES:
         p = program.performance[name]
         assert last[name] == (p.cumulative, p.last_block)
         assert f'{name}: all={p.cumulative:.3f} last50=1.000' in s.lines[-1]
@@ -92,7 +94,7 @@ def test_figures_every_period_and_after_the_last_step(system_factory):
     """performance_data comes every performance_period steps, and once more after the last."""
     s = system_factory(1, 23, seed=1)
     assert s.run(23)
-    period = s.trainer.period
+    period = s.trainer.config[''].performance_period
     assert [p['step'] for p in s.performance] == [9, 19, 22] and period == 10
     program = s.trainer.program
     assert s.performance[-1]['lcs_c'] == (program.performance['lcs_c'].cumulative,
@@ -108,8 +110,8 @@ def test_lcs_c_takes_the_next_step_before_its_step_done_once_rewarded(ros_contex
     Before it is rewarded, an input for the next step is dropped, as any other step's.
     """
     from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
-    from rmlgs_ros.nodes.lcs_node import LcsNode
-    node = LcsNode('lcs_c', context=ros_context)
+    from rmlgs_ros.nodes.factory import make_node
+    node = make_node('lcs_c', context=ros_context)
     try:
         node.on_input(bits_to_ros(0, '01100'))
         assert node.last_step == 0 and node.pending_step == 0
@@ -131,13 +133,14 @@ def test_lcs_c_asks_again_for_a_reward_lost_before_the_trainer_matched_it(ros_co
     """
     The trainer recorded step 0 (step_done) and the world sent step 1; LCS-C has no reward.
 
-    A reward published before the trainer's writer matched LCS-C is lost (Kilted CI: LCS-C
-    dropped the world's step 1 for 30 s). The world's next step makes LCS-C send its action again,
-    which the trainer answers with the reward; without one, after GIVE_UP asks it goes on.
+    A reward published before the trainer's writer matched LCS-C is lost (it happens on Kilted).
+    The world's next step makes LCS-C send its action again, which the trainer answers with the
+    reward; without one, after GIVE_UP asks it goes on.
     """
     from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
-    from rmlgs_ros.nodes.lcs_node import GIVE_UP, LcsNode
-    node = LcsNode('lcs_c', context=ros_context)
+    from rmlgs_ros.nodes.factory import make_node
+    from rmlgs_ros.nodes.lcs_node import GIVE_UP
+    node = make_node('lcs_c', context=ros_context)
     sent = []
     node.action_pub.publish = sent.append
     try:

@@ -5,10 +5,10 @@ import math
 import os
 import subprocess
 
-from conftest import BIN
+from helpers import BIN
 import pytest
 from rclpy.parameter import Parameter
-from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.nodes import factory
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
 
@@ -32,7 +32,7 @@ from rmlgs_ros.nodes.world_node import WorldNode
     ('world', 'checkpoint.path:=/proc/none/world.jsonl', 'checkpoint.path'),
     ('lcs_1', 'rules_file:=/nonexistent/rules.json', 'rules_file')])
 def test_a_bad_value_at_start_is_one_line_and_exit_2(exe, param, name):
-    """The issue's rows and more: one line naming the parameter, exit 2, no traceback."""
+    """Each bad value: one line naming the parameter, exit 2, no traceback."""
     proc = subprocess.run([os.path.join(BIN, exe), '--ros-args', '-p', param],
                           capture_output=True, text=True, timeout=60)
     lines = proc.stderr.strip().splitlines()
@@ -62,16 +62,17 @@ def refused(node, **values):
     ({'rules_file': '/nonexistent.json'}, 'rules_file')])
 def test_an_lcs_refuses_a_bad_value_at_run_time(make_node, values, name):
     """Refused with the reason; the node goes on with what it had."""
-    node = make_node(LcsNode, 'lcs_1')
+    node = make_node(factory.make_node, 'lcs_1')
     state = json.dumps(node.lcs.system.state())
     assert name in refused(node, **values)
-    assert node.max_abs_reward == 1000.0 and node.checkpoint_period == 0
-    assert node.checkpoint_path == '' and json.dumps(node.lcs.system.state()) == state
+    assert node.config[''].max_abs_reward == 1000.0 and node.config['checkpoint'].period == 0
+    assert node.config['checkpoint'].path == '' and json.dumps(node.lcs.system.state()) == state
 
 
 def test_a_refused_batch_is_not_applied_in_part(make_node, tmp_path):
     """A good rules file, a good limit and one bad value in one batch: none of it is applied."""
-    node, other = make_node(LcsNode, 'lcs_1'), make_node(LcsNode, 'lcs_1', cli_args=[
+    node = make_node(factory.make_node, 'lcs_1')
+    other = make_node(factory.make_node, 'lcs_1', cli_args=[
         '--ros-args', '-p', 'seed:=9', '-p', 'lcs.initial_size:=7'])
     other.save(str(tmp_path / 'rules.json'))
     state = json.dumps(node.lcs.system.state())
@@ -80,23 +81,23 @@ def test_a_refused_batch_is_not_applied_in_part(make_node, tmp_path):
                      checkpoint__period=10, lcs__p_mutation=1.5)
     assert 'p_mutation' in reason
     assert json.dumps(node.lcs.system.state()) == state  # the rules file was not loaded
-    assert node.lcs.system.params == params and node.max_abs_reward == 1000.0
-    assert node.checkpoint_period == 0
+    assert node.lcs.system.params == params and node.config[''].max_abs_reward == 1000.0
+    assert node.config['checkpoint'].period == 0
     result = node.set_parameters_atomically([  # the same batch without the bad value
         Parameter('rules_file', value=str(tmp_path / 'rules.json')),
         Parameter('max_abs_reward', value=50.0), Parameter('checkpoint.period', value=10),
         Parameter('lcs.p_mutation', value=0.05)])
     assert result.successful, result.reason
-    assert node.lcs.system.size == 7 and node.max_abs_reward == 50.0
-    assert node.checkpoint_period == 10 and node.lcs.system.params.p_mutation == 0.05
+    assert node.lcs.system.size == 7 and node.config[''].max_abs_reward == 50.0
+    assert node.config['checkpoint'].period == 10 and node.lcs.system.params.p_mutation == 0.05
 
 
 def test_a_rules_file_brings_its_rules_not_its_steps(make_node, tmp_path):
     """Another run's store (saved at its step 500) is the rules only: this run's steps go on."""
-    other = make_node(LcsNode, 'lcs_2')
+    other = make_node(factory.make_node, 'lcs_2')
     other.last_step = other.rewarded_step = 500
     other.save(str(tmp_path / 'rules.json'))
-    node = make_node(LcsNode, 'lcs_2',
+    node = make_node(factory.make_node, 'lcs_2',
                      cli_args=['--ros-args', '-p', f'rules_file:={tmp_path / "rules.json"}'])
     assert node.last_step == -1 and node.rewarded_step == -1
     assert node.lcs.system.rules() == other.lcs.system.rules()
@@ -117,7 +118,7 @@ def test_the_trainer_refuses_a_bad_value_at_run_time(make_node, values, name):
     assert name in refused(node, **values)
     assert node.program.config == node.parameters.config['trainer']
     assert (node.program.reward_for(True), node.program.reward_for(False)) == (3.0, -20.0)
-    assert node.period == 10
+    assert node.config[''].performance_period == 10
 
 
 def test_the_trainer_applies_its_run_time_parameters(make_node):
@@ -128,7 +129,7 @@ def test_the_trainer_applies_its_run_time_parameters(make_node):
         Parameter('performance_period', value=25)])
     assert result.successful, result.reason
     assert (node.program.reward_for(True), node.program.reward_for(False)) == (5.0, -7.5)
-    assert node.period == 25
+    assert node.config[''].performance_period == 25
 
 
 @pytest.mark.parametrize('name, value', [('seed', 3), ('world.env_type', 2), ('steps', 10),

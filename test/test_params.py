@@ -1,4 +1,4 @@
-"""The parameters, declared once: the README's table and the checks of every value agree."""
+"""The parameters, declared once: the table in docs/parameters.md and the value checks agree."""
 
 import dataclasses
 import math
@@ -7,26 +7,26 @@ import os
 import pytest
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.reinforcement import TrainerConfig
-from rmlgs_ros.core.roles import Options
+from rmlgs_ros.core.roles import FLAT, Options
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.nodes import config as params
 from rmlgs_ros.nodes.config import build, declared, groups, table
 
 ROOT = os.path.join(os.path.dirname(__file__), '..')
-NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2', 'flat')
+NODES = (*Options().nodes, FLAT)  # every node of either architecture
 
 
-def readme_table():
-    """Return the parameter table of the README, as it is written there."""
-    with open(os.path.join(ROOT, 'README.md')) as f:
+def docs_table():
+    """Return the parameter table of docs/parameters.md, as it is written there."""
+    with open(os.path.join(ROOT, 'docs', 'parameters.md')) as f:
         text = f.read()
     start = text.index('| node | parameter |')
     return text[start:text.index('\n\n', start) + 1]
 
 
-def test_the_readme_table_is_the_declared_parameters():
-    """The README shows each declared parameter (``python -m rmlgs_ros.nodes.config``)."""
-    assert readme_table() == table()
+def test_the_docs_table_is_the_declared_parameters():
+    """docs/parameters.md shows each declared parameter (``python -m rmlgs_ros.nodes.config``)."""
+    assert docs_table() == table()
 
 
 @pytest.mark.parametrize('cls', [Params, WorldConfig, TrainerConfig, params.LcsParams,

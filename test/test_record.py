@@ -5,10 +5,11 @@ import csv
 import json
 import os
 
-from conftest import leftovers, supervisor
-from rmlgs_ros.contract import topics
+from helpers import leftovers, supervisor
+from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
                                    performance_from_ros, reward_from_ros, step_done_from_ros)
+from rmlgs_ros.core.roles import LCS_NAMES, MOVERS
 from rmlgs_ros.nodes.config import TrainerParams
 from rmlgs_ros.report.writer import APPLIED_COLUMNS, step_row
 from rmlgs_ros.supervisor.recorder import typestore
@@ -20,14 +21,14 @@ ARRAY = 'std_msgs/msg/UInt32MultiArray'
 FLOATS = 'std_msgs/msg/Float64MultiArray'
 TEXT = 'std_msgs/msg/String'
 # The types of the step loop (the wire contract's), by topic.
-TYPES = {'observation': ARRAY, 'world_state': 'geometry_msgs/msg/PoseArray', 'episode': ARRAY,
-         'applied': 'std_msgs/msg/Int32MultiArray',
-         'step_done': ARRAY, 'step_record': TEXT, 'performance': TEXT,
-         'performance_data': FLOATS, 'recorded': ARRAY,
-         **{f'{n}/action': ARRAY for n in ('lcs_c', 'lcs_1', 'lcs_2')},
-         **{f'{n}/reward': FLOATS for n in ('lcs_c', 'lcs_1', 'lcs_2')},
-         **{f'{n}/input': ARRAY for n in ('lcs_1', 'lcs_2')},
-         **{f'{n}/cmd_move': 'geometry_msgs/msg/TwistStamped' for n in ('lcs_1', 'lcs_2')}}
+TYPES = {c.OBSERVATION: ARRAY, c.WORLD_STATE: 'geometry_msgs/msg/PoseArray', c.EPISODE: ARRAY,
+         c.APPLIED: 'std_msgs/msg/Int32MultiArray',
+         c.STEP_DONE: ARRAY, c.STEP_RECORD: TEXT, c.PERFORMANCE: TEXT,
+         c.PERFORMANCE_DATA: FLOATS, c.RECORDED: ARRAY,
+         **{c.lcs_topic(n, 'action'): ARRAY for n in LCS_NAMES},
+         **{c.lcs_topic(n, 'reward'): FLOATS for n in LCS_NAMES},
+         **{c.lcs_topic(n, 'input'): ARRAY for n in MOVERS},
+         **{c.lcs_topic(n, 'cmd_move'): 'geometry_msgs/msg/TwistStamped' for n in MOVERS}}
 
 
 def read_bag(path):
@@ -72,7 +73,7 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
     assert list((folder / 'bag').glob('*.mcap'))
     types, messages = read_bag(folder / 'bag')
     namespace = json.loads((folder / 'config.json').read_text())['namespace']
-    name = {t: f'{namespace}/{t}' for t in topics()}
+    name = {t: f'{namespace}/{t}' for t in c.topics()}
     # Every topic of the contract that has a publisher on this branch, with its real type.
     for topic, msgtype in TYPES.items():
         assert types.get(name[topic]) == msgtype, (topic, types.get(name[topic]))
@@ -84,22 +85,23 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
     def stamp_step(msg):
         return msg.header.stamp.sec
 
-    obs = by_step(messages[name['observation']], array_step)
-    state = by_step(messages[name['world_state']], stamp_step)
-    records = by_step(messages[name['step_record']], lambda m: json.loads(m.data)['step'])
-    performance = by_step(messages[name['performance_data']],
+    obs = by_step(messages[name[c.OBSERVATION]], array_step)
+    state = by_step(messages[name[c.WORLD_STATE]], stamp_step)
+    records = by_step(messages[name[c.STEP_RECORD]], lambda m: json.loads(m.data)['step'])
+    performance = by_step(messages[name[c.PERFORMANCE_DATA]],
                           lambda m: performance_from_ros(m)['step'])
-    done = by_step(messages[name['step_done']], step_done_from_ros)
-    applied = by_step(messages[name['applied']], lambda m: applied_from_ros(m)[0])
-    for topic, got in (('observation', obs), ('world_state', state), ('step_record', records),
-                       ('step_done', done), ('applied', applied)):
+    done = by_step(messages[name[c.STEP_DONE]], step_done_from_ros)
+    applied = by_step(messages[name[c.APPLIED]], lambda m: applied_from_ros(m)[0])
+    for topic, got in ((c.OBSERVATION, obs), (c.WORLD_STATE, state), (c.STEP_RECORD, records),
+                       (c.STEP_DONE, done), (c.APPLIED, applied)):
         assert sorted(got) == list(range(STEPS)), topic
     # The figures every performance_period steps, and after the last step.
     period = TrainerParams().performance_period
     assert sorted(performance) == sorted({k for k in range(STEPS) if (k + 1) % period == 0}
                                          | {STEPS - 1})
-    sent = {t: by_step(messages[name[t]], stamp_step if t.endswith('cmd_move') else array_step)
-            for t in TYPES if t.startswith('lcs_')}
+    sent = {(lcs, what): by_step(messages[name[c.lcs_topic(lcs, what)]],
+                                 stamp_step if what == 'cmd_move' else array_step)
+            for lcs, what in (t.split('/') for t in TYPES if t.split('/')[0] in LCS_NAMES)}
     for row in rows:
         k = int(row['step'])
         lcs = row['lcs']
@@ -109,19 +111,19 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
         assert ';'.join(f'{x}:{y}' for x, y in robots) == row['robots']
         assert [str(v) for v in step_row(json.loads(records[k].data))] == list(row.values())
         move, robot, light_after = applied_from_ros(applied[k])[1].values()
-        assert [str(v) for v in (*move, *robot, *light_after)] == [row[c] for c in
+        assert [str(v) for v in (*move, *robot, *light_after)] == [row[column] for column in
                                                                    APPLIED_COLUMNS]
-        assert bits_from_ros(sent['lcs_c/action'][k], 1) == (k, row['lcs_c_action'])
-        assert bits_from_ros(sent[f'{lcs}/input'][k], 4) == (k, row['observation'][1:])
-        assert bits_from_ros(sent[f'{lcs}/action'][k], 4) == (k, row['action'])
-        assert reward_from_ros(sent['lcs_c/reward'][k]) == (k, float(row['lcs_c_reward']))
-        assert reward_from_ros(sent[f'{lcs}/reward'][k]) == (k, float(row['lcs_reward']))
-        assert k in sent[f'{lcs}/cmd_move']
+        assert bits_from_ros(sent['lcs_c', 'action'][k], 1) == (k, row['lcs_c_action'])
+        assert bits_from_ros(sent[lcs, 'input'][k], 4) == (k, row['observation'][1:])
+        assert bits_from_ros(sent[lcs, 'action'][k], 4) == (k, row['action'])
+        assert reward_from_ros(sent['lcs_c', 'reward'][k]) == (k, float(row['lcs_c_reward']))
+        assert reward_from_ros(sent[lcs, 'reward'][k]) == (k, float(row['lcs_reward']))
+        assert k in sent[lcs, 'cmd_move']
     # The LCS that was not chosen sent nothing for that step.
-    for lcs in ('lcs_1', 'lcs_2'):
+    for lcs in MOVERS:
         chosen = {int(r['step']) for r in rows if r['lcs'] == lcs}
         for what in ('input', 'action', 'reward', 'cmd_move'):
-            assert set(sent[f'{lcs}/{what}']) == chosen, (lcs, what)
-    ended = [e for e in map(episode_from_ros, messages[name['episode']])
+            assert set(sent[lcs, what]) == chosen, (lcs, what)
+    ended = [e for e in map(episode_from_ros, messages[name[c.EPISODE]])
              if e['outcome'] != 'stopped']
     assert [str(e['end_step']) for e in ended] == [e['end_step'] for e in episodes]

@@ -7,17 +7,18 @@ import signal
 import subprocess
 import time
 
-from conftest import BIN, command_of, diagnosis, finish, leftovers, supervisor
+from helpers import BIN, command_of, diagnosis, finish, leftovers, supervisor
 import pytest
 import rclpy
 from rmlgs_ros.contract import PERFORMANCE, STATUS_QOS
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.nodes.graph import NEWCOMER_AGE
 from rmlgs_ros.nodes.world_node import WAIT_LOG_PERIOD
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 from std_msgs.msg import String
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'rmlgs.yaml')
-NODES = ('world', 'trainer', 'lcs_c', 'lcs_1', 'lcs_2')
+NODES = Options().nodes
 
 
 @pytest.fixture

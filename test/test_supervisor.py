@@ -5,8 +5,10 @@ import signal
 import subprocess
 import time
 
-from conftest import BIN, core_rows, leftovers, report_rows, supervisor
+from helpers import BIN, core_rows, leftovers, report_rows, supervisor
 import pytest
+from rmlgs_ros.core.reinforcement import MEASURES
+from rmlgs_ros.core.roles import LCS_NAMES
 
 
 @pytest.mark.parametrize('mode', [(), ('--in-process',)])
@@ -17,12 +19,12 @@ def test_run_summary_report_and_no_child_left(tmp_path, mode):
     assert proc.returncode == 0, out
     assert 'all 5 nodes discovered' in out
     assert 'RMLGS run: env type 3, 300/300 steps, seed 4' in out
-    for name in ('lcs_c', 'lcs_1', 'lcs_2', 'system'):
+    for name in MEASURES:
         assert f'\n  {name} ' in out
     folder, rows = report_rows(tmp_path)
     assert rows == core_rows(3, 300, 4)  # processes, in-process and the pure core agree
-    for name in ('config.json', 'summary.json', 'episodes.csv', 'rules/lcs_c.json',
-                 'rules/lcs_1.json', 'rules/lcs_2.json'):
+    for name in ('config.json', 'summary.json', 'episodes.csv',
+                 *(f'rules/{n}.json' for n in LCS_NAMES)):
         assert (folder / name).is_file(), name
     assert leftovers(tag) == []
 
@@ -59,18 +61,18 @@ def test_invalid_parameter_is_one_clear_line():
 
 def test_the_monitors_grant_goes_out_again(monkeypatch):
     """A grant lost (or sent before the world listens) must not hold the run: it is repeated."""
-    from rmlgs_ros.supervisor import cli as sv
+    from rmlgs_ros.supervisor import grants as sv
     from rmlgs_ros.contract import GRANT_REPEAT
     from rmlgs_ros.conversions import grant_from_ros
     import types
     sent, now = [], [100.0]
     monkeypatch.setattr(sv.time, 'monotonic', lambda: now[0])
-    run = types.SimpleNamespace(monitor=types.SimpleNamespace(steps=0), _granted=-sv.GRANT_EVERY,
-                                _granted_at=float('-inf'),
-                                _grants=types.SimpleNamespace(publish=sent.append))
+    run = types.SimpleNamespace(monitor=types.SimpleNamespace(steps=0), grant=sv.Grant(
+        types.SimpleNamespace(create_publisher=lambda *a: types.SimpleNamespace(
+            publish=sent.append))))
 
     def grant():
-        sv.Run._grant(run)
+        run.grant.update(run.monitor.steps)
 
     grant()
     now[0] += GRANT_REPEAT / 2

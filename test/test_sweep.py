@@ -9,6 +9,8 @@ import pytest
 from rmlgs_ros import sweep
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.report import figures
 
@@ -51,7 +53,7 @@ def test_rows_equal_the_run_summaries(swept):
     for row in read_table(swept / 'sweep.csv'):
         with open(os.path.join(row['report'], 'summary.json')) as f:
             summary = json.load(f)
-        for name in ('lcs_c', 'lcs_1', 'lcs_2', 'flat', 'system'):
+        for name in {*MEASURES, *FLAT_MEASURES}:
             p = summary['performance'].get(name)
             assert row[f'{name}_P'] == cell(p and p['cumulative'])
             assert row[f'{name}_last50'] == cell(p and p['last_block'])
@@ -72,7 +74,7 @@ def test_summaries_equal_an_independent_run(swept):
     """The run in the pool is the run of Experiment with the same seed and options."""
     for row in read_table(swept / 'sweep.csv'):
         experiment = Experiment(WorldConfig(env_type=int(row['env_type'])),
-                                seed=int(row['seed']), architecture=row['architecture'])
+                                seed=int(row['seed']), options=Options(row['architecture']))
         expected = experiment.run(STEPS)
         with open(os.path.join(row['report'], 'summary.json')) as f:
             summary = json.load(f)
@@ -183,8 +185,7 @@ def test_bands_equal_the_runs_curves(swept):
             arch = 'flat' if variant.startswith('flat') else 'hierarchy'
             runs = [r['report'] for r in rows
                     if r['architecture'] == arch and r['env_type'] == str(env)]
-            names = ('flat', 'system') if arch == 'flat' else (
-                'lcs_c', 'lcs_1', 'lcs_2', 'system')
+            names = FLAT_MEASURES if arch == 'flat' else MEASURES
             for kind in ('fig6', 'fig7'):
                 assert set(kinds[kind]) == set(names)
                 for name in names:

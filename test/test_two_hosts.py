@@ -5,8 +5,9 @@ import os
 import subprocess
 import uuid
 
-from conftest import BIN, core_rows, leftovers, report_rows
+from helpers import BIN, core_rows, leftovers, report_rows
 import pytest
+from rmlgs_ros.core.roles import LCS_NAMES
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 
 ADDRESSES = ('10.213.7.1/24', '10.213.7.2/24')  # a private test network inside our namespaces
@@ -55,7 +56,7 @@ def test_run_across_two_hosts_gives_the_one_host_result(hosts, tmp_path):
                              '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
                              '--params-file', CONFIG, '-p', 'seed:=4'],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-           for name in ('lcs_c', 'lcs_1', 'lcs_2')]
+           for name in LCS_NAMES]
     try:
         proc = subprocess.run(
             ['ip', 'netns', 'exec', hosts[1], os.path.join(BIN, 'supervisor'),

@@ -31,6 +31,7 @@ from typing import Iterable, NamedTuple, Optional
 
 import numpy as np
 
+from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.files import write_json
 
 FORMAT = 'rmlgs_ros.classifier_system/1'
@@ -206,7 +207,7 @@ class Params:
             else:
                 ok = isinstance(value, str)
             if not ok:
-                raise ValueError(f'parameter {f.name}: expected {f.type}, got {value!r}')
+                raise ParameterError(f.name, f'expected {f.type}, got {value!r}')
         checks = {
             'c_bid': 0 < self.c_bid <= 1,
             'bid1': self.bid1 >= 0,
@@ -232,8 +233,7 @@ class Params:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ValueError(
-                    f'parameter {name}: value {getattr(self, name)!r} is out of range')
+                raise ParameterError(name, f'value {getattr(self, name)!r} is out of range')
 
     @classmethod
     def from_dict(cls, values: dict) -> 'Params':

@@ -1,11 +1,9 @@
 """
 The whole experiment as one pure loop: the two-level hierarchy of RMLGS (section 4).
 
-LCS-C reads the 5-bit environmental message and answers 1 bit: ``0`` sends the 4 direction bits
-to LCS-1 (chase: one cell toward the light), ``1`` to LCS-2 (approach: two cells, under
-emergency). LCS-1 and LCS-2 answer a 4-flag move. The ROS 2 nodes run exactly these steps, one
-node each; ``Experiment`` runs them in one loop with no ROS at all (the reference the distributed
-run is checked against, and the pure-core benchmark).
+The ROS 2 nodes run exactly these steps (``core.roles``: the LCS and their routing), one node
+each; ``Experiment`` runs them in one loop with no ROS at all (the reference the distributed run
+is checked against, and the pure-core benchmark).
 
 ``Experiment`` also runs the instruments of the paper's claims (the nodes run them too, with the
 same ``Options``: the ``experiment.*`` parameters):
@@ -31,8 +29,8 @@ from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.record import applied_fields, flat_record, make_record
 from rmlgs_ros.core.reinforcement import (flat_correct, FLAT_MEASURES, MEASURES, move_correct,
                                           ReinforcementProgram, switch_correct, TrainerConfig)
-from rmlgs_ros.core.roles import (check_options, FLAT, FLAT_SPECS, move_and_cells, rewards_of,
-                                  route, SPECS, stream_seed)
+from rmlgs_ros.core.roles import (FLAT, FLAT_SPECS, move_and_cells, Options, rewards_of, route,
+                                  SPECS, stream_seed)
 from rmlgs_ros.core.world import move_of, World, WorldConfig
 
 
@@ -91,24 +89,19 @@ class Experiment:
     def __init__(self, world: WorldConfig = WorldConfig(),
                  trainer: TrainerConfig = TrainerConfig(),
                  params: Optional[Dict[str, Params]] = None, seed: int = 0,
-                 architecture: str = 'hierarchy', schedule: str = 'holistic',
-                 credit: str = 'immediate', pretrain_steps: int = 1000,
-                 population_period: int = 100):
-        check_options(architecture, schedule, credit, pretrain_steps, population_period)
+                 options: Options = Options()):
         params = params or {}
-        self.architecture, self.schedule, self.credit = architecture, schedule, credit
-        self.pretrain_steps = pretrain_steps if schedule == 'modular' else 0
-        self.population_period = population_period
+        self.options = options
         self.population: list = []
         self._sampled: Dict[str, int] = {}
         self.world = World(world, stream_seed(seed, 'world'))
-        flat = architecture == 'flat'
+        flat = options.architecture == 'flat'
         self.program = ReinforcementProgram(trainer, FLAT_MEASURES if flat else MEASURES)
-        self.specs = FLAT_SPECS if flat else SPECS
+        specs = FLAT_SPECS if flat else SPECS
         self.lcs = {name: Responder(ClassifierSystem(spec.condition_bits, spec.action_bits,
                                                      params.get(name, Params()),
                                                      stream_seed(seed, name)))
-                    for name, spec in self.specs.items()}
+                    for name, spec in specs.items()}
 
     def freeze(self, names=('lcs_1', 'lcs_2')) -> None:
         """Turn learning and covering off for ``names``: from now on their stores never change."""
@@ -131,13 +124,13 @@ class Experiment:
         measures do not change with the credit: LCS-C is judged by its switch, LCS-1 and LCS-2
         by their direction.
         """
-        if self.architecture == 'flat':
+        if self.options.architecture == 'flat':
             record = self._flat_step()
         else:
             record = self._hierarchy_step()
         for name, lcs in self.lcs.items():
             cycles = lcs.system.counters['cycles']
-            if cycles and cycles % self.population_period == 0 \
+            if cycles and cycles % self.options.population_period == 0 \
                     and self._sampled.get(name) != cycles:
                 self._sampled[name] = cycles
                 self.population.append(population_row(name, lcs.system, record['step'],
@@ -147,8 +140,9 @@ class Experiment:
     def _hierarchy_step(self) -> dict:
         world, program = self.world, self.program
         step, state, observation = world.step, world.state(), world.observation()
-        pretraining = step < self.pretrain_steps
-        if self.schedule == 'modular' and step == self.pretrain_steps:
+        options = self.options
+        pretraining = options.pretraining(step)
+        if options.schedule == 'modular' and step == options.pretrain_steps:
             self.freeze()
         if pretraining:  # LCS-C does not respond; the message goes to the right LCS
             decision, ok_switch = '', None
@@ -160,8 +154,8 @@ class Experiment:
         acting = self.lcs[lcs]
         action = acting.respond(observation[1:])
         ok_move = move_correct(observation[1:], action)
-        payment = payment_of(acting.system) if self.credit == 'bucket_brigade' else 0.0
-        rewards = rewards_of(self.credit, program, ok_switch, ok_move, payment)
+        payment = payment_of(acting.system) if options.credit == 'bucket_brigade' else 0.0
+        rewards = rewards_of(options.credit, program, ok_switch, ok_move, payment)
         if not pretraining:
             self.lcs['lcs_c'].reward(rewards[0])
         acting.reward(rewards[1])

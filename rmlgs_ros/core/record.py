@@ -167,6 +167,28 @@ def _reward(value, name: str, ok: Optional[bool]) -> None:
         raise ValueError(f'{name}_reward {value!r:.20} does not match the verdict')
 
 
+def _check_verdicts(record: dict, options, silent: bool, observation: str, decision: str,
+                    action: str, expected: str) -> None:
+    """Check both verdicts against the judging rule, and the rewards against them."""
+    flat = options.architecture == 'flat'
+    verdicts = {'lcs_c': True if silent else judge('lcs_c', observation, decision),
+                'lcs': judge(expected, observation, action)}
+    for name, ok in verdicts.items():
+        if not isinstance(record[f'{name}_correct'], bool) or record[f'{name}_correct'] != ok:
+            raise ValueError(f'{name}_correct {record[f"{name}_correct"]!r:.20} is not the '
+                             'verdict')
+    if flat or silent:
+        if record['lcs_c_reward'] != 0.0 or isinstance(record['lcs_c_reward'], bool):
+            raise ValueError(f'lcs_c_reward {record["lcs_c_reward"]!r:.20} is not 0')
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
+    elif options.credit == 'bucket_brigade':
+        _reward(record['lcs_c_reward'], 'lcs_c', None)
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs_c'] and verdicts['lcs'])
+    else:
+        _reward(record['lcs_c_reward'], 'lcs_c', verdicts['lcs_c'])
+        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
+
+
 def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
     """
     Return ``record`` if it is a whole, self-consistent step record; raise ``ValueError``.
@@ -207,22 +229,7 @@ def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
     expected = FLAT if flat else route(observation[0] if silent else decision)
     if record['lcs'] != expected or (flat and decision != action[4]):
         raise ValueError(f'lcs {record["lcs"]!r:.20} is not the route of {decision}')
-    verdicts = {'lcs_c': True if silent else judge('lcs_c', observation, decision),
-                'lcs': judge(expected, observation, action)}
-    for name, ok in verdicts.items():
-        if not isinstance(record[f'{name}_correct'], bool) or record[f'{name}_correct'] != ok:
-            raise ValueError(f'{name}_correct {record[f"{name}_correct"]!r:.20} is not the '
-                             'verdict')
-    if flat or silent:
-        if record['lcs_c_reward'] != 0.0 or isinstance(record['lcs_c_reward'], bool):
-            raise ValueError(f'lcs_c_reward {record["lcs_c_reward"]!r:.20} is not 0')
-        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
-    elif options.credit == 'bucket_brigade':
-        _reward(record['lcs_c_reward'], 'lcs_c', None)
-        _reward(record['lcs_reward'], 'lcs', verdicts['lcs_c'] and verdicts['lcs'])
-    else:
-        _reward(record['lcs_c_reward'], 'lcs_c', verdicts['lcs_c'])
-        _reward(record['lcs_reward'], 'lcs', verdicts['lcs'])
+    _check_verdicts(record, options, silent, observation, decision, action, expected)
     if previous is not None:
         if step != previous['step'] + 1:
             raise ValueError(f'record step {step} does not follow step {previous["step"]}')

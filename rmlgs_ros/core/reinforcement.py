@@ -20,6 +20,7 @@ import dataclasses
 import math
 from typing import Optional
 
+from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.world import move_of
 
 MEASURES = ('lcs_c', 'lcs_1', 'lcs_2', 'system')
@@ -106,7 +107,7 @@ class TrainerConfig:
                          ('block', isinstance(self.block, int) and not isinstance(self.block, bool)
                           and self.block >= 1)):
             if not ok:
-                raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is invalid')
+                raise ParameterError(name, f'value {getattr(self, name)!r} is invalid')
 
 
 class ReinforcementProgram:

@@ -13,6 +13,7 @@ import dataclasses
 from typing import Optional, Tuple
 import zlib
 
+from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import move_of
 
@@ -27,22 +28,12 @@ class LcsSpec:
 
 
 SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
+LCS_NAMES = tuple(SPECS)  # the hierarchy's LCS
 MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
 # The flat architecture's one LCS: the cells it moves come from its action's speed bit.
 FLAT = 'flat'
 FLAT_SPECS = {FLAT: LcsSpec(5, 5, 0)}
-ARCHITECTURES = ('hierarchy', 'flat')
-SCHEDULES = ('holistic', 'modular')
-CREDITS = ('immediate', 'bucket_brigade')
-POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
-                     'offspring', 'offspring_winners', 'removed')
-
-
-SPECS = {'lcs_c': LcsSpec(5, 1, 0), 'lcs_1': LcsSpec(4, 4, 1), 'lcs_2': LcsSpec(4, 4, 2)}
-MOVERS = tuple(name for name, spec in SPECS.items() if spec.cells)  # LCS-1, LCS-2
-# The flat architecture's one LCS: the cells it moves come from its action's speed bit.
-FLAT = 'flat'
-FLAT_SPECS = {FLAT: LcsSpec(5, 5, 0)}
+ALL_LCS = (*LCS_NAMES, FLAT)  # every LCS of either architecture
 ARCHITECTURES = ('hierarchy', 'flat')
 SCHEDULES = ('holistic', 'modular')
 CREDITS = ('immediate', 'bucket_brigade')
@@ -55,7 +46,7 @@ class Options:
     """
     The options of a run's instruments (the nodes' ``experiment.*`` parameters, all read-only).
 
-    The same values as ``Experiment``'s keywords; ``check_options`` checks them when built.
+    ``Experiment`` takes them too; ``check_options`` checks them when built.
     """
 
     architecture: str = dataclasses.field(default='hierarchy', metadata={
@@ -76,15 +67,9 @@ class Options:
         'read_only': True})
 
     def __post_init__(self):
-        """Check the combination; raise ``ValueError`` naming the parameter."""
-        try:
-            check_options(self.architecture, self.schedule, self.credit, self.pretrain_steps,
-                          self.population_period)
-        except ValueError as e:
-            text = str(e)
-            name = next((f.name for f in dataclasses.fields(self) if text.startswith(f.name)),
-                        'architecture' if 'flat' in text else 'credit')
-            raise ValueError(f'parameter {name}: {text}') from None
+        """Check the combination; raise ``ParameterError`` naming the parameter."""
+        check_options(self.architecture, self.schedule, self.credit, self.pretrain_steps,
+                      self.population_period)
 
     @property
     def lcs_names(self) -> tuple:
@@ -144,18 +129,19 @@ def stream_seed(seed: int, name: str) -> list:
 
 def check_options(architecture: str, schedule: str, credit: str, pretrain_steps: int = 1000,
                   population_period: int = 100) -> None:
-    """Raise ``ValueError`` naming the option when a combination is invalid or meaningless."""
+    """Raise ``ParameterError`` naming the option when a combination is invalid or meaningless."""
     for name, value, allowed in (('architecture', architecture, ARCHITECTURES),
                                  ('schedule', schedule, SCHEDULES), ('credit', credit, CREDITS)):
         if value not in allowed:
-            raise ValueError(f'{name} {value!r}: expected one of {", ".join(allowed)}')
+            raise ParameterError(name, f'{name} {value!r}: expected one of {", ".join(allowed)}')
     for name, value in (('pretrain_steps', pretrain_steps),
                         ('population_period', population_period)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f'{name} {value!r}: expected an integer >= 1')
+            raise ParameterError(name, f'{name} {value!r}: expected an integer >= 1')
     if architecture == 'flat' and (schedule, credit) != ('holistic', 'immediate'):
-        raise ValueError('the flat architecture has one LCS: only schedule holistic and credit '
-                         'immediate apply to it')
+        raise ParameterError('architecture', 'the flat architecture has one LCS: only schedule '
+                             'holistic and credit immediate apply to it')
     if schedule == 'modular' and credit == 'bucket_brigade':
-        raise ValueError('schedule modular with credit bucket_brigade: LCS-C would learn only '
-                         'from the bids of frozen LCSs, which do not depend on its choice')
+        raise ParameterError('schedule', 'schedule modular with credit bucket_brigade: LCS-C '
+                             'would learn only from the bids of frozen LCSs, which do not depend '
+                             'on its choice')

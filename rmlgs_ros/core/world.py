@@ -14,6 +14,7 @@ import dataclasses
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
+from rmlgs_ros.core.errors import ParameterError
 
 ENV_TYPES = {1: (1, False), 2: (1, True), 3: (3, False), 4: (3, True)}  # robots, random starts
 ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
@@ -100,7 +101,7 @@ class WorldConfig:
         """Check every value; raise ``ValueError`` naming the first bad one."""
         def need(ok, name):
             if not ok:
-                raise ValueError(f'parameter {name}: value {getattr(self, name)!r} is invalid')
+                raise ParameterError(name, f'value {getattr(self, name)!r} is invalid')
 
         object.__setattr__(self, 'goal', tuple(self.goal))
         object.__setattr__(self, 'robot_starts', tuple(tuple(c) for c in self.robot_starts))

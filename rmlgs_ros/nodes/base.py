@@ -13,10 +13,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rmlgs_ros.core.files import read_journal
 from rmlgs_ros.lifecycle import (die_with_parent, end_within, EXIT_CONFIG, EXIT_IO, ORPHAN_GRACE,
                                  StopRequest)
 from rmlgs_ros.nodes.graph import GRAPH_CHECK_PERIOD, names_taken, NEWCOMER_AGE, refuse_duplicate
-from rmlgs_ros.nodes.parameters import ConfigError
+from rmlgs_ros.nodes.parameters import ConfigError, Parameters
 
 try:  # Jazzy (7.1.4+) and Kilted; Humble has none
     from rclpy.experimental import EventsExecutor
@@ -39,18 +40,33 @@ def spin_for(executor, timeout_sec: float = SPIN_TIMEOUT, until: Optional[Future
 
     One call serves every callback that comes meanwhile: ``spin_once`` serves one and returns,
     and the EventsExecutor pays for each return to Python (on a loaded machine each one also
-    gives the CPU away), which was a good part of a step. Always with a timeout (Kilted).
+    gives the CPU away): a good part of a step. Always with a timeout (Kilted).
     """
     executor.spin_until_future_complete(until if until is not None else Future(),
                                         timeout_sec=timeout_sec)
 
 
 class RmlgsNode(Node):
-    """A node of the step loop: counts and warns (rate-limited) about what it drops."""
+    """
+    A node of the step loop, named ``kind`` by default, with the parameters of its kind.
 
-    def __init__(self, default_name: str, **kwargs):
-        super().__init__(kwargs.pop('node_name', default_name), **kwargs)
+    It counts and warns (rate-limited) about what it drops.
+    """
+
+    def __init__(self, kind: str, **kwargs):
+        super().__init__(kwargs.pop('node_name', kind), **kwargs)
         self.dropped = 0
+        self.parameters = Parameters(self, kind)
+
+    @property
+    def config(self) -> dict:
+        """Return the current parameters: each group's dataclass (``config[prefix]``)."""
+        return self.parameters.config
+
+    @property
+    def brigade(self) -> bool:
+        """Whether ``experiment.credit`` is the bucket brigade."""
+        return self.config['experiment'].credit == 'bucket_brigade'
 
     def _drop(self, why: str) -> None:
         self.dropped += 1
@@ -58,6 +74,30 @@ class RmlgsNode(Node):
 
     def close(self) -> None:
         """Finish before the node is destroyed (nothing to do by default)."""
+
+
+def resume_journal(node: Node, path: str, keep: int, restore: Callable[[dict], object]):
+    """
+    Return the journal's entries up to the newest one ``restore`` takes, and what it returned.
+
+    One it refuses (``ValueError``, ``KeyError``, ``TypeError``) is logged, the one before tried;
+    none, or a journal that cannot be read: ``ConfigError`` (no fresh start mid-run).
+    """
+    def refusal(why) -> ConfigError:
+        return ConfigError(f'{node.get_name()}: parameter checkpoint.path: {why}: refusing to '
+                           f'start fresh in the middle of a run')
+    try:
+        entries = read_journal(path, keep)
+    except ValueError as e:
+        raise refusal(e) from None
+    for i in range(len(entries) - 1, -1, -1):
+        try:
+            taken = restore(entries[i])
+        except (ValueError, KeyError, TypeError) as e:
+            node.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
+            continue
+        return entries[:i + 1], taken
+    raise refusal(f'{path}: no valid state')
 
 
 def run(make_node: Callable[[], Node], args=None) -> int:

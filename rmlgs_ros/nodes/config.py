@@ -4,21 +4,23 @@ Every node's parameters, declared once: dataclass fields that carry their descri
 A field is ``dataclasses.field(default=..., metadata={'doc': '...'})``; ``'read_only': True``
 fixes it at start. A node's parameters are groups ``(prefix, dataclass instance)``: the engine's
 ``Params`` (``lcs.*``), ``WorldConfig`` (``world.*``), ``TrainerConfig`` (``trainer.*``) and the
-node-level dataclasses below. Each dataclass checks its values when it is built, so building all
-of a node's groups validates a whole batch of parameters before any of it is applied.
+node-level dataclasses below. Each dataclass checks its values when it is built (a bad one is a
+``ParameterError`` naming its field), so building all of a node's groups validates a whole batch
+of parameters before any of it is applied.
 
 Plain Python (no rclpy): the nodes declare their parameters from here, ``test/test_config.py``
 checks ``config/rmlgs.yaml`` against it, and ``python -m rmlgs_ros.nodes.config`` prints the
-README's parameter table (``test/test_params.py`` checks that the README shows it).
+parameter table of ``docs/parameters.md`` (``test/test_params.py`` checks that it shows it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import ClassVar, Dict, List, NamedTuple, Sequence, Tuple
+from typing import Dict, Iterable, List, NamedTuple, Tuple
 
 from rmlgs_ros.core.classifier import MAX_BITS, Params
+from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.files import check_writable
 from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.roles import FLAT_SPECS, Options, SPECS
@@ -44,13 +46,8 @@ def _is_float(value) -> bool:
 class _Checked:
     """A node-level group: checks each field's type, then the rules in ``_rules()``."""
 
-    prefix: ClassVar[str] = ''
-
-    def _name(self, field: str) -> str:
-        return f'{self.prefix}.{field}' if self.prefix else field
-
     def __post_init__(self):
-        """Check every value; raise ``ValueError`` naming the first bad one."""
+        """Check every value; raise ``ParameterError`` naming the first bad one."""
         for f in dataclasses.fields(self):
             value, default = getattr(self, f.name), f.default
             if isinstance(default, (list, tuple)):
@@ -67,12 +64,10 @@ class _Checked:
             if not ok:
                 expected = {list: 'a list of strings', tuple: 'a list of strings',
                             float: 'a finite number'}.get(type(default), type(default).__name__)
-                raise ValueError(f'parameter {self._name(f.name)}: value {value!r} is invalid '
-                                 f'(expected {expected})')
+                raise ParameterError(f.name, f'value {value!r} is invalid (expected {expected})')
         for field, ok, need in self._rules():
             if not ok:
-                raise ValueError(f'parameter {self._name(field)}: value '
-                                 f'{getattr(self, field)!r} is invalid ({need})')
+                raise ParameterError(field, f'value {getattr(self, field)!r} is invalid ({need})')
 
     def _rules(self):
         return ()
@@ -117,7 +112,6 @@ class LcsParams(_Checked):
 class LcsCheckpoint(_Checked):
     """Where and how often an LCS node saves its rule store (``checkpoint.*``)."""
 
-    prefix: ClassVar[str] = 'checkpoint'
     path: str = param('', 'file the rule store is saved to (empty: not saved)')
     period: int = param(0, 'cycles between checkpoints (0: only at shutdown)')
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
@@ -131,7 +125,6 @@ class LcsCheckpoint(_Checked):
 class JournalCheckpoint(_Checked):
     """The journal the world or the trainer writes after every step (``checkpoint.*``)."""
 
-    prefix: ClassVar[str] = 'checkpoint'
     path: str = param('', 'journal the node is saved to after each step (empty: none)', True)
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
 
@@ -183,7 +176,7 @@ def groups(node: str) -> List[Tuple[str, object]]:
     """
     Return the parameter groups ``(prefix, defaults)`` of a node: world, trainer or an LCS.
 
-    Every node has the run's ``experiment.*`` options (``hierarchy.Options``).
+    Every node has the run's ``experiment.*`` options (``roles.Options``).
     """
     if node == 'world':
         return [('world', WorldConfig()), ('', WorldParams()), ('checkpoint', JournalCheckpoint()),
@@ -218,8 +211,8 @@ def from_ros(cls, field: str, value):
     """Return a ROS parameter value as the field's value (flat cell lists as pairs)."""
     if cls is WorldConfig and field == 'robot_starts':
         if not isinstance(value, (list, tuple)) or len(value) % 2:
-            raise ValueError(f'parameter robot_starts: value {list(value)!r} is invalid '
-                             '(x, y pairs: an even number of values)')
+            raise ParameterError('robot_starts', f'value {list(value)!r} is invalid (x, y pairs: '
+                                 'an even number of values)')
         return tuple(zip(value[::2], value[1::2]))
     return value
 
@@ -239,11 +232,11 @@ def declared(node: str) -> List[Declared]:
     return out
 
 
-def build(node_groups: Sequence[Tuple[str, object]], values: dict) -> Dict[str, object]:
+def build(node_groups: Iterable[Tuple[str, object]], values: dict) -> Dict[str, object]:
     """
     Build every group of a node from ROS values ``{name: value}`` (all of them, or the changes).
 
-    Raises ``ValueError`` naming the first invalid parameter; nothing is built partly.
+    Raises ``ParameterError`` naming the first invalid parameter; nothing is built partly.
     """
     built = {}
     for prefix, current in node_groups:
@@ -257,12 +250,8 @@ def build(node_groups: Sequence[Tuple[str, object]], values: dict) -> Dict[str, 
                 built[prefix] = dataclasses.replace(current, **kwargs)
         except TypeError as e:  # a value of the wrong shape (e.g. a number for a cell)
             raise ValueError(f'parameters {name_of(prefix, "*")}: {e}') from None
-        except ValueError as e:  # the core's groups name the field alone: name the parameter
-            text = str(e)
-            if prefix and text.startswith('parameter ') \
-                    and not text.startswith(f'parameter {prefix}.'):
-                text = f'parameter {prefix}.{text[len("parameter "):]}'
-            raise ValueError(text) from None
+        except ParameterError as e:  # a group names its field alone: name the parameter
+            raise ParameterError(name_of(prefix, e.name), e.problem) from None
     return built
 
 
@@ -275,7 +264,7 @@ def _cell(value) -> str:
 
 
 def table() -> str:
-    """Return the README's parameter table in markdown: a row per parameter and node kind."""
+    """Return the parameter table in markdown: a row per parameter and node kind."""
     rows = ['| node | parameter | default | meaning |', '|---|---|---|---|']
     for label, nodes in (('world', ('world',)), ('trainer', ('trainer',)),
                          (', '.join(ROLES), ROLES)):

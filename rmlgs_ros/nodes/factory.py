@@ -1,6 +1,9 @@
 """The nodes of a run by name: what the supervisor's ``--in-process`` and the tests build."""
 
-from rmlgs_ros.nodes.lcs_node import LcsNode
+from rmlgs_ros.core.roles import FLAT
+from rmlgs_ros.nodes.flat_node import FlatNode
+from rmlgs_ros.nodes.mover_node import MoverNode
+from rmlgs_ros.nodes.router_node import RouterNode
 from rmlgs_ros.nodes.trainer_node import TrainerNode
 from rmlgs_ros.nodes.world_node import WorldNode
 
@@ -11,4 +14,8 @@ def make_node(name: str, **kwargs):
         return WorldNode(**kwargs)
     if name == 'trainer':
         return TrainerNode(**kwargs)
-    return LcsNode(name, **kwargs)
+    if name == 'lcs_c':
+        return RouterNode(**kwargs)
+    if name == FLAT:
+        return FlatNode(**kwargs)
+    return MoverNode(name, **kwargs)

@@ -13,6 +13,13 @@ NEWCOMER_AGE = 6.0  # seconds: a node this young that meets its name refuses (di
 GRAPH_CHECK_PERIOD = 0.5  # seconds between later looks for a node of the same name
 
 
+def names_in_namespace(node: Node) -> collections.Counter:
+    """Return the names of the nodes in ``node``'s namespace, each with how many hold it."""
+    namespace = node.get_namespace()
+    return collections.Counter(n for n, ns in node.get_node_names_and_namespaces()
+                               if ns == namespace)
+
+
 def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None, ours=()) -> list:
     """
     Return which of ``names`` (default: the node's own) other nodes of its namespace hold.
@@ -22,11 +29,10 @@ def names_taken(node: Node, names=None, wait: float = GRAPH_WAIT, until=None, ou
     (nodes this process started) is taken only when it is there twice.
     """
     names = list(names or [node.get_name()])
-    own, namespace = node.get_name(), node.get_namespace()
+    own = node.get_name()
     deadline = time.monotonic() + wait
     while True:
-        present = collections.Counter(n for n, ns in node.get_node_names_and_namespaces()
-                                      if ns == namespace)
+        present = names_in_namespace(node)
         taken = [n for n in names if present[n] > (n == own or n in ours)]
         if taken or time.monotonic() >= deadline:
             return taken

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rmlgs_ros.nodes.config import build, name_of, to_ros
+from rmlgs_ros.nodes.config import build, declared, groups
 
 
 class ConfigError(Exception):
@@ -17,40 +16,28 @@ class ConfigError(Exception):
 
 class Parameters:
     """
-    A node's parameters, declared from their dataclass groups (``rmlgs_ros.nodes.config``).
+    The parameters of ``node`` as the node kind ``kind`` (``config.groups``) declares them.
 
     ``config[prefix]`` is each group's current dataclass. ``check(params)`` builds every group
     with a batch of changes applied, so the whole batch is validated before any of it is used.
     """
 
-    def __init__(self, node: Node, node_groups):
-        self.groups = list(node_groups)
-        declared = []
-        for prefix, defaults in self.groups:
-            for f in dataclasses.fields(defaults):
-                descriptor = ParameterDescriptor(
-                    description=f.metadata.get('doc', ''),
-                    read_only=f.metadata.get('read_only', False))
-                declared.append((name_of(prefix, f.name), to_ros(getattr(defaults, f.name)),
-                                 descriptor))
+    def __init__(self, node: Node, kind: str):
         try:
-            values = node.declare_parameters('', declared)
-            self.config = build(self.groups, {p.name: p.value for p in values})
+            values = node.declare_parameters('', [
+                (d.name, d.default, ParameterDescriptor(description=d.doc, read_only=d.read_only))
+                for d in declared(kind)])
+            self.config = build(groups(kind), {p.name: p.value for p in values})
         except (ValueError, TypeError, ParameterException) as e:
             raise ConfigError(f'{node.get_name()}: {e}') from None
-        self.groups = [(prefix, self.config[prefix]) for prefix, _ in self.groups]
 
     def check(self, params) -> dict:
         """Return every group with the batch ``params`` applied; ``ValueError`` if any is bad."""
-        try:
-            return build(self.groups, {p.name: p.value for p in params})
-        except TypeError as e:
-            raise ValueError(str(e)) from None
+        return build(self.config.items(), {p.name: p.value for p in params})
 
     def commit(self, config: dict) -> None:
         """Make ``config`` (from ``check``) the current values."""
         self.config = config
-        self.groups = [(prefix, config[prefix]) for prefix, _ in self.groups]
 
 
 def on_set(parameters: Parameters, prepare: Callable[[dict, set], object],

@@ -12,7 +12,7 @@ change nothing), anything else is dropped and counted. The episodes are the ones
 end (``record.outcome_of``), counted as each step is recorded.
 
 The run's instruments (``experiment.*``): the flat architecture's one LCS is judged by
-``judge('flat', ...)`` and recorded by ``hierarchy.flat_record``; in the modular schedule's first
+``judge('flat', ...)`` and recorded by ``record.flat_record``; in the modular schedule's first
 phase LCS-C does not respond and the step goes to the LCS its emergency bit names; with the
 bucket brigade LCS-C gets no reward from here (LCS-1 or LCS-2 pays it, ``lcs_c/payment``, which
 the record carries), and the acting LCS is rewarded for the whole step (``rewards_of``).
@@ -27,15 +27,15 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
                                    payment_from_ros, performance_to_ros, reward_to_ros,
                                    state_from_ros, step_done_to_ros)
-from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
+from rmlgs_ros.core.files import has_checkpoint, Journal
 from rmlgs_ros.core.record import check_applied, flat_record, make_record, outcome_of
 from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, judge, MEASURES, performance_line,
                                           ReinforcementProgram)
 from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, rewards_of, route, SPECS
 from rmlgs_ros.core.world import active_robot, sense
-from rmlgs_ros.nodes.base import RmlgsNode, run
-from rmlgs_ros.nodes.config import groups, LcsParams
-from rmlgs_ros.nodes.parameters import ConfigError, on_set, Parameters
+from rmlgs_ros.nodes.base import resume_journal, RmlgsNode, run
+from rmlgs_ros.nodes.config import LcsParams
+from rmlgs_ros.nodes.parameters import on_set
 from std_msgs.msg import String
 
 WINDOW = 16  # recorded steps whose rewards are kept, to answer resends
@@ -64,25 +64,22 @@ class TrainerNode(RmlgsNode):
 
     def __init__(self, **kwargs):
         super().__init__('trainer', **kwargs)
-        self.parameters = Parameters(self, groups('trainer'))
-        self.options = self.parameters.config['experiment']
-        self.flat = self.options.architecture == 'flat'
-        self.brigade = self.options.credit == 'bucket_brigade'
-        self.program = ReinforcementProgram(self.parameters.config['trainer'],
+        config = self.config
+        self.flat = config['experiment'].architecture == 'flat'
+        self.program = ReinforcementProgram(config['trainer'],
                                             FLAT_MEASURES if self.flat else MEASURES)
-        self.period = self.parameters.config[''].performance_period
         self.recorded = -1        # the last step recorded
         self._performed = -1      # the last step whose performance went out
-        path = self.get_parameter('checkpoint.path').value
+        path = config['checkpoint'].path
         self.recent = []          # the last records, re-sent after a restart
         self.recent_steps = []    # and their steps (each one's step_done is re-sent too)
         history = ()
-        if self.get_parameter('checkpoint.resume').value and path and has_checkpoint(path):
+        if config['checkpoint'].resume and path and has_checkpoint(path):
             history = self._resume(path)
         self.journal = Journal(path, keep=WINDOW, history=history) if path else None
         self._new_entry()
         self.answered = {}        # recorded step -> {lcs: reward message}, to answer resends
-        names = self.options.lcs_names
+        names = config['experiment'].lcs_names
         self.reward_pubs = {n: c.advertise(self, c.lcs_topic(n, 'reward')) for n in names
                             if not (self.brigade and n == 'lcs_c')}  # LCS-C: paid by the others
         self.record_pub = c.advertise(self, c.STEP_RECORD)
@@ -108,9 +105,8 @@ class TrainerNode(RmlgsNode):
                                                    self._apply))
 
     def _apply(self, config: dict, names: set, _) -> None:
-        """Apply a validated batch: the reward, the punishment, the performance period."""
+        """Apply a validated batch: the reward and the punishment (the period is read as used)."""
         self.program.config = config['trainer']
-        self.period = config[''].performance_period
 
     def _new_entry(self) -> None:
         """Start gathering the pending step (the one after the last recorded)."""
@@ -118,100 +114,41 @@ class TrainerNode(RmlgsNode):
                       'judged': {}, 'rewards': {}}
 
     def _pending(self, step: int, what: str) -> bool:
-        """Whether ``step`` is the pending one; a message for any other is dropped, counted."""
+        """Whether ``step`` is the pending one; one for a later step is dropped, counted."""
         if step == self.recorded + 1:
             return True
-        self._drop(f'{what} for step {step} dropped: the pending step is {self.recorded + 1}')
+        if step > self.recorded:  # not a resend of a recorded step
+            self._drop(f'{what} for step {step} dropped: the pending step is {self.recorded + 1}')
         return False
+
+    def _received(self, msg, parse, what: str):
+        """Return the value ``parse(msg)`` gives for the pending step, else None."""
+        try:
+            step, value = parse(msg)
+        except ValueError as e:
+            return self._drop(f'{what} dropped: {e}')
+        return value if self._pending(step, what) else None
 
     def on_observation(self, msg) -> None:
         """Keep an observation of the pending step; judge the actions that came before it."""
-        try:
-            step, bits = bits_from_ros(msg, SPECS['lcs_c'].condition_bits)
-        except ValueError as e:
-            return self._drop(f'observation dropped: {e}')
-        if step <= self.recorded:
-            return  # a resend of a recorded step: nothing to do
-        if not self._pending(step, 'observation'):
-            return
-        if _keep(self.entry['observations'], bits):
+        bits = self._received(msg, lambda m: bits_from_ros(m, SPECS['lcs_c'].condition_bits),
+                              'observation')
+        if bits is not None and _keep(self.entry['observations'], bits):
             self._judge_all()
 
     def on_state(self, msg) -> None:
         """Keep the world state of the pending step."""
-        try:
-            step, state = state_from_ros(msg)
-        except ValueError as e:
-            return self._drop(f'world state dropped: {e}')
-        if step <= self.recorded:
-            return
-        if not self._pending(step, 'world state'):
-            return
-        state['active'] = active_robot(state['robots'], state['light'])
-        if _keep(self.entry['states'], state):
-            self._judge_all()
+        state = self._received(msg, state_from_ros, 'world state')
+        if state is not None:
+            state['active'] = active_robot(state['robots'], state['light'])
+            if _keep(self.entry['states'], state):
+                self._judge_all()
 
     def on_applied(self, msg) -> None:
         """Keep what the world applied in the pending step (the record carries it)."""
-        try:
-            step, applied = applied_from_ros(msg)
-        except ValueError as e:
-            return self._drop(f'applied dropped: {e}')
-        if step <= self.recorded:
-            return  # a resend of a recorded step
-        if not self._pending(step, 'applied'):
-            return
-        if _keep(self.entry['applied'], applied):
+        applied = self._received(msg, applied_from_ros, 'applied')
+        if applied is not None and _keep(self.entry['applied'], applied):
             self._try_record()
-
-    def _applied(self) -> Optional[Tuple[dict, dict, str]]:
-        """
-        Return the world's state of the pending step, what it applied and its observation.
-
-        Of the states received, the first with an observation whose direction is the light's
-        direction from the active robot and an applied message that can follow from it
-        (``check_applied``: the move from the active robot, the light at most a cell away); of
-        its observations, the one judged already if it is one of them. A forged state may come
-        with an observation that agrees with it, but the world's applied move fits only the
-        world's state.
-        """
-        entry = self.entry
-        judged = entry.get('observation')
-        for state in entry['states']:
-            observations = self._agreeing(state)
-            if not observations:
-                continue
-            robot = state['robots'][state['active']]
-            for applied in entry['applied']:
-                try:
-                    checked = check_applied(robot, state['light'], applied)
-                except ValueError:
-                    continue
-                return state, checked, judged if judged in observations else observations[0]
-        return None
-
-    def _observation(self) -> Optional[str]:
-        """
-        Return the world's observation of the pending step, once its state is known.
-
-        The world's state is the reference: of the observations received for the step, the one
-        whose direction is the light's direction from the active robot in a state received. A
-        forged state that came with an agreeing observation is found out when the world's
-        applied move comes (``_applied``), and the step is judged again.
-        """
-        entry = self.entry
-        if 'observation' not in entry:
-            for state in entry['states']:
-                observations = self._agreeing(state)
-                if observations:
-                    entry['observation'] = observations[0]
-                    break
-        return entry.get('observation')
-
-    def _agreeing(self, state: dict) -> list:
-        """Return the pending step's observations whose direction is the light's in ``state``."""
-        direction = sense(state['robots'][state['active']], state['light'])
-        return [bits for bits in self.entry['observations'] if bits[1:] == direction]
 
     def on_episode(self, msg) -> None:
         """
@@ -251,19 +188,13 @@ class TrainerNode(RmlgsNode):
 
     def on_payment(self, msg) -> None:
         """Keep what LCS-1 or LCS-2 paid LCS-C in the pending step (the bucket brigade)."""
-        try:
-            step, amount = payment_from_ros(msg, MAX_PAYMENT)
-        except ValueError as e:
-            return self._drop(f'payment dropped: {e}')
-        if step <= self.recorded:
-            return  # a resend
-        if not self._pending(step, 'payment'):
-            return
-        self.entry.setdefault('payment', amount)  # the first, as LCS-C takes it
-        self._try_record()
+        amount = self._received(msg, lambda m: payment_from_ros(m, MAX_PAYMENT), 'payment')
+        if amount is not None:
+            self.entry.setdefault('payment', amount)  # the first, as LCS-C takes it
+            self._try_record()
 
     def _judge_all(self) -> None:
-        observation = self._observation()
+        observation = _observation(self.entry)
         if observation is None:
             return
         entry, step = self.entry, self.recorded + 1
@@ -278,7 +209,7 @@ class TrainerNode(RmlgsNode):
             if self.brigade:  # the acting LCS is rewarded for the whole step
                 if 'lcs_c' not in judged:
                     continue
-                reward = rewards_of(self.options.credit, self.program, judged['lcs_c'], ok)[1]
+                reward = rewards_of('bucket_brigade', self.program, judged['lcs_c'], ok)[1]
             else:
                 reward = self.program.reward_for(ok)
             judged[name] = ok
@@ -292,7 +223,7 @@ class TrainerNode(RmlgsNode):
         observation = entry.get('observation')
         if observation is None:
             return
-        found = self._applied()
+        found = _applied(self.entry)
         if found is None:
             return
         state, applied, world_observation = found
@@ -309,7 +240,8 @@ class TrainerNode(RmlgsNode):
             record = flat_record(step, state, observation, actions[FLAT],
                                  self.program.reward_for(judged[FLAT]), applied)
         else:
-            silent = self.options.pretraining(step)  # LCS-C does not respond
+            options = self.config['experiment']
+            silent = options.pretraining(step)  # LCS-C does not respond
             decision = '' if silent else actions.get('lcs_c')
             if decision is None or not (silent or 'lcs_c' in judged):
                 return
@@ -318,7 +250,7 @@ class TrainerNode(RmlgsNode):
                 return
             ok_switch = None if silent else judged['lcs_c']
             self.program.score(ok_switch, lcs, judged[lcs])
-            rewards = rewards_of(self.options.credit, self.program, ok_switch, judged[lcs],
+            rewards = rewards_of(options.credit, self.program, ok_switch, judged[lcs],
                                  entry.get('payment', 0.0))
             record = make_record(step, state, observation, decision, lcs, actions[lcs],
                                  rewards, (ok_switch is not False, judged[lcs]), applied)
@@ -333,7 +265,7 @@ class TrainerNode(RmlgsNode):
         self._new_entry()
         self.done_pub.publish(step_done_to_ros(step))
         self.record_pub.publish(String(data=text))
-        if (step + 1) % self.period == 0:
+        if (step + 1) % self.config[''].performance_period == 0:
             self._publish_performance(step)
 
     def _publish_performance(self, step: int) -> None:
@@ -356,25 +288,60 @@ class TrainerNode(RmlgsNode):
 
     def _resume(self, path: str) -> list:
         """Go on from the newest whole state of the journal; return the states read."""
-        try:
-            states = read_journal(path, WINDOW)
-        except ValueError as e:
-            raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {e}: refusing to '
-                              f'start fresh in the middle of a run') from None
-        for i in range(len(states) - 1, -1, -1):
+        def restore(state: dict) -> None:
+            self.program.restore(state['program'])
+            self.recorded = int(state['recorded'])
+        states, _ = resume_journal(self, path, WINDOW, restore)
+        self.recent = [str(s['record']) for s in states if s.get('record')]
+        self.recent_steps = [_step_of(r) for r in self.recent]
+        self.get_logger().info(f'resumed from {path} after step {self.recorded}')
+        return states
+
+
+def _applied(entry: dict) -> Optional[Tuple[dict, dict, str]]:
+    """
+    Return the world's state of the pending step ``entry``, what it applied and its observation.
+
+    The first state with an agreeing observation (``_agreeing``) and an applied message that can
+    follow from it (``check_applied``), and of those observations the one judged already if it
+    is one: a forged state may come with an agreeing observation, but the world's applied move
+    fits only the world's state.
+    """
+    judged = entry.get('observation')
+    for state in entry['states']:
+        observations = _agreeing(entry, state)
+        if not observations:
+            continue
+        robot = state['robots'][state['active']]
+        for applied in entry['applied']:
             try:
-                self.program.restore(states[i]['program'])
-                self.recorded = int(states[i]['recorded'])
-            except (ValueError, KeyError, TypeError) as e:
-                self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
+                checked = check_applied(robot, state['light'], applied)
+            except ValueError:
                 continue
-            states = states[:i + 1]
-            self.recent = [str(s['record']) for s in states if s.get('record')]
-            self.recent_steps = [_step_of(r) for r in self.recent]
-            self.get_logger().info(f'resumed from {path} after step {self.recorded}')
-            return states
-        raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
-                          f'state: refusing to start fresh in the middle of a run')
+            return state, checked, judged if judged in observations else observations[0]
+    return None
+
+
+def _observation(entry: dict) -> Optional[str]:
+    """
+    Return the world's observation of the pending step ``entry``, once its state is known.
+
+    The first one that agrees with a state received (``_agreeing``); a forged state with an
+    agreeing observation is found out by the world's applied move (``_applied``).
+    """
+    if 'observation' not in entry:
+        for state in entry['states']:
+            observations = _agreeing(entry, state)
+            if observations:
+                entry['observation'] = observations[0]
+                break
+    return entry.get('observation')
+
+
+def _agreeing(entry: dict, state: dict) -> list:
+    """Return the step's observations whose direction is the light's from the active robot."""
+    direction = sense(state['robots'][state['active']], state['light'])
+    return [bits for bits in entry['observations'] if bits[1:] == direction]
 
 
 def _step_of(record: str) -> Optional[int]:

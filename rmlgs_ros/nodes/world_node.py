@@ -16,7 +16,7 @@ restarted from it waits, like the one that died, for the trainer to record that 
 it again until then. So a trainer that died too (before recording it) gets the step again; a
 world that resumed at the next step would wait for a record of a step that nobody sends again.
 The entry holds the recorders' grants too: a restarted world may run as far as they had allowed
-before any grant reaches it again (one restarted world got none in 25 s, fifth session's CI).
+before any grant reaches it again.
 """
 
 from __future__ import annotations
@@ -26,13 +26,13 @@ import time
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_to_ros, bits_to_ros, episode_to_ros, grant_from_ros,
                                    move_from_ros, state_to_ros, step_done_from_ros)
-from rmlgs_ros.core.files import has_checkpoint, Journal, read_journal
+from rmlgs_ros.core.files import has_checkpoint, Journal
 from rmlgs_ros.core.record import applied_fields
-from rmlgs_ros.core.roles import MOVERS, Options, SPECS, stream_seed
+from rmlgs_ros.core.roles import MOVERS, Options, stream_seed
 from rmlgs_ros.core.world import World
-from rmlgs_ros.nodes.base import RmlgsNode, run, WARN_PERIOD
-from rmlgs_ros.nodes.config import groups
-from rmlgs_ros.nodes.parameters import ConfigError, Parameters
+from rmlgs_ros.nodes.base import resume_journal, RmlgsNode, run, WARN_PERIOD
+from rmlgs_ros.nodes.config import MAX_CELLS
+from rmlgs_ros.nodes.graph import names_in_namespace
 from std_msgs.msg import UInt32MultiArray
 
 WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still waits for
@@ -62,26 +62,20 @@ class WorldNode(RmlgsNode):
     """The RMLGS world as a node."""
 
     def __init__(self, **kwargs):
-        super().__init__('world', **kwargs)
-        self.parameters = Parameters(self, groups('world'))  # all read-only
-        config = self.parameters.config
-        self.steps = config[''].steps
-        self.resend_timeout = config[''].resend_timeout
+        super().__init__('world', **kwargs)  # its parameters are all read-only
+        config = self.config
         self.world = World(config['world'], stream_seed(config[''].seed, 'world'))
         path = config['checkpoint'].path
         applied = None  # resumed: the step it had applied (its messages), until it is recorded
-        self._recorders = self.get_parameter('recorders').value
         self._grants, self._granters = {}, 0  # reader -> the highest step it allowed; publishers
         if config['checkpoint'].resume and path and has_checkpoint(path):
             applied = self._resume(path)
         self.journal = Journal(path) if path else None
-        self.max_cells = max(spec.cells for spec in SPECS.values())
         self.started = False
         self.done = False
         self.resends = 0
         self._sent_at = 0.0
-        self.options = config['experiment']
-        self._endpoints = _endpoints(self._recorders, self.options)
+        self._endpoints = _endpoints(config[''].recorders, config['experiment'])
         self._awaiting = 'move'   # for the pending step: its 'move', then its 'record'
         self._sent = ()           # the messages of the pending step, re-sent on a timeout
         self._sent_step = self.world.step
@@ -93,7 +87,7 @@ class WorldNode(RmlgsNode):
         self._publish()  # step 0 (or the step it resumed at) goes out once all are discovered
         if applied is not None:
             self._resume_applied(*applied)
-        for lcs in self.options.movers:
+        for lcs in config['experiment'].movers:
             c.subscribe(self, c.lcs_topic(lcs, 'cmd_move'), self.on_move)
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
         self.create_subscription(UInt32MultiArray, c.RECORDED, self.on_grant, c.GRANT_QOS)
@@ -106,9 +100,8 @@ class WorldNode(RmlgsNode):
 
     def waiting_for(self) -> str:
         """Say which nodes and endpoints of the step loop are not discovered yet."""
-        ns = self.get_namespace()
-        present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        nodes = [n for n in ('trainer', *self.options.lcs_names) if n not in present]
+        present = names_in_namespace(self)
+        nodes = [n for n in ('trainer', *self.config['experiment'].lcs_names) if n not in present]
         ends = [f'{topic} {count[6:-1]} ({have} of {n})' for count, topic, n in self._endpoints
                 if (have := getattr(self, count)(topic)) < n]
         return (f'nodes {", ".join(nodes)}; ' if nodes else '') + 'endpoints ' + ', '.join(ends)
@@ -126,16 +119,17 @@ class WorldNode(RmlgsNode):
             reader, allowed = grant_from_ros(msg)
         except ValueError as e:
             return self._drop(f'grant dropped: {e}')
-        if reader >= self._recorders:
+        recorders = self.config[''].recorders
+        if reader >= recorders:
             return self._drop(f'grant of reader {reader} dropped: the readers are 0 to '
-                              f'{self._recorders - 1}')
+                              f'{recorders - 1}')
         if allowed > self._grants.get(reader, -1):
             self._grants[reader] = allowed
             self._advance()
 
     def _held_back(self) -> bool:
         """Whether a recorder has not allowed the pending step yet."""
-        expected = min(self._granters, self._recorders)  # a publisher more is no reader more
+        expected = min(self._granters, self.config[''].recorders)  # a publisher: no reader more
         if not expected:
             return False
         allowed = min(self._grants.values()) if len(self._grants) >= expected else -1
@@ -161,7 +155,7 @@ class WorldNode(RmlgsNode):
                     f'step {self._sent_step + 1} waits for a recorder to allow it (grants '
                     f'{self._grants}, {self._granters} publisher(s) on {c.RECORDED})',
                     throttle_duration_sec=WAIT_LOG_PERIOD)
-        elif time.monotonic() - self._sent_at > self.resend_timeout:
+        elif time.monotonic() - self._sent_at > self.config[''].resend_timeout:
             self.resends += 1
             self.get_logger().warning(f'no {self._awaiting} for step {self._sent_step}: re-sent',
                                       throttle_duration_sec=WARN_PERIOD)
@@ -202,19 +196,20 @@ class WorldNode(RmlgsNode):
         if self.done or self._awaiting != 'record' or self._done_step != self._sent_step \
                 or self._held_back():
             return
-        if self.steps and self.world.step >= self.steps:
+        steps = self.config[''].steps
+        if steps and self.world.step >= steps:
             self.done = True
             world = self.world  # the last word: every ended episode was published before it
             self.episode_pub.publish(episode_to_ros(world.episode, 'stopped',
                                                     world.episode_step, world.step - 1))
-            self.get_logger().info(f'finished {self.steps} steps')
+            self.get_logger().info(f'finished {steps} steps')
         else:
             self._publish()
 
     def on_move(self, msg) -> None:
         """Apply the motion command of the pending step; drop any other."""
         try:
-            step, move, cells = move_from_ros(msg, self.max_cells)
+            step, move, cells = move_from_ros(msg, MAX_CELLS)
         except ValueError as e:
             return self._drop(f'motion command dropped: {e}')
         if not self.started or self.done or step != self.world.step \
@@ -258,25 +253,15 @@ class WorldNode(RmlgsNode):
         Return the messages of the step it had applied (``sent``: its state, its observation,
         what was applied), or None (a journal without them: it goes on at the next step).
         """
-        try:
-            states = read_journal(path, 2)
-        except ValueError as e:
-            raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {e}: refusing to '
-                              f'start fresh in the middle of a run') from None
-        for snapshot in reversed(states):
-            try:
-                self.world.restore(snapshot)
-                sent = _sent_of(snapshot, self.world.step)
-            except ValueError as e:
-                self.get_logger().error(f'checkpoint entry refused, trying the one before: {e}')
-                continue
-            self._grants = _grants_of(snapshot, self._recorders)
-            self.get_logger().info(f'resumed from {path} at step {self.world.step}' + (
-                f', waiting for the record of step {self.world.step - 1}' if sent else '') + (
-                f', grants {self._grants}' if self._grants else ''))
-            return sent
-        raise ConfigError(f'{self.get_name()}: parameter checkpoint.path: {path}: no valid '
-                          f'state: refusing to start fresh in the middle of a run')
+        def restore(snapshot: dict):
+            self.world.restore(snapshot)
+            return _sent_of(snapshot, self.world.step)
+        states, sent = resume_journal(self, path, 2, restore)
+        self._grants = _grants_of(states[-1], self.config[''].recorders)
+        self.get_logger().info(f'resumed from {path} at step {self.world.step}' + (
+            f', waiting for the record of step {self.world.step - 1}' if sent else '') + (
+            f', grants {self._grants}' if self._grants else ''))
+        return sent
 
 
 def _sent_of(snapshot: dict, step: int):

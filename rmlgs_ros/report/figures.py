@@ -1,10 +1,9 @@
 """
 The figures of a run's report folder (the paper's Figures 6 to 9, and the strongest rules).
 
-``make_figures(folder)`` reads only the folder's files (``config.json``, ``parameters.yaml``,
-``steps.csv``, ``episodes.csv``, ``summary.json``, ``rules/<lcs>.json``, with
-``rmlgs_ros.report.reader``) and writes PNGs with
-matplotlib's Agg canvas (no display, no pyplot, no ROS):
+``make_figures(folder)`` reads the folder with ``rmlgs_ros.report.reader``, derives the series
+with ``rmlgs_ros.report.curves`` and draws PNGs with matplotlib's Agg canvas (no display, no
+pyplot, no ROS):
 
 - ``fig6_cumulative.png``: each LCS's proportion of correct responses from the start;
 - ``fig7_last50.png``: each LCS's proportion correct in each block of 50 of its responses;
@@ -24,135 +23,34 @@ the seeds with the interquartile band, one panel per LCS, one line per variant.
 """
 
 import argparse
-import csv
 import itertools
 import os
 import sys
-from typing import Dict, List, NamedTuple, Optional, Tuple
+from typing import Dict, List, Optional
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 import numpy as np
-from rmlgs_ros.core.roles import FLAT, move_and_cells, SPECS
-from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES, move_of, walk as world_walk
-from rmlgs_ros.report.reader import Cell, load_report, Report, ReportError
+from rmlgs_ros.core.roles import ALL_LCS, FLAT, SPECS
+from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES
+from rmlgs_ros.report.curves import (Band, Curve, CURVE_NAMES, episode_path, episode_spans,
+                                     over_seeds_bands, Path, performance_curves,
+                                     population_values, rule_meaning, strongest_rules,
+                                     TOP_RULES, variant_label)
+from rmlgs_ros.report.reader import (load_report, read_population, Report, report_folders,
+                                     ReportError)
 
 NAMES = {'lcs_c': 'LCS-C (switch)', 'lcs_1': 'LCS-1 (chase, 1 cell)',
          'lcs_2': 'LCS-2 (approach, 2 cells)', 'flat': 'flat LCS (5 bits -> move + speed)',
          'system': 'system (every LCS of the step)'}
 COLOURS = {'lcs_c': '#2ca02c', 'lcs_1': '#1f77b4', 'lcs_2': '#d62728', 'flat': '#9467bd',
            'system': '#7f7f7f'}
-CURVE_NAMES = ('lcs_c', 'lcs_1', 'lcs_2', 'flat', 'system')
-LCS_NAMES = (*SPECS, FLAT)
 ROBOT_COLOURS = ('#1f77b4', '#9467bd', '#8c564b')
 LIGHT_COLOUR = '#ff7f0e'
 MOVE_STYLE = {'lcs_1': ('-', 1.6), 'lcs_2': ('--', 2.6)}
-TOP_RULES = 12
 DPI = 100
 
-
-# --- the data of the figures -------------------------------------------------------------------
-
-class Curve(NamedTuple):
-    """One measure of one LCS: its responses, and its proportion correct from the start."""
-
-    step: np.ndarray        # the run's step of each response
-    correct: np.ndarray     # 1 if that response was correct
-    cumulative: np.ndarray  # correct / responses up to and including each response
-    block_step: np.ndarray  # the step at which each block of ``block`` responses completed
-    block: np.ndarray       # proportion correct in each completed block
-
-
-def performance_curves(steps: Dict[str, np.ndarray], block: int = 50) -> Dict[str, Curve]:
-    """
-    Return the curves of LCS-C, LCS-1, LCS-2 and the system from the step columns.
-
-    LCS-C responds every step (but not in the modular schedule's first phase, where its action
-    is empty); LCS-1 and LCS-2 only at the steps LCS-C sent them the message; the system's
-    response of a step is correct when every response of the step was. A flat run (``lcs`` is
-    ``flat``) has the curves ``flat`` and ``system``, both its one LCS's verdicts.
-    """
-    step = steps['step']
-    ok_c, ok_x = steps['lcs_c_correct'] != 0, steps['lcs_correct'] != 0
-    every = np.ones(len(step), bool)
-    if np.any(steps['lcs'] == FLAT):
-        chosen = {FLAT: (every, ok_x), 'system': (every, ok_x)}
-    else:
-        chosen = {'lcs_c': (steps['lcs_c_action'] != '', ok_c),
-                  'lcs_1': (steps['lcs'] == 'lcs_1', ok_x),
-                  'lcs_2': (steps['lcs'] == 'lcs_2', ok_x),
-                  'system': (every, ok_c & ok_x)}
-    curves = {}
-    for name, (mask, ok) in chosen.items():
-        correct = ok[mask].astype(np.int64)
-        count = np.arange(1, len(correct) + 1)
-        blocks = len(correct) // block
-        curves[name] = Curve(step[mask], correct, np.cumsum(correct) / count,
-                             step[mask][block - 1::block][:blocks],
-                             correct[:blocks * block].reshape(blocks, block).mean(axis=1))
-    return curves
-
-
-class Path(NamedTuple):
-    """One episode as drawn: every position before each step, and where the last step ended."""
-
-    first_step: int
-    last_step: int
-    outcome: Optional[str]           # 'caught', 'goal', or None (the run stopped in it)
-    light: List[Cell]                # the light's cells, the cell it ended on last
-    robots: List[List[Cell]]         # each robot's cells, the cell it ended on last
-    moves: List[Tuple[int, str, Cell, Cell]]  # (robot, lcs, from, to) of every robot move
-
-
-def walk(start: Cell, action: str, cells: int, light: Cell, width: int, height: int) -> Cell:
-    """Return where a robot at ``start`` ends after ``action`` (the world's move rule)."""
-    return world_walk(start, move_of(action), cells, light, width, height)
-
-
-def episode_spans(report: Report) -> List[Tuple[int, int, Optional[str]]]:
-    """Return ``(first step, last step, outcome)`` of every episode, the unfinished one last."""
-    first, last = int(report.steps['step'][0]), int(report.steps['step'][-1])
-    spans = []
-    for episode in report.episodes:
-        if episode['end_step'] >= first:
-            spans.append((first, episode['end_step'], episode['outcome']))
-            first = episode['end_step'] + 1
-    if first <= last:
-        spans.append((first, last, None))
-    return spans
-
-
-def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) -> Path:
-    """Return the light's and the robots' paths over steps ``first`` to ``last``."""
-    s = report.steps
-    rows = range(first - int(s['step'][0]), last - int(s['step'][0]) + 1)
-    light = [(int(s['light_x'][i]), int(s['light_y'][i])) for i in rows]
-    robots = [[tuple(int(v) for v in s['robots'][i, k]) for i in rows]
-              for k in range(s['robots'].shape[1])]
-    # Where the last step ended (the next row is already the next episode's start).
-    active = int(s['active'][rows[-1]])
-    lcs, action = str(s['lcs'][rows[-1]]), str(s['action'][rows[-1]])
-    end = walk(robots[active][-1], action[:4], move_and_cells(lcs, action)[1], light[-1],
-               report.width, report.height)
-    for k, path in enumerate(robots):
-        path.append(end if k == active else path[-1])
-    if outcome == 'goal':
-        light.append(tuple(report.goal))
-    elif outcome == 'caught':
-        light.append(light[-1] if end == light[-1] else end)
-    moves = []
-    for j, i in enumerate(rows):
-        k = int(s['active'][i])
-        if j + 1 < len(robots[k]) and robots[k][j] != robots[k][j + 1]:
-            lcs = str(s['lcs'][i])
-            if lcs == FLAT:  # drawn as the hierarchy's move of as many cells
-                lcs = 'lcs_2' if move_and_cells(lcs, str(s['action'][i]))[1] == 2 else 'lcs_1'
-            moves.append((k, lcs, robots[k][j], robots[k][j + 1]))
-    return Path(first, last, outcome, light, robots, moves)
-
-
-# --- drawing -----------------------------------------------------------------------------------
 
 def _figure(width_in: float, height_in: float) -> Figure:
     fig = Figure(figsize=(width_in, height_in), dpi=DPI)
@@ -323,25 +221,6 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
     return _save(fig, out, name)
 
 
-DIRECTION_NAMES = {(0, 1): 'N', (1, 1): 'NE', (1, 0): 'E', (1, -1): 'SE', (0, -1): 'S',
-                   (-1, -1): 'SW', (-1, 0): 'W', (-1, 1): 'NW', (0, 0): 'stay'}
-
-
-def rule_meaning(lcs: str, action: str) -> str:
-    """Return what an action does: LCS-C's route, or LCS-1's / LCS-2's compass move."""
-    if lcs == 'lcs_c':
-        return 'to LCS-2' if action == '1' else 'to LCS-1'
-    if lcs == FLAT:
-        return DIRECTION_NAMES[move_of(action[:4])] + (' x2' if action[4] == '1' else ' x1')
-    return DIRECTION_NAMES[move_of(action)]
-
-
-def strongest_rules(data: dict, k: int = TOP_RULES) -> List[Tuple[str, str, float]]:
-    """Return the ``k`` strongest ``(condition, action, strength)`` of a saved rule store."""
-    rules = [(str(c), str(a), float(s)) for c, a, s, *_ in data['rules']]
-    return sorted(rules, key=lambda r: -r[2])[:k]
-
-
 def draw_rules(report: Report, out: str) -> str:
     """Draw the strongest rules of each LCS as tables."""
     fig = _figure(14, 4.9)
@@ -382,8 +261,6 @@ def draw_rules(report: Report, out: str) -> str:
     return _save(fig, out, 'rules.png')
 
 
-# --- population ----------------------------------------------------------------------------------
-
 POPULATION_PANELS = (('size', 'rules in the store (solid)\nand distinct rules (dashed)', False),
                      ('mean_specificity', 'mean specificity\n(non-# positions / bits)', False),
                      ('covered', 'rules made by covering\n(per sample interval)', True),
@@ -391,27 +268,6 @@ POPULATION_PANELS = (('size', 'rules in the store (solid)\nand distinct rules (d
                      ('offspring_winners', 'GA offspring among the winners\n(fraction of the '
                       "interval's cycles)", True),
                      ('removed', 'rules removed\n(per sample interval)', True))
-POPULATION_COLUMNS = ('cycle', 'step', 'distinct', *(key for key, _, _ in POPULATION_PANELS))
-
-
-def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
-    """Read ``population.csv``: lcs -> column -> array ({} when there is no file)."""
-    try:
-        with open(path, newline='') as f:
-            rows = list(csv.DictReader(f))
-    except FileNotFoundError:
-        return {}
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ReportError(f'population.csv is unreadable: {e}') from None
-    result: Dict[str, Dict[str, list]] = {}
-    try:
-        for row in rows:
-            columns = result.setdefault(row['lcs'], {})
-            for key in POPULATION_COLUMNS:
-                columns.setdefault(key, []).append(float(row[key]))
-    except (KeyError, TypeError, ValueError) as e:
-        raise ReportError(f'population.csv has a malformed row: {e}') from None
-    return {lcs: {k: np.array(v) for k, v in columns.items()} for lcs, columns in result.items()}
 
 
 def draw_population(report: Report, population, out: str) -> str:
@@ -419,12 +275,10 @@ def draw_population(report: Report, population, out: str) -> str:
     fig = _figure(13, 7)
     axes = fig.subplots(2, 3, sharex=True).ravel()
     for ax, (key, label, increments) in zip(axes, POPULATION_PANELS):
-        for lcs in (n for n in LCS_NAMES if n in population):
+        for lcs in (n for n in ALL_LCS if n in population):
             data = population[lcs]
-            values = np.diff(data[key], prepend=0.0) if increments else data[key]
-            if key == 'offspring_winners':
-                values = values / np.diff(data['cycle'], prepend=0.0)
-            ax.plot(data['step'], values, color=COLOURS[lcs], linewidth=1.3,
+            ax.plot(data['step'], population_values(data, key, increments), color=COLOURS[lcs],
+                    linewidth=1.3,
                     label=NAMES[lcs].split(' (')[0])
             if key == 'size':
                 ax.plot(data['step'], data['distinct'], color=COLOURS[lcs], linewidth=1.0,
@@ -438,85 +292,6 @@ def draw_population(report: Report, population, out: str) -> str:
                  fontsize=11)
     fig.tight_layout()
     return _save(fig, out, 'population.png')
-
-
-# --- over seeds ----------------------------------------------------------------------------------
-
-class Band(NamedTuple):
-    """A measure over runs at each step: the median and the interquartile range."""
-
-    step: np.ndarray
-    median: np.ndarray
-    q25: np.ndarray
-    q75: np.ndarray
-    runs: int
-
-
-def step_series(at: np.ndarray, values: np.ndarray, length: int) -> np.ndarray:
-    """Return the value in force at each step 0..length-1: the latest at or before it."""
-    series = np.full(length, np.nan)
-    index = np.searchsorted(at, np.arange(length), side='right') - 1
-    known = index >= 0
-    series[known] = values[index[known]]
-    return series
-
-
-def run_series(curve: Curve, length: int, kind: str) -> np.ndarray:
-    """Return a curve as a value per step: its proportion from the start, or its last block."""
-    if kind == 'fig6':
-        return step_series(curve.step, curve.cumulative, length)
-    return step_series(curve.block_step, curve.block, length)
-
-
-def band(series: List[np.ndarray]) -> Band:
-    """Return the median and quartiles over runs, at each step (NaN where no run has a value)."""
-    stack = np.vstack(series)
-    median, q25, q75 = (np.full(stack.shape[1], np.nan) for _ in range(3))
-    known = ~np.all(np.isnan(stack), axis=0)
-    if known.any():
-        q25[known], median[known], q75[known] = np.nanpercentile(stack[:, known], (25, 50, 75),
-                                                                 axis=0)
-    return Band(np.arange(stack.shape[1]), median, q25, q75, len(series))
-
-
-def variant_label(config: dict) -> str:
-    """Return a run's variant: its architecture, schedule, credit and parameter set."""
-    if config.get('architecture', 'hierarchy') == 'flat':
-        label = 'flat (one LCS)'
-    else:
-        label = 'hierarchy'
-        if config.get('schedule', 'holistic') != 'holistic':
-            label += (f', {config["schedule"]} (LCS-1/2 first, '
-                      f'{config.get("pretrain_steps", "?")} steps)')
-        if config.get('credit', 'immediate') != 'immediate':
-            label += ', ' + str(config['credit']).replace('_', ' ')
-    if config.get('params') not in (None, 'defaults'):
-        label += f', {config["params"]}'
-    return label
-
-
-def over_seeds_bands(reports: List[Report]) -> Dict[int, Dict[str, Dict[str, Dict[str, Band]]]]:
-    """
-    Return env type -> variant -> kind (fig6 / fig7) -> measure -> Band over its runs.
-
-    Every run of an env type is cut to the shortest run of that env type.
-    """
-    result = {}
-    by_env: Dict[int, List[Report]] = {}
-    for report in reports:
-        by_env.setdefault(report.config.get('env_type'), []).append(report)
-    for env, group in by_env.items():
-        length = min(len(r.steps['step']) for r in group)
-        curves: Dict[str, List[Dict[str, Curve]]] = {}
-        for report in group:
-            curves.setdefault(variant_label(report.config), []).append(
-                performance_curves(report.steps, report.block))
-        result[env] = {
-            variant: {kind: {name: band([run_series(c[name], length, kind) for c in runs])
-                             for name in CURVE_NAMES if all(name in c for c in runs)}
-                      for kind in ('fig6', 'fig7')}
-            for variant, runs in curves.items()}
-    return result
 
 
 VARIANT_COLOURS = ('#1f77b4', '#9467bd', '#2ca02c', '#d62728', '#ff7f0e', '#8c564b', '#e377c2',
@@ -561,18 +336,6 @@ def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: 
                  f'{steps} steps', fontsize=11)
     fig.tight_layout()
     return _save(fig, out, f'over_seeds_env{env}_{kind}.png')
-
-
-def report_folders(paths: List[str]) -> List[str]:
-    """Return the report folders among ``paths`` (a sweep folder: its subfolders)."""
-    folders = []
-    for path in paths:
-        if os.path.isfile(os.path.join(path, 'config.json')) or not os.path.isdir(path):
-            folders.append(path)
-            continue
-        folders += sorted(os.path.join(path, d) for d in os.listdir(path)
-                          if os.path.isfile(os.path.join(path, d, 'config.json')))
-    return folders
 
 
 def make_over_seeds(folders: List[str], out: str) -> List[str]:
@@ -655,3 +418,7 @@ def main(argv=None) -> int:
     for path in paths:
         print(path)
     return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -5,6 +5,7 @@ The reader of a run's report folder (the files ``rmlgs_ros.report.writer`` write
 ``episodes.csv``, ``summary.json`` and ``rules/<lcs>.json`` into a :class:`Report`, or raises
 :class:`ReportError` saying what is wrong. A cut last line (a run that was killed) is dropped;
 the steps are kept in order, each once, as far as they follow each other without a gap.
+``read_population`` reads ``population.csv``; ``report_folders`` finds a sweep's report folders.
 """
 
 import csv
@@ -13,7 +14,7 @@ import os
 from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
-from rmlgs_ros.core.roles import FLAT, SPECS
+from rmlgs_ros.core.roles import ALL_LCS, POPULATION_FIELDS
 from rmlgs_ros.report.writer import APPLIED_COLUMNS, EPISODE_COLUMNS, STEP_COLUMNS
 import yaml
 
@@ -152,6 +153,26 @@ def read_episodes(path: str, first: int, last: int) -> List[dict]:
     return episodes
 
 
+def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
+    """Read ``population.csv``: lcs -> column -> array ({} when there is no file)."""
+    try:
+        with open(path, newline='') as f:
+            rows = list(csv.DictReader(f))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise ReportError(f'population.csv is unreadable: {e}') from None
+    result: Dict[str, Dict[str, list]] = {}
+    try:
+        for row in rows:
+            columns = result.setdefault(row['lcs'], {})
+            for key in POPULATION_FIELDS[1:]:  # after the lcs, the numbers
+                columns.setdefault(key, []).append(float(row[key]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReportError(f'population.csv has a malformed row: {e}') from None
+    return {lcs: {k: np.array(v) for k, v in columns.items()} for lcs, columns in result.items()}
+
+
 def parameters_text(folder: str) -> str:
     """Return the run's parameter file, ``parameters.yaml`` ('' if there is none)."""
     try:
@@ -188,10 +209,22 @@ def load_report(folder: str) -> Report:
                              int(steps['step'][-1]))
     summary = _read_json(os.path.join(folder, 'summary.json'), required=False)
     rules = {}
-    for name in (*SPECS, FLAT):
+    for name in ALL_LCS:
         data = _read_json(os.path.join(folder, 'rules', name + '.json'), required=False)
         if isinstance(data, dict) and isinstance(data.get('rules'), list):
             rules[name] = data
     width, height, goal, emergency, block = run_geometry(folder)
     return Report(folder, config, steps, episodes, summary, rules, width, height, goal,
                   emergency, block)
+
+
+def report_folders(paths: List[str]) -> List[str]:
+    """Return the report folders among ``paths`` (a sweep folder: its subfolders)."""
+    folders = []
+    for path in paths:
+        if os.path.isfile(os.path.join(path, 'config.json')) or not os.path.isdir(path):
+            folders.append(path)
+            continue
+        folders += sorted(os.path.join(path, d) for d in os.listdir(path)
+                          if os.path.isfile(os.path.join(path, d, 'config.json')))
+    return folders

@@ -34,7 +34,6 @@ STEP_COLUMNS = ('step', 'light_x', 'light_y', 'robots', 'active', 'observation',
                 'lcs_correct')
 EPISODE_COLUMNS = ('episode', 'outcome', 'steps', 'end_step')
 EVENT_COLUMNS = ('time_s', 'step', 'node', 'event', 'detail')
-POPULATION_COLUMNS = POPULATION_FIELDS
 
 
 class ReportWriteError(OSError):
@@ -136,11 +135,11 @@ class RunReport:
                                    detail])
 
     def population(self, row: dict) -> None:
-        """Append one population sample of an LCS (the columns of ``POPULATION_COLUMNS``)."""
+        """Append one population sample of an LCS (the columns of ``POPULATION_FIELDS``)."""
         if 'population.csv' not in self._tables:  # made at its first row
             self._tables['population.csv'] = _Table(self.path('population.csv'),
-                                                    POPULATION_COLUMNS)
-        self._write('population.csv', [row[k] for k in POPULATION_COLUMNS])
+                                                    POPULATION_FIELDS)
+        self._write('population.csv', [row[k] for k in POPULATION_FIELDS])
 
     def finish(self, summary: dict) -> None:
         """Close the tables and write the summary (``ReportWriteError`` if it cannot be)."""

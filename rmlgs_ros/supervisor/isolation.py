@@ -46,8 +46,6 @@ class DomainLock:
 
     def fileno(self) -> int:
         """Return the lock file's descriptor: a child that inherits it holds the domain too."""
-        if self._file is None:
-            raise ValueError('the domain lock is not held')
         return self._file.fileno()
 
     def release(self) -> None:
@@ -63,9 +61,9 @@ class DomainLock:
         self.release()
 
 
-def isolated_env(domain_id: int, localhost: bool = True, base=None) -> dict:
+def isolated_env(domain_id: int, localhost: bool = True) -> dict:
     """Return an environment whose ROS 2 processes use ``domain_id`` (and only this machine)."""
-    env = dict(os.environ if base is None else base)
+    env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     if localhost:
         if env.get('ROS_DISTRO') == 'humble':
@@ -83,8 +81,8 @@ def transports_after_crash(env, profile: str, maps: str = '/proc/self/maps') -> 
     Return what a node restarted after a crash adds to ``env``: Fast DDS on UDP alone.
 
     Fast DDS's shared-memory transport can leave a SIGKILLed process's successor matched but
-    without data from some old peers (eProsima/Fast-DDS issues 2811, 5053, 5469; here, a restarted
-    world never got the supervisor's grants). rmw_fastrtps sets shared memory and UDP itself
+    without data from some old peers (eProsima/Fast-DDS#2811, #5053, #5469: a restarted world
+    gets none of the supervisor's grants). rmw_fastrtps sets shared memory and UDP itself
     under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, whatever the environment says, so there
     the successor takes the middleware's own settings (``SYSTEM_DEFAULT``) from ``profile``, an
     XML file that sets up what LOCALHOST does, on UDP alone; on a wider range

@@ -1,22 +1,16 @@
 """
 The supervisor's own node: it checks and records every step and episode, and measures performance.
 
-Every step record is checked (``check_record``: its fields, types and ranges, its consistency,
-and that it follows the previous record) and only the record of the next step is taken; a
-malformed, inconsistent, repeated or out-of-order record is refused and counted, never written,
-and never stops the monitor. A record's parts that do not agree (``disagreements``: the move the
-world applied is not what the LCS's action means, the positions are not where the previous step
-left them) are counted (``disagreements`` in the summary) and the record is written as it is: it
-carries the world's truth beside the LCS's action. The episodes are the ones the records end
-(``record.Episodes``: where the robots and the light are after the step), so the summary's
-episode count is exact even if one of the world's ``episode`` messages is lost (they are for
-people and other tools; a starved supervisor once missed one). The trainer's figures come from
-``performance_data``.
-
-The run's options (``hierarchy.Options``) say what its records are (the flat LCS's, the modular
-schedule's, the bucket brigade's) and which LCS there are: each one's population samples
-(``<lcs>/population``, every 100 of its cycles, off the step's path) are written to
-``population.csv``, in order of their cycles.
+Every step record is checked (``check_record``: its fields, types, ranges and consistency, and
+that it follows the previous record) and only the record of the next step is taken; any other is
+refused and counted, never written, and never stops the monitor. A record whose parts do not
+agree (``disagreements``: the world's move is not what the LCS's action means, the positions are
+not where the previous step left them) is counted and written as it is: it carries the world's
+truth beside the LCS's action. The episodes are the ones the records end (``record.Episodes``),
+so their count is exact even if one of the world's ``episode`` messages is lost. The trainer's
+figures come from ``performance_data``; each LCS's population samples (``<lcs>/population``) go
+to ``population.csv`` in order of their cycles. The run's ``Options`` say what its records are
+and which LCS there are.
 """
 
 import json
@@ -29,9 +23,8 @@ from rmlgs_ros.conversions import performance_from_ros, population_from_ros
 from rmlgs_ros.core.record import check_record, disagreements, Episodes
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES, ReinforcementProgram
 from rmlgs_ros.core.roles import Options
+from rmlgs_ros.nodes.base import WARN_PERIOD
 from rmlgs_ros.report.writer import RunReport
-
-WARN_PERIOD = 5.0
 
 
 class Monitor(Node):
@@ -139,12 +132,13 @@ class Monitor(Node):
         self.sampled[lcs] = row['cycle']
         self.report.population(row)
 
-    def populations_drained(self) -> bool:
-        """Whether every LCS's last sample due (by its cycles in the records) has arrived."""
-        period = self.options.population_period
-        return all(self.sampled.get(lcs, 0) >= n - n % period for lcs, n in self.cycles.items())
+    def drained(self, steps: int, populations: bool = True) -> bool:
+        """
+        Whether all of a run of ``steps`` steps arrived: the records, the trainer's figures.
 
-    def drained(self, steps: int) -> bool:
-        """Whether all of a run of ``steps`` steps arrived: the records, the trainer's figures."""
+        With ``populations``, each LCS's last population sample due (by its cycles) too.
+        """
+        period = self.options.population_period
         return self.steps >= steps and self.trainer_performance is not None \
-            and self.trainer_performance['step'] >= steps - 1
+            and self.trainer_performance['step'] >= steps - 1 and (not populations or all(
+                self.sampled.get(lcs, 0) >= n - n % period for lcs, n in self.cycles.items()))

@@ -1,15 +1,12 @@
 """
 Child processes: start them, respawn them when they die, stop them.
 
-As ros2/launch keeps the respawn policy on the process (``ExecuteLocal``: ``respawn``,
-``respawn_delay``, ``respawn_max_retries``, ``sigterm_timeout``, ``sigkill_timeout``), a
-:class:`Process` owns one child's whole life: its command, its log, its :class:`Respawn` policy
-and its counts. Stopping escalates SIGINT -> SIGTERM -> SIGKILL with the named timeouts of
-:class:`StopTimeouts`, sent to the child's process group (as a terminal does). The supervisor
-and the benchmarks use this module; it imports no rclpy.
-
-A child is given the supervisor's pid (``lifecycle.SUPERVISOR_ENV``) and may inherit the run's
-domain lock (``pass_fds``): the domain stays taken until the last process of the run has ended.
+As ros2/launch's ``ExecuteLocal`` keeps the respawn policy on the process, a :class:`Process`
+owns one child's whole life: its command, its log, its :class:`Respawn` policy and its counts.
+Stopping escalates SIGINT -> SIGTERM -> SIGKILL (:class:`StopTimeouts`), sent to the child's
+process group. A child is given the supervisor's pid (``lifecycle.SUPERVISOR_ENV``) and may
+inherit the run's domain lock (``pass_fds``): the domain stays taken until the last process of
+the run has ended. It imports no rclpy (the benchmarks use it too).
 """
 
 import dataclasses
@@ -56,37 +53,6 @@ class Event:
     what: str
     code: Optional[int] = None
     delay: float = 0.0
-
-
-def stop_popens(procs: Dict[str, subprocess.Popen], timeouts: StopTimeouts = StopTimeouts(),
-                group: bool = True) -> Dict[str, str]:
-    """
-    Stop processes: SIGINT, then SIGTERM, then SIGKILL; return the last signal each was sent.
-
-    With ``group`` each signal goes to the process's group (started with
-    ``start_new_session=True``), as a terminal sends Ctrl-C. Processes that had ended already are
-    not in the result.
-    """
-    how = {}
-    for sig, wait in ((signal.SIGINT, timeouts.sigint), (signal.SIGTERM, timeouts.sigterm),
-                      (signal.SIGKILL, timeouts.sigkill)):
-        running = [n for n, p in procs.items() if p.poll() is None]
-        for name in running:
-            try:
-                if group:
-                    os.killpg(procs[name].pid, sig)
-                else:
-                    procs[name].send_signal(sig)
-            except (ProcessLookupError, PermissionError):
-                pass
-            how[name] = sig.name
-        deadline = time.monotonic() + wait
-        for name in running:
-            try:
-                procs[name].wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-    return how
 
 
 class Process:
@@ -160,18 +126,38 @@ class Process:
 
     def stop(self, timeouts: StopTimeouts = StopTimeouts()) -> Optional[str]:
         """Stop it: SIGINT, SIGTERM, SIGKILL; return the last signal sent (None: it ended)."""
-        self.respawn_at = None
-        if self.popen is None:
-            return None
-        return stop_popens({self.name: self.popen}, timeouts).get(self.name)
+        return stop_all([self], timeouts).get(self.name)
 
 
 def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts()) -> dict:
-    """Stop every process at once (each signal to all, then the wait); return how each ended."""
-    processes = list(processes)
+    """
+    Stop processes: SIGINT, then SIGTERM, then SIGKILL; return the last signal each was sent.
+
+    Each signal goes to all at once, to each one's process group (as a terminal sends Ctrl-C),
+    then the wait. Processes that had ended already are not in the result.
+    """
+    procs = {}
     for p in processes:
         p.respawn_at = None
-    return stop_popens({p.name: p.popen for p in processes if p.popen is not None}, timeouts)
+        if p.popen is not None:
+            procs[p.name] = p.popen
+    how = {}
+    for sig, wait in ((signal.SIGINT, timeouts.sigint), (signal.SIGTERM, timeouts.sigterm),
+                      (signal.SIGKILL, timeouts.sigkill)):
+        running = [n for n, p in procs.items() if p.poll() is None]
+        for name in running:
+            try:
+                os.killpg(procs[name].pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+            how[name] = sig.name
+        deadline = time.monotonic() + wait
+        for name in running:
+            try:
+                procs[name].wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    return how
 
 
 def find_executable(package: str, name: str) -> str:

@@ -11,7 +11,7 @@ play`` and Foxglove open the folder; ``rosbags.rosbag2.Reader`` reads it back.
 The step loop's topics are volatile: a message sent before the recorder matched its publisher
 is not recorded. So the recorder subscribes to ``step_record`` (which the world counts before
 step 0, ``recorders``) only once it is matched on every other topic that has a publisher, and
-it tells the world how far it may run ahead of it (``contract.RECORDED``).
+it tells the world how far it may run ahead of it (``grants``).
 """
 
 import importlib
@@ -20,15 +20,13 @@ import time
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rmlgs_ros.contract import GRANT_QOS, GRANT_REPEAT, RECORDED, STEP_RECORD, topics
-from rmlgs_ros.conversions import grant_to_ros
-from std_msgs.msg import UInt32MultiArray
+from rmlgs_ros.contract import GRANT_REPEAT, STEP_RECORD, topics
+from rmlgs_ros.nodes.graph import names_in_namespace
+from rmlgs_ros.supervisor.grants import BAG_EVERY, BAG_READER, BAG_WINDOW, Grant
 
 SETTLE = 1.0  # seconds, after the nodes of the run are all seen, for their endpoints to appear
+QUIET = 0.5  # seconds without a message after the last step: the bag holds it all
 DEPTH = 10000  # messages the recorder's subscriptions keep while it is busy (it loses none)
-# The world runs at most GRANT_WINDOW steps ahead of the records the bag holds (the step topics
-# keep 50), renewed every GRANT_EVERY records: a recorder that lags holds the run back.
-GRANT_WINDOW, GRANT_EVERY, READER = 25, 5, 1
 
 
 def typestore():
@@ -76,28 +74,19 @@ class Recorder(Node):
         self._recording = {}
         self._nodes, self._all_seen_at = tuple(nodes), None
         self._record_topic = self.resolve_topic_name(STEP_RECORD)
-        self._grants = self.create_publisher(UInt32MultiArray, RECORDED, GRANT_QOS)
-        self._allowed = GRANT_WINDOW
-        self._grant()
-        self.create_timer(GRANT_REPEAT, self._grant)  # again: a grant lost must not hold the run
+        self._grant = Grant(self, BAG_READER, BAG_WINDOW, BAG_EVERY)
+        self._grant.update(0)
+        self.create_timer(GRANT_REPEAT, lambda: self._grant.update(self.records))
         self._timer = self.create_timer(0.05, self._subscribe)
-
-    def _grant(self) -> None:
-        self._grants.publish(grant_to_ros(READER, self._allowed))
-
-    @property
-    def ready(self) -> bool:
-        """Whether it records ``step_record`` (and so every other topic with a publisher)."""
-        return self._record_topic in self._recording
 
     @property
     def records(self) -> int:
         """Return how many step records the bag holds."""
         return self.counts.get(self._record_topic, 0)
 
-    def quiet(self, seconds: float) -> bool:
-        """Whether nothing came for ``seconds`` (after the last step: the bag is whole)."""
-        return time.monotonic() - self.last_write_at >= seconds
+    def holds(self, steps: int) -> bool:
+        """Whether the bag holds a run of ``steps`` steps: every record, then QUIET seconds."""
+        return self.records >= steps and time.monotonic() - self.last_write_at >= QUIET
 
     def _subscribe(self) -> None:
         """Subscribe to each topic of the run that has appeared; step_record last."""
@@ -106,12 +95,11 @@ class Recorder(Node):
             if topic not in self._recording and types.get(topic) and \
                     topic != self._record_topic:
                 self._add(topic, types[topic][0], qos)
-        if self.ready:
+        if self._record_topic in self._recording:  # and so every other topic with a publisher
             if len(self._recording) == len(self._wanted):
                 self._timer.cancel()
             return
-        ns = self.get_namespace()
-        present = {n for n, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
+        present = names_in_namespace(self)
         if any(n not in present for n in self._nodes):
             return
         self._all_seen_at = self._all_seen_at or time.monotonic()
@@ -130,9 +118,8 @@ class Recorder(Node):
             self.writer.write(connection, time.time_ns(), data)
             self.counts[topic] += 1
             self.last_write_at = time.monotonic()
-            if topic == self._record_topic and self.counts[topic] % GRANT_EVERY == 0:
-                self._allowed = self.counts[topic] - 1 + GRANT_WINDOW
-                self._grant()
+            if topic == self._record_topic:
+                self._grant.update(self.counts[topic])
         deep = QoSProfile(depth=max(qos.depth, DEPTH), reliability=qos.reliability,
                           durability=qos.durability, history=qos.history)
         self._recording[topic] = self.create_subscription(

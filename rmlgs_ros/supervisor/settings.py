@@ -1,5 +1,5 @@
 """
-A run's settings: its parameter file, each node's ROS arguments, its domain and namespace.
+A run's settings: its instruments, its parameter file, each node's ROS arguments, its domain.
 
 The supervisor and the benchmarks build a run's settings here, so both start the same nodes the
 same way.
@@ -11,12 +11,15 @@ import os
 import sys
 
 from rmlgs_ros.contract import PERFORMANCE
+from rmlgs_ros.core.roles import Options
 from rmlgs_ros.report.writer import RunReport
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 import yaml
 
 PACKAGE = 'rmlgs_ros'
 DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
+# The options a run chooses: Options' fields but the population samples' period (the default).
+INSTRUMENTS = tuple(f for f in dataclasses.fields(Options) if f.name != 'population_period')
 
 
 class SetupError(Exception):
@@ -39,12 +42,20 @@ def share_file(*parts) -> str:
     raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
 
 
-def run_parameters(args, params_file: str, report: RunReport) -> str:
-    """
-    Write the run's own parameter file into the report: the given one plus this run's settings.
+def instruments(options: Options) -> dict:
+    """Return the run's instruments as config.json and summary.json name them."""
+    values = {f.name: getattr(options, f.name) for f in INSTRUMENTS}
+    if options.schedule != 'modular':
+        values['pretrain_steps'] = 0  # no pretraining
+    return values
 
-    Each node's settings go in its own ``/**/<node>`` section (on the command line, ``-p`` would
-    lose to a node section of the file).
+
+def run_parameters(args, params_file: str, report: RunReport) -> tuple:
+    """
+    Write the run's parameter file into the report; return its path and the world's section.
+
+    The file is the given one plus this run's settings, each node's in its own ``/**/<node>``
+    section (on the command line, ``-p`` would lose to a node section of the file).
     """
     with open(params_file) as f:
         params = yaml.safe_load(f)
@@ -60,7 +71,7 @@ def run_parameters(args, params_file: str, report: RunReport) -> str:
                              'recorders': 1 + bool(args.record)})
     # Checkpoints: a node that is restarted goes on from where it was.
     for name in args.options.nodes:
-        lcs = name not in ('world', 'trainer')
+        lcs = name in args.options.lcs_names
         folder = 'rules' if lcs else 'state'
         section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
                               'checkpoint.resume': True, **options})  # the run's instruments
@@ -80,7 +91,7 @@ def node_arguments(name: str, params_file: str, namespace: str) -> list:
 
 def ros_settings(args, stack: contextlib.ExitStack):
     """
-    Return the run's (domain, environment of the nodes, namespace, watch hint, lock fds).
+    Return the run's (domain, environment of the nodes, namespace, lock fds).
 
     By default the environment's domain and discovery range and the root namespace; with
     ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
@@ -103,12 +114,10 @@ def ros_settings(args, stack: contextlib.ExitStack):
         if not text.isdigit() or int(text) > 232:
             raise SetupError(f'ROS_DOMAIN_ID={text!r} is not a domain ID (0 to 232)')
         domain = int(text)
-    if discovery:
-        env = isolated_env(domain, discovery == 'localhost')
-    else:
-        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
+    env = isolated_env(domain, discovery == 'localhost') if discovery \
+        else {**os.environ, 'ROS_DOMAIN_ID': str(domain)}
     namespace = args.namespace or (f'/rmlgs_{os.getpid()}_{domain}' if args.isolated else '/')
-    return domain, env, namespace, watch_hint(domain, env, namespace), fds
+    return domain, env, namespace, fds
 
 
 def watch_hint(domain: int, env: dict, namespace: str) -> str:

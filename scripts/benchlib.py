@@ -1,0 +1,164 @@
+"""What the benchmarks share: their command line, the machine line, supervisor runs, ``--json``."""
+
+import argparse
+import glob
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+
+from rmlgs_ros.supervisor.processes import Process, stop_all
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Arguments(argparse.ArgumentParser):
+    """A benchmark's command line: ``--json``; if asked, ``--quick`` and ``--supervisor-args``."""
+
+    def __init__(self, doc: str, quick: dict = None, supervisor: bool = False):
+        super().__init__(description=doc.split('\n\n')[0].strip())
+        self.quick = quick
+        self.add_argument('--json', metavar='PATH', help='also write the results here as JSON')
+        if quick:
+            self.add_argument('--quick', action='store_true', help='smoke run: ' + ', '.join(
+                f'{k.replace("_", "-")} {v}' for k, v in quick.items()))
+        if supervisor:
+            self.add_argument('--supervisor-args', default='', type=shlex.split,
+                              help='more arguments for the supervisor, e.g. '
+                              '"--checkpoint-period 0"')
+
+    def parse_args(self, args=None, namespace=None):
+        """Parse the command line; with ``--quick``, the smoke run's values."""
+        parsed = super().parse_args(args, namespace)
+        if self.quick and parsed.quick:
+            vars(parsed).update(self.quick)
+        return parsed
+
+
+def write_json(path, data: dict) -> None:
+    """Write the results to ``path`` (``--json``; nothing when it is None) and say where."""
+    if path:
+        with open(path, 'w') as f:
+            json.dump(data, f, indent=1)
+        print(f'results: {path}')
+
+
+def machine() -> dict:
+    """Return the machine, the Python and the code a benchmark runs on."""
+    model = '?'
+    try:
+        with open('/proc/cpuinfo') as f:
+            model = next((line.split(':', 1)[1].strip() for line in f
+                          if line.startswith('model name')), model)
+    except OSError:
+        pass
+    return {'nproc': os.cpu_count(), 'cpu': model, 'python': platform.python_version(),
+            'ros_distro': os.environ.get('ROS_DISTRO'), 'executable': sys.executable,
+            'code': code_version()}
+
+
+def code_version() -> str:
+    """Return the checkout's commit, and which files differ from it (others edit too)."""
+    try:
+        head = subprocess.run(['git', '-C', ROOT, 'rev-parse', '--short', 'HEAD'],
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(['git', '-C', ROOT, 'status', '--short', '--', 'rmlgs_ros',
+                                'config'], capture_output=True, text=True,
+                               check=True).stdout.split('\n')
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+    changed = [line[3:] for line in dirty if line.strip()]
+    return head + (f' + uncommitted {", ".join(changed)}' if changed else '')
+
+
+def announce(name: str, info: dict, rest: str) -> None:
+    """Print the benchmark's first line (the machine, then ``rest``) and the code's line."""
+    print(f'{name}: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}{rest}')
+    print(f'code: {info["code"]}', flush=True)
+
+
+def start(name: str, argv: list, env: dict = None, log_path: str = None) -> Process:
+    """Start a child in a process group of its own; return it."""
+    process = Process(name, argv, env=env, log_path=log_path, supervised=False)
+    process.start()
+    return process
+
+
+def wait(main: Process, timeout: float, poll=None, others=()) -> int:
+    """
+    Wait for ``main`` to end, calling ``poll(processes)`` every 0.1 s; return its exit status.
+
+    Then ``main`` and ``others`` are stopped (SIGINT, SIGTERM, SIGKILL), the ones still running.
+    """
+    deadline = time.monotonic() + timeout
+    try:
+        while main.returncode is None:
+            if poll:
+                poll([main, *others])
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{main.name} did not finish within {timeout:.0f} s')
+            time.sleep(0.1)
+    finally:
+        stop_all([main, *others])
+    return main.returncode
+
+
+def parameter_file(folder: str, args, lcs: dict = None) -> str:
+    """
+    Write a run's parameter file as the supervisor does, for its ``args``; return its path.
+
+    config/rmlgs.yaml with ``lcs`` (``lcs.*`` names -> values, for every LCS), then the run's own
+    settings (``settings.run_parameters``).
+    """
+    from rmlgs_ros.report.writer import RunReport
+    from rmlgs_ros.supervisor.settings import run_parameters
+    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
+        params = yaml.safe_load(f)
+    shared = params['/**']['ros__parameters']
+    values = {f'lcs.{k}': v for k, v in (lcs or {}).items()}
+    unknown = sorted(set(values) - set(shared))
+    if unknown:
+        raise RuntimeError(f'config/rmlgs.yaml has no {", ".join(unknown)}')
+    shared.update(values)
+    base = os.path.join(folder, 'rmlgs.yaml')
+    with open(base, 'w') as f:
+        yaml.safe_dump(params, f, sort_keys=False)
+    return run_parameters(args, base, RunReport(os.path.join(folder, 'parameters'), {}))[0]
+
+
+def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(), lcs=None,
+                   poll=None) -> float:
+    """
+    Run the supervisor once, isolated, with ``extra`` arguments; return its steps per second.
+
+    ``lcs``: ``lcs.*`` values for every LCS; ``poll``: see :func:`wait`. The steps done and the
+    number of robots of the run are checked.
+    """
+    from rmlgs_ros.core.world import ENV_TYPES
+    from rmlgs_ros.supervisor.cli import parse_args
+    with tempfile.TemporaryDirectory(prefix='bench_') as tmp:
+        argv = ['--isolated', '--steps', str(steps), '--env-type', str(env_type), '--seed',
+                str(seed), '--report-dir', tmp, '--progress', '0', *extra]
+        argv += ['--params-file', parameter_file(tmp, parse_args(argv), lcs)]
+        log = os.path.join(tmp, 'supervisor.out')
+        exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
+        code = wait(start('supervisor', [exe, *argv], log_path=log), timeout, poll)
+        summaries = glob.glob(os.path.join(tmp, '*', 'summary.json'))
+        if code != 0 or len(summaries) != 1:
+            with open(log) as f:
+                raise RuntimeError(f'supervisor exited {code}:\n{f.read()[-2000:]}')
+        with open(summaries[0]) as f:
+            summary = json.load(f)
+        with open(os.path.join(os.path.dirname(summaries[0]), 'steps.csv')) as f:
+            f.readline()
+            robots = f.readline().split(',')[3].count(':')
+    if summary['steps_done'] != steps:
+        raise RuntimeError(f'supervisor did {summary["steps_done"]} of {steps} steps')
+    if robots != ENV_TYPES[env_type][0]:
+        raise RuntimeError(f'env type {env_type} asked, the run had {robots} robot(s)')
+    return summary['steps_per_second']
