@@ -3,9 +3,10 @@ Results over seeds: ``sweep`` runs the pure core over environment types x seeds 
 
 A variant is an architecture (``hierarchy`` / ``flat``), a training schedule (``holistic`` /
 ``modular``), a credit (``immediate`` / ``bucket_brigade``) and a named parameter set. Every run
-is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``), and writes
-a report folder as the supervisor does (``figures`` reads it: ``config.json``, ``steps.csv``,
-``episodes.csv``, ``population.csv``, ``summary.json``, ``rules/<lcs>.json``). The sweep writes
+is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``) or on a
+Dask cluster (``--scheduler ADDRESS``), and writes a report folder as the supervisor does
+(``figures`` reads it: ``config.json``, ``steps.csv``, ``episodes.csv``, ``population.csv``,
+``summary.json``, ``rules/<lcs>.json``). The sweep writes
 ``sweep.csv``, one row per run: every figure of the run's ``summary.json`` (``table_row``), and
 draws the over-seeds figures of all its runs (``figures.make_over_seeds``).
 
@@ -21,11 +22,14 @@ parameters; a value that is itself a mapping and is named after an LCS (``lcs_c`
 import argparse
 import csv
 import dataclasses
+import io
 import itertools
 import json
 import multiprocessing
 import os
 import sys
+import tarfile
+import tempfile
 import time
 from typing import Dict, List, NamedTuple, Optional
 
@@ -88,15 +92,15 @@ class Tracker:
             self.at[str(step + 1)] = {n: p.cumulative for n, p in self.performance.items()}
 
 
-def run_one(job: Job) -> dict:
-    """Run one job; write its report folder (unless ``job.folder`` is None); return the summary."""
+def run_one(job: Job, where: Optional[str] = None) -> dict:
+    """Run one job, its report to ``where`` or ``job.folder`` (if any); return the summary."""
     params = {name: Params(**values) for name, values in (job.params or {}).items()}
     world = WorldConfig(env_type=job.env_type)
     trainer = TrainerConfig()
     experiment = Experiment(world, trainer, params, seed=job.seed, options=job.options)
     report = None
-    if job.folder:
-        report = RunReport(job.folder, {
+    if where or job.folder:
+        report = RunReport(where or job.folder, {
             'env_type': job.env_type, 'steps': job.steps, 'seed': job.seed,
             'mode': f'pure core, {job.variant}', **job.variant_keys(),
             'world': {'width': world.width, 'height': world.height, 'goal': list(world.goal),
@@ -249,30 +253,71 @@ def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
     return jobs
 
 
-def run_jobs(jobs: List[Job], workers: int = 1, progress: bool = True) -> List[dict]:
-    """Run the jobs (in a pool of ``workers`` processes); return the summaries in job order."""
+def run_jobs(jobs: List[Job], workers: int = 1, progress: bool = True,
+             client=None) -> List[dict]:
+    """
+    Run the jobs; return the summaries in job order.
+
+    In a pool of ``workers`` processes, or on the Dask cluster of ``client`` (a
+    ``dask.distributed.Client``, closed at the end; see :func:`connect`).
+    """
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit='run', disable=not progress, file=sys.stderr,
                dynamic_ncols=True)
     results: List[Optional[dict]] = [None] * len(jobs)
     try:
-        if workers > 1:
-            with multiprocessing.Pool(workers) as pool:
-                for i, summary in pool.imap_unordered(_indexed, list(enumerate(jobs))):
-                    results[i] = summary
-                    bar.update()
-        else:
-            for i, job in enumerate(jobs):
-                results[i] = run_one(job)
-                bar.update()
+        for i, summary in _completed(list(enumerate(jobs)), workers, client):
+            results[i] = summary
+            bar.update()
     finally:
         bar.close()
     return results
 
 
+def _completed(items, workers, client):
+    """Yield (index, summary) of each job as it ends."""
+    if client is not None:
+        from dask.distributed import as_completed
+        with client:
+            for future in as_completed(client.map(_packed, items, pure=False)):
+                i, summary, report = future.result()
+                if items[i][1].folder:
+                    with tarfile.open(fileobj=io.BytesIO(report)) as tar:
+                        tar.extractall(items[i][1].folder, filter='data')
+                yield i, summary
+    elif workers > 1:
+        with multiprocessing.Pool(workers) as pool:
+            yield from pool.imap_unordered(_indexed, items)
+    else:
+        yield from map(_indexed, items)
+
+
 def _indexed(item):
     i, job = item
     return i, run_one(job)
+
+
+def _packed(item):
+    """Run a job on a cluster worker; return its index, summary and report folder as a tar."""
+    i, job = item
+    with tempfile.TemporaryDirectory(prefix='sweep_') as tmp:
+        summary = run_one(job, tmp if job.folder else None)
+        report = io.BytesIO()
+        with tarfile.open(fileobj=report, mode='w') as tar:
+            tar.add(tmp, arcname='.')
+    return i, summary, report.getvalue()
+
+
+def connect(address: str):
+    """Return a Dask client of the scheduler at ``address`` (``ValueError`` if there is none)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ValueError('--scheduler needs Dask: pip install "dask[distributed]"') from None
+    try:
+        return Client(address)
+    except (OSError, ValueError) as e:
+        raise ValueError(f'--scheduler {address}: {e}') from None
 
 
 def parse_args(argv):
@@ -298,6 +343,8 @@ def parse_args(argv):
                         help='named parameter sets, YAML or JSON (default: one set, defaults)')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                         help=f"processes (default the machine's cores: {os.cpu_count()})")
+    parser.add_argument('--scheduler', metavar='ADDRESS', help='run on the Dask cluster of '
+                        'this scheduler (e.g. tcp://host:8786) instead of the process pool')
     parser.add_argument('--out', metavar='DIR', help='the sweep folder (default '
                         'runs/sweep_<time>)')
     parser.add_argument('--no-figures', action='store_true',
@@ -317,26 +364,28 @@ def parse_args(argv):
 def main(argv=None) -> int:
     """Run a sweep (``sweep --help``)."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        params_sets = read_params_sets(args.params_sets)
-    except ValueError as e:
-        print(f'sweep: error: {e}', file=sys.stderr)
-        return 2
     combos = variants(args.architecture, args.schedule, args.credit)
     if not combos:
         print('sweep: error: no valid combination of --architecture, --schedule and --credit '
               '(modular does not go with bucket_brigade)', file=sys.stderr)
+        return 2
+    try:
+        params_sets = read_params_sets(args.params_sets)
+        client = connect(args.scheduler) if args.scheduler else None
+    except ValueError as e:
+        print(f'sweep: error: {e}', file=sys.stderr)
         return 2
     out = args.out or os.path.join('runs', time.strftime('sweep_%Y%m%d-%H%M%S'))
     os.makedirs(out, exist_ok=True)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = make_jobs(out, args.env_types, seeds, args.steps, combos, params_sets,
                      args.pretrain_steps)
+    where = f'the Dask scheduler {args.scheduler}' if client else f'{args.workers} workers'
     print(f'sweep: {len(jobs)} runs ({len(combos)} variants x {len(params_sets)} parameter '
           f'sets x {len(args.env_types)} env types x {args.seeds} seeds x {args.steps} steps), '
-          f'{args.workers} workers -> {out}', flush=True)
+          f'{where} -> {out}', flush=True)
     started = time.perf_counter()
-    summaries = run_jobs(jobs, args.workers, progress=not args.no_progress)
+    summaries = run_jobs(jobs, args.workers, not args.no_progress, client)
     table = os.path.join(out, 'sweep.csv')
     write_table(table, summaries)
     print(f'sweep: {len(jobs)} runs in {time.perf_counter() - started:.0f} s; table: {table}')

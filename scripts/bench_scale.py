@@ -1,20 +1,30 @@
 #!/usr/bin/env python3
 """
-Scale benchmark: steps per second as the rule stores grow, with one robot and with three.
+Scale benchmark: steps per second and peak memory as the stores grow and as runs share a machine.
 
-Every LCS starts full: ``initial_size = max_size = n`` random rules, for n from 100 to 100,000
-(the other engine parameters are the defaults). The pure core (``Experiment``) runs
-``--steps`` steps of environment type 1 (one robot, fixed start) and 3 (three robots, fixed
-starts) for each n; with ``--in-process`` the five nodes in one process (the supervisor with
-``--in-process``, the stores' size in its parameter file) run too.
+Rules per LCS: every LCS starts full (``initial_size = max_size = n`` random rules, n from 100 to
+100,000; the other engine parameters the defaults). For each n, environment type 1 (one robot)
+and 3 (three robots) run ``--steps`` steps (above 10,000 rules fewer, at least 1,000) in the pure
+core (``Experiment``, in a process of its own; the median of ``--repeats`` runs) and, once, with
+the five nodes in one process (the supervisor ``--in-process``). Concurrent runs: 1, 2 and 4
+supervised runs at once (``--runs``; node processes, the default stores, env 1, ``--steps``
+steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
 
-  scripts/bench_scale.py [--quick] [--sizes 100 1000 10000 100000] [--in-process] [--json PATH]
+Peak memory is the peak resident set: the pure core's process (``ru_maxrss``), or the sum over a
+supervised run's processes of each one's ``VmHWM`` (read from /proc every 0.1 s).
+
+  scripts/bench_scale.py [--quick] [--sizes 100 1000 10000 100000] [--runs 1 2 4] [--steps 3000]
+                         [--repeats 3] [--supervisor-args ARGS] [--json PATH]
 
 Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_scale.py``.
 """
 
+import multiprocessing
+import os
+import resource
 import statistics
 import sys
+import threading
 import time
 
 import benchlib
@@ -24,6 +34,7 @@ from rmlgs_ros.core.roles import SPECS
 from rmlgs_ros.core.world import WorldConfig
 
 ENV_TYPES = (1, 3)
+TIMEOUT = 900.0  # seconds for one supervised run
 
 
 def steps_for(n: int, steps: int) -> int:
@@ -31,72 +42,176 @@ def steps_for(n: int, steps: int) -> int:
     return max(min(steps, 1000), steps // max(1, n // 10000))
 
 
-def bench_pure(n: int, env_type: int, steps: int, seed: int):
-    """Run the pure core with full stores of ``n`` rules; return (steps/s, system P, sizes)."""
-    params = Params(initial_size=n, max_size=n)
-    experiment = Experiment(WorldConfig(env_type=env_type),
-                            params={name: params for name in SPECS}, seed=seed)
+def pure_run(n: int, env_type: int, steps: int, seed: int):
+    """Run the pure core once with full stores of ``n`` rules; return (steps/s, P, sizes)."""
+    experiment = Experiment(WorldConfig(env_type=env_type), params={
+        name: Params(initial_size=n, max_size=n) for name in SPECS}, seed=seed)
     start = time.perf_counter()
     summary = experiment.run(steps)
-    rate = steps / (time.perf_counter() - start)
-    sizes = {name: lcs.system.size for name, lcs in experiment.lcs.items()}
-    return rate, summary['performance']['system']['cumulative'], sizes
+    return (steps / (time.perf_counter() - start), summary['performance']['system']['cumulative'],
+            {name: lcs.system.size for name, lcs in experiment.lcs.items()})
+
+
+def peak_mb() -> float:
+    """Return this process's peak resident memory (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def pure_point(n: int, env_type: int, steps: int, seed: int, repeats: int):
+    """Return ``repeats`` runs of :func:`pure_run` and their peak MB, in a process of their own."""
+    with multiprocessing.get_context('spawn').Pool(1) as pool:
+        return pool.starmap(pure_run, [(n, env_type, steps, seed)] * repeats), pool.apply(peak_mb)
+
+
+class Peaks:
+    """The peak resident memory of processes and of their descendants, read from /proc."""
+
+    def __init__(self):
+        self.kb = {}  # pid -> its VmHWM so far (kB)
+        self._tree, self._scanned = set(), 0.0
+
+    def __call__(self, processes) -> None:
+        """Note the peaks of ``processes`` and their descendants (found once a second)."""
+        roots = {p.popen.pid for p in processes if p.returncode is None}
+        if time.monotonic() - self._scanned > 1.0:
+            self._tree, self._scanned = descendants(roots), time.monotonic()
+        for pid in roots | self._tree:
+            try:
+                with open(f'/proc/{pid}/status') as f:
+                    kb = next(int(line.split()[1]) for line in f if line.startswith('VmHWM'))
+            except (OSError, StopIteration, ValueError):
+                continue
+            self.kb[pid] = max(self.kb.get(pid, 0), kb)
+
+    @property
+    def mb(self) -> float:
+        """Return the sum of the processes' peaks (MB)."""
+        return sum(self.kb.values()) / 1024
+
+
+def descendants(roots: set) -> set:
+    """Return the processes under ``roots`` (their children, theirs, ...)."""
+    children = {}
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                parent = int(f.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        children.setdefault(parent, []).append(int(entry))
+    found, todo = set(), list(roots)
+    while todo:
+        for child in children.get(todo.pop(), ()):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def supervised(steps: int, env_type: int, seed: int, extra, lcs=None):
+    """Run the supervisor once (``--isolated``, ``extra``); return (steps/s, peak MB)."""
+    peaks = Peaks()
+    rate = benchlib.supervisor_run(steps, env_type, seed, TIMEOUT, extra, lcs, poll=peaks)
+    return rate, peaks.mb
+
+
+def concurrent(count: int, steps: int, seed: int, extra):
+    """Run ``count`` supervised runs at once (seeds ``seed``...); return those that ended well."""
+    results = [None] * count
+
+    def one(i):
+        try:
+            results[i] = supervised(steps, 1, seed + i, extra)
+        except RuntimeError as e:  # a failed run is said and left out
+            lines = str(e).splitlines()
+            print(f'  run {i + 1} of {count} failed: '
+                  f'{next((x for x in lines if x.startswith("error:")), lines[0])}', flush=True)
+    threads = [threading.Thread(target=one, args=(i,)) for i in range(count)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return [r for r in results if r]
+
+
+def by_rules(args, extra) -> list:
+    """Measure the pure core and the nodes in one process at each store size; print each."""
+    rows = []
+    for n in args.sizes:
+        for env_type in ENV_TYPES:
+            steps = steps_for(n, args.steps)
+            pure, peak = pure_point(n, env_type, steps, args.seed, args.repeats)
+            rates = [r[0] for r in pure]
+            lcs = {'initial_size': n, 'max_size': n}
+            rate, mb = supervised(steps, env_type, args.seed, ['--in-process', *extra], lcs)
+            rows.append({'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
+                         'steps': steps, 'pure': statistics.median(rates), 'pure_runs': rates,
+                         'pure_mb': peak, 'system_P': pure[0][1],
+                         'store_sizes_at_end': pure[0][2],
+                         'in_process': rate, 'in_process_mb': mb})
+            print(f'  n={n} env {env_type}: pure {rows[-1]["pure"]:.0f} steps/s, {peak:.0f} MB; '
+                  f'in-process {rate:.0f} steps/s, {mb:.0f} MB', flush=True)
+    return rows
+
+
+def print_tables(rules: list, runs: list) -> None:
+    """Print the tables (those with rows): against the rules per LCS, against concurrent runs."""
+    if rules:
+        print('\nrules per LCS | robots | steps | pure steps/s | pure peak MB | in-process '
+              'steps/s | in-process peak MB')
+    for r in rules:
+        print(f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
+              f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | {r["in_process_mb"]:>18.0f}')
+    if rules:
+        print('(pure: the median steps/s of the repeats, the peak of their process; in-process: '
+              'one run; the stores stay full: covering and GA offspring replace rules)')
+    if runs:
+        print('\nconcurrent runs | ended | steps | steps/s per run (median) | steps/s, all runs '
+              '| peak MB per run (median) | peak MB, all runs')
+    for r in runs:
+        print(f'{r["runs"]:>15} | {r["ended"]:>5} | {r["steps"]:>5} | {r["per_run"]:>24.0f} | '
+              f'{r["total"]:>17.0f}'
+              f' | {r["mb_per_run"]:>24.0f} | {r["mb_total"]:>17.0f}')
+    if runs:
+        print('(supervised runs, --isolated, node processes, env 1, the default stores; of the '
+              "runs that ended; peak MB: the sum of the processes' peaks)")
 
 
 def main(argv=None):
     """Run the benchmark."""
-    parser = benchlib.Arguments(__doc__, quick={'sizes': [100, 10000], 'steps': 300,
-                                                'repeats': 1}, supervisor=True)
-    parser.add_argument('--sizes', type=int, nargs='+', default=[100, 1000, 10000, 100000])
+    parser = benchlib.Arguments(__doc__, quick={'sizes': [100, 10000], 'runs': [2],
+                                                'steps': 300, 'repeats': 1}, supervisor=True)
+    parser.add_argument('--sizes', type=int, nargs='*', default=[100, 1000, 10000, 100000],
+                        help='rules per LCS (none: leave this part out)')
+    parser.add_argument('--runs', type=int, nargs='*', default=[1, 2, 4],
+                        help='numbers of concurrent supervised runs (none: leave them out)')
     parser.add_argument('--steps', type=int, default=3000,
                         help='steps per point (above 10,000 rules: steps / (n / 10,000), '
                         'at least 1000)')
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--in-process', action='store_true',
-                        help='also run the five nodes in one process (the supervisor)')
     args = parser.parse_args(argv)
     info, extra = benchlib.machine(), args.supervisor_args
     benchlib.announce('bench_scale', info, f'; initial_size = max_size = n for every LCS; '
-                      f'median of {args.repeats} runs'
-                      + (f'; supervisor {" ".join(extra)}' if extra and args.in_process else ''))
-    results = []
-    for n in args.sizes:
-        for env_type in ENV_TYPES:
-            steps = steps_for(n, args.steps)
-            runs = [bench_pure(n, env_type, steps, args.seed) for _ in range(args.repeats)]
-            row = {'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
-                   'steps': steps, 'pure': statistics.median(r[0] for r in runs),
-                   'pure_runs': [r[0] for r in runs], 'system_P': runs[0][1],
-                   'store_sizes_at_end': runs[0][2]}
-            if args.in_process:
-                lcs = {'initial_size': n, 'max_size': n}
-                rates = [benchlib.supervisor_run(steps, env_type, args.seed, 600.0,
-                                                 ['--in-process', *extra], lcs)
-                         for _ in range(args.repeats)]
-                row['in_process'] = statistics.median(rates)
-                row['in_process_runs'] = rates
-            results.append(row)
-            print(f'  n={n} env {env_type}: pure {row["pure"]:.0f} steps/s'
-                  + (f', in-process {row["in_process"]:.0f}' if args.in_process else ''),
-                  flush=True)
-    print()
-    head = f'{"rules per LCS":>13} | {"steps":>5} | {"1 robot (env 1)":>16} | ' \
-        f'{"3 robots (env 3)":>16}' + (f' | {"in-process env 1":>16} | '
-                                       f'{"in-process env 3":>16}' if args.in_process else '')
-    print(head + '   (steps/s)')
-    print('-' * (len(head) + 12))
-    for n in args.sizes:
-        one, three = (next(r for r in results if r['rules'] == n and r['env_type'] == e)
-                      for e in ENV_TYPES)
-        line = f'{n:>13} | {one["steps"]:>5} | {one["pure"]:>16.0f} | {three["pure"]:>16.0f}'
-        if args.in_process:
-            line += f' | {one["in_process"]:>16.0f} | {three["in_process"]:>16.0f}'
-        print(line)
-    print('(pure core unless marked in-process; the stores stay full: covering and GA offspring'
-          ' replace rules)')
+                      f'pure core: median of {args.repeats} runs'
+                      + (f'; supervisor {" ".join(extra)}' if extra else ''))
+    started = time.monotonic()
+    rules = by_rules(args, extra)
+    runs = []
+    for count in args.runs:
+        ended = concurrent(count, args.steps, args.seed, extra)
+        results = ended or [(0.0, 0.0)]
+        runs.append({'runs': count, 'steps': args.steps, 'ended': len(ended),
+                     'per_run': statistics.median(r[0] for r in results),
+                     'total': sum(r[0] for r in results),
+                     'mb_per_run': statistics.median(r[1] for r in results),
+                     'mb_total': sum(r[1] for r in results), 'results': results})
+        print(f'  {count} concurrent runs, {len(ended)} ended: {runs[-1]["per_run"]:.0f} '
+              'steps/s each', flush=True)
+    print_tables(rules, runs)
+    print(f'({time.monotonic() - started:.0f} s)')
     benchlib.write_json(args.json, {'machine': info, 'supervisor_args': extra,
-                                    'results': results})
+                                    'rules': rules, 'concurrent': runs})
     return 0
 
 
