@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+import select
 import subprocess
 import sys
 import time
@@ -39,6 +40,21 @@ def timeout(seconds: float) -> float:
 def deadline(seconds: float) -> float:
     """Return the monotonic time at which a wait of ``seconds`` (scaled) gives up."""
     return time.monotonic() + timeout(seconds)
+
+
+def wait_for(done, seconds, what, explain=str):
+    """
+    Poll ``done()`` until it returns a true value, and return that value.
+
+    After ``seconds`` (scaled) it fails saying ``what`` it waited for and ``explain()`` (for a
+    supervised run, ``diagnosis``: the supervisor's output and the nodes' logs).
+    """
+    end = deadline(seconds)
+    while not (value := done()):
+        if time.monotonic() >= end:
+            raise AssertionError(f'waited {timeout(seconds):g} s for {what}\n{explain()}')
+        time.sleep(0.05)
+    return value
 
 
 def spin_until(executor, done, seconds):
@@ -182,6 +198,28 @@ def supervisor(tmp_path, *args, **popen):
     return proc, tag
 
 
+def read_until(proc, text, seconds):
+    """Read a process's output lines until one holds ``text`` (or ``seconds``); return them."""
+    lines, end = [], deadline(seconds)
+    while select.select([proc.stdout], [], [], max(end - time.monotonic(), 0))[0]:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            break
+    return lines
+
+
+def started(proc, tmp_path, text='all 5 nodes discovered', seconds=60):
+    """Read a supervisor's output until ``text``; return the lines, or fail saying what it did."""
+    lines = read_until(proc, text, seconds)
+    if not lines or text not in lines[-1]:
+        raise AssertionError(f'no "{text}" within {timeout(seconds):g} s: {"".join(lines)}\n'
+                             f'{diagnosis(tmp_path, proc)}')
+    return lines
+
+
 def diagnosis(tmp_path, proc, lines=12) -> str:
     """
     Say what a supervised run in ``tmp_path`` did, to explain a failure.
@@ -220,6 +258,28 @@ def finish(proc, tmp_path, seconds) -> str:
     except subprocess.TimeoutExpired:
         raise AssertionError(f'the supervisor did not end within {timeout(seconds)} s\n'
                              f'{diagnosis(tmp_path, proc)}') from None
+
+
+def row_count(folder) -> int:
+    """Return the number of step rows in ``folder``'s steps.csv (0 before it is there)."""
+    try:
+        with open(Path(folder) / 'steps.csv', 'rb') as f:
+            return max(sum(1 for _ in f) - 1, 0)
+    except OSError:
+        return 0
+
+
+def wait_rows(tmp_path, rows, proc=None, seconds=90):
+    """
+    Wait until the only report folder under ``tmp_path`` has ``rows`` rows; return it.
+
+    A failure explains itself with the ``diagnosis`` of the supervisor ``proc``, if given.
+    """
+    def folder():
+        dirs = os.listdir(tmp_path) if tmp_path.is_dir() else []
+        return dirs and row_count(tmp_path / dirs[0]) >= rows and tmp_path / dirs[0]
+    return wait_for(folder, seconds, f'{rows} rows in steps.csv',
+                    (lambda: diagnosis(tmp_path, proc)) if proc else str)
 
 
 def report_rows(tmp_path):

@@ -11,8 +11,8 @@ import math
 import os
 import subprocess
 
-from helpers import (BIN, core_rows, core_run, leftovers, option_args, report_rows,
-                     spin_until, supervisor)
+from helpers import (BIN, core_rows, core_run, finish, leftovers, option_args, report_rows,
+                     spin_until, supervisor, timeout)
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -45,7 +45,7 @@ def test_supervised_flat_run_is_the_core_run(tmp_path):
     steps, seed = 400, 3
     proc, tag = supervisor(tmp_path, '--architecture', 'flat', '--env-type', '2', '--steps',
                            str(steps), '--seed', str(seed))
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert 'all 3 nodes discovered' in out
     assert '\n  flat ' in out and '\n  system ' in out and '\n  lcs_c ' not in out
@@ -75,7 +75,7 @@ def test_supervised_runs_are_the_core_runs(tmp_path, mode, options):
     steps, seed = 400, 6
     proc, tag = supervisor(tmp_path, *mode, '--env-type', '3', '--steps', str(steps),
                            '--seed', str(seed), '--no-figures', *options)
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     kwargs = {k.lstrip('-').replace('-', '_'): v for k, v in zip(options[::2], options[1::2])}
     kwargs = {k: int(v) if k == 'pretrain_steps' else v for k, v in kwargs.items()}
@@ -132,7 +132,7 @@ def test_modular_schedule_freezes_the_nodes(system_factory):
 def test_meaningless_options_are_refused(args, text):
     """A combination the core refuses: one line naming the option, exit 2, nothing started."""
     proc = subprocess.run([os.path.join(BIN, 'supervisor'), *args], capture_output=True,
-                          text=True, timeout=30)
+                          text=True, timeout=timeout(30))
     assert proc.returncode == 2
     assert text in proc.stderr and 'Traceback' not in proc.stderr
 
@@ -156,7 +156,9 @@ def test_bad_and_stale_payments_change_nothing(system_factory, ros_context):
         for bad in ([float(step)], [float(step), math.nan], [step + 0.5, 1.0],
                     [float(step), 1e9], [float(step), 1.0, 2.0]):
             pub.publish(Float64MultiArray(data=bad))
-        for other in (step + 1, step + 7, step - 1):
+        # Not the next step: once its step_done is out, it is the pending step, and a payment
+        # for it that arrives late is taken (as the real one would be).
+        for other in (step + 2, step + 7, step - 1):
             if other >= 0:
                 pub.publish(payment_to_ros(other, 123.0))
     c.subscribe(forger, c.OBSERVATION, forge)

@@ -4,7 +4,7 @@ import json
 import os
 import subprocess
 
-from helpers import BIN, core_records, spin_until, System
+from helpers import BIN, core_records, spin_until, System, timeout
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -102,7 +102,7 @@ def test_a_world_journal_with_nothing_whole_refuses_to_start(make_node, tmp_path
     with pytest.raises(ConfigError, match='checkpoint.path'):
         make_node(WorldNode, cli_args=resume_args(path))
     proc = subprocess.run([os.path.join(BIN, 'world'), *resume_args(path)],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=timeout(60))
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and 'checkpoint.path' in lines[0], lines
 

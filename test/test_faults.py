@@ -9,7 +9,8 @@ import time
 
 import geometry_msgs.msg as geometry
 from helpers import (BIN, core_records, core_rows, diagnosis, finish, leftovers,
-                     report_rows, supervisor, System)
+                     report_rows, row_count, supervisor, System, timeout, wait_for,
+                     wait_rows)
 import numpy as np
 import pytest
 import rclpy
@@ -57,27 +58,23 @@ def lcs_responses(rows, name):
 @pytest.mark.parametrize('name', NODES)
 def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     """SIGKILL one node at a random step: it is restarted, every step is there, nothing lost."""
-    steps = 2500
+    steps = 2000  # the kill at 900-1400, then 100 rows with the new process, then 50 answers
     kill_at = int(np.random.default_rng(NODES.index(name)).integers(900, 1400))
     proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '3')
-    deadline = time.monotonic() + 60
-    folder = None
-    while time.monotonic() < deadline:
-        dirs = os.listdir(tmp_path)
-        folder = dirs and os.path.join(tmp_path, dirs[0])
-        if folder and os.path.exists(os.path.join(folder, 'steps.csv')) \
-                and len(rows_of(folder, 'steps.csv')) >= kill_at:
-            break
-        time.sleep(0.05)
+    folder = wait_rows(tmp_path, kill_at, proc)
     pid = child_pid(tag, name)
-    assert pid, f'{name} not found'
-    assert shared_memory(pid)  # Fast DDS's default here: shared memory (and UDP)
-    os.kill(pid, signal.SIGKILL)
-    deadline = time.monotonic() + 60
-    while len(rows_of(folder, 'steps.csv')) < kill_at + 100 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    restarted = child_pid(tag, name)
-    assert restarted not in (None, pid) and not shared_memory(restarted)  # UDP alone (isolation)
+    try:
+        assert pid, f'{name} not found'
+        assert shared_memory(pid)  # Fast DDS's default here: shared memory (and UDP)
+        os.kill(pid, signal.SIGKILL)
+        # The supervisor says it restarted the node, and a process of that name is there again.
+        new = wait_for(lambda: restarted(folder, name, 1) and child_pid(tag, name) not in
+                       (None, pid) and child_pid(tag, name), 60, f'{name} restarted')
+        # The run goes on with it (its middleware is up): then it talks UDP alone (isolation).
+        wait_rows(tmp_path, row_count(folder) + 100, seconds=60)
+        assert child_pid(tag, name) == new and not shared_memory(new)
+    except AssertionError as e:
+        raise AssertionError(f'{e}\n{diagnosis(tmp_path, proc)}') from None
     out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert f'{name} died (exit -9)' in out
@@ -101,25 +98,12 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
         assert np.mean(after) >= min(np.mean(before), 0.98) - 0.1, (np.mean(before), after)
 
 
-def wait_rows(tmp_path, rows, timeout=90):
-    """Wait until the only report folder's steps.csv has ``rows`` rows; return the folder."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        dirs = os.listdir(tmp_path)
-        folder = dirs and os.path.join(tmp_path, dirs[0])
-        if folder and os.path.exists(os.path.join(folder, 'steps.csv')) \
-                and len(rows_of(folder, 'steps.csv')) >= rows:
-            return folder
-        time.sleep(0.05)
-    raise AssertionError(f'no {rows} rows within {timeout} s')
-
-
 def kill_pair(tag, first, second, gap):
     """SIGKILL ``first``, then ``second`` ``gap`` seconds later."""
     pids = child_pid(tag, first), child_pid(tag, second)
     assert all(pids), (first, second, pids)
     os.kill(pids[0], signal.SIGKILL)
-    time.sleep(gap)
+    time.sleep(gap)  # the gap between the two kills is the test's input, not a wait
     os.kill(pids[1], signal.SIGKILL)
 
 
@@ -144,12 +128,11 @@ def test_the_world_and_the_trainer_killed_together(tmp_path):
     try:
         for i, (first, second, gap) in enumerate(kills):
             folder = wait_rows(tmp_path, 300 * (i + 1))
-            deadline = time.monotonic() + 60
-            while not (restarted(folder, 'world', i) and restarted(folder, 'trainer', i)):
-                assert time.monotonic() < deadline, rows_of(folder, 'events.csv')
-                time.sleep(0.1)
+            wait_for(lambda: restarted(folder, 'world', i) and restarted(folder, 'trainer', i)
+                     and child_pid(tag, 'world') and child_pid(tag, 'trainer'), 60,
+                     f'world and trainer restarted {i} times and running')
             kill_pair(tag, first, second, gap)
-        out, _ = proc.communicate(timeout=180)
+        out, _ = proc.communicate(timeout=timeout(180))
     except (AssertionError, OSError, subprocess.TimeoutExpired) as e:
         raise AssertionError(f'{e!r}\n{diagnosis(tmp_path, proc)}') from e
     finally:
@@ -179,15 +162,14 @@ def test_every_other_pair_killed_together_in_one_run(tmp_path):
     try:
         for i, pair in enumerate(pairs):
             folder = wait_rows(tmp_path, every * (i + 1))
-            deadline = time.monotonic() + 60
-            while not all(restarted(folder, n, kills[n]) for n in NODES):
-                assert time.monotonic() < deadline, rows_of(folder, 'events.csv')
-                time.sleep(0.1)
+            wait_for(lambda: all(restarted(folder, n, kills[n]) and child_pid(tag, n)
+                                 for n in NODES), 60, f'each node restarted as often as killed '
+                     f'({kills}) and running')
             first, second = pair if rng.random() < 0.5 else pair[::-1]
             kill_pair(tag, first, second, float(rng.uniform(0, 1)))
             kills[first] += 1
             kills[second] += 1
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=timeout(300))
     except (AssertionError, OSError, subprocess.TimeoutExpired) as e:
         raise AssertionError(f'{e!r}\n{diagnosis(tmp_path, proc)}') from e
     finally:
@@ -306,7 +288,7 @@ def test_malformed_messages_change_nothing(ros_context):
 def test_invalid_parameter_at_start(exe, param):
     """One clear line naming the parameter, a non-zero exit, no traceback."""
     proc = subprocess.run([os.path.join(BIN, exe), '--ros-args', '-p', param],
-                          capture_output=True, text=True, timeout=30)
+                          capture_output=True, text=True, timeout=timeout(30))
     name = param.split(':=')[0].split('.')[-1]
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -371,7 +353,7 @@ def test_a_node_that_cannot_start_is_named(tmp_path):
     params.write_text(yaml.safe_dump(config))
     proc, tag = supervisor(tmp_path / 'runs', '--steps', '100', '--params-file', str(params),
                            '--discovery-timeout', '20')
-    out, _ = proc.communicate(timeout=60)
+    out = finish(proc, tmp_path / 'runs', 60)
     assert proc.returncode == 1
     assert 'lcs_2 (exit 2)' in out
     assert leftovers(tag) == []

@@ -5,7 +5,7 @@ import math
 import os
 import subprocess
 
-from helpers import BIN
+from helpers import BIN, timeout
 import pytest
 from rclpy.parameter import Parameter
 from rmlgs_ros.nodes import factory
@@ -34,7 +34,7 @@ from rmlgs_ros.nodes.world_node import WorldNode
 def test_a_bad_value_at_start_is_one_line_and_exit_2(exe, param, name):
     """Each bad value: one line naming the parameter, exit 2, no traceback."""
     proc = subprocess.run([os.path.join(BIN, exe), '--ros-args', '-p', param],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=timeout(60))
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and f'parameter {name}' in lines[0], lines
@@ -144,7 +144,7 @@ def test_the_world_parameters_are_read_only(make_node, name, value):
 def test_ros_arguments_that_rcl_cannot_parse_are_one_line_and_exit_2(args):
     """The rcl library logs a line; the node adds one saying what it could not parse."""
     proc = subprocess.run([os.path.join(BIN, 'world'), '--ros-args', *args],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=timeout(60))
     ours = [line for line in proc.stderr.splitlines() if not line.startswith('[ERROR]')]
     assert proc.returncode == 2, proc.stderr
     assert len(ours) == 1 and args[1] in ours[0] and 'Traceback' not in proc.stderr, ours

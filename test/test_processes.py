@@ -5,8 +5,8 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 
+from helpers import wait_for
 import pytest
 from rmlgs_ros.lifecycle import _alive, SUPERVISOR_ENV
 from rmlgs_ros.supervisor.isolation import DomainLock, TRANSPORT_CHOICES, transports_after_crash
@@ -41,14 +41,6 @@ PARENT = textwrap.dedent("""
 """ % SUPERVISOR_ENV)
 
 
-def wait_gone(pid, timeout):
-    """Wait until ``pid`` has ended; return whether it did."""
-    deadline = time.monotonic() + timeout
-    while _alive(pid) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return not _alive(pid)
-
-
 @pytest.mark.parametrize('how', ['stops', 'stuck', 'hangs'])
 def test_a_child_ends_when_its_supervisor_died_unreaped_before_it_looked(tmp_path, how):
     """The supervisor is a zombie when the child starts watching: the child ends all the same."""
@@ -57,9 +49,9 @@ def test_a_child_ends_when_its_supervisor_died_unreaped_before_it_looked(tmp_pat
                               stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())
     try:
-        time.sleep(0.3)
-        assert not _alive(parent.pid)  # a zombie: dead, not reaped
-        assert wait_gone(child, 8.0), 'the orphan runs on'
+        # A zombie: dead, not reaped (it exits right after printing the child's pid).
+        wait_for(lambda: not _alive(parent.pid), 10, 'the supervisor to die unreaped')
+        wait_for(lambda: not _alive(child), 8, 'the orphan to end')
         assert flag.exists() == (how == 'stops')  # the handler ran, or the grace ran out
     finally:
         parent.wait()
@@ -95,12 +87,12 @@ def test_a_respawned_process_gets_the_respawn_environment(tmp_path):
                     respawn=Respawn(respawn=True, delay=0.0, env={'RMLGS_TEST_T': 'UDPv4'}))
     child.start()
     events = []
-    deadline = time.monotonic() + 20
-    while len(events) < 3 and time.monotonic() < deadline:  # died, respawned, died
+
+    def three_events():  # died, respawned, died
         event = child.update()
-        if event:
-            events.append(event.what)
-        time.sleep(0.02)
+        events.extend([event.what] if event else [])
+        return len(events) >= 3
+    wait_for(three_events, 20, 'died, respawned, died', lambda: str(events))
     assert events == ['died', 'respawned', 'died']
     assert log.read_text().split() == ['-', 'UDPv4']
     child.stop()

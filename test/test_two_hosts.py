@@ -5,7 +5,7 @@ import os
 import subprocess
 import uuid
 
-from helpers import BIN, core_rows, leftovers, report_rows
+from helpers import BIN, core_rows, leftovers, report_rows, timeout
 import pytest
 from rmlgs_ros.core.roles import LCS_NAMES
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
@@ -63,12 +63,12 @@ def test_run_across_two_hosts_gives_the_one_host_result(hosts, tmp_path):
              '--nodes', 'world,trainer', '--namespace', namespace, '--domain-id',
              str(domain), '--discovery', 'subnet', '--env-type', '3', '--steps', '300',
              '--seed', '4', '--report-dir', str(tmp_path), '--progress', '0'],
-            env=env, capture_output=True, text=True, timeout=180)
+            env=env, capture_output=True, text=True, timeout=timeout(180))
     finally:
         for p in lcs:
             p.terminate()
         for p in lcs:
-            p.wait(timeout=20)
+            p.wait(timeout=timeout(20))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     # The step loop really crossed the link: 300 steps are well over 100 kB each way.
     stats = ip('-n', hosts[0], '-s', '-j', 'link', 'show').stdout
