@@ -17,6 +17,7 @@ CONSOLE_SCRIPTS = {
     'flat': 'rmlgs_ros.nodes.flat_node:main',
     'trainer': 'rmlgs_ros.nodes.trainer_node:main',
     'supervisor': 'rmlgs_ros.supervisor.cli:main',
+    'watch': 'rmlgs_ros.supervisor.watch:main',
     'demo': 'rmlgs_ros.demo:main',
     'figures': 'rmlgs_ros.report.figures:main',
     'sweep': 'rmlgs_ros.sweep:main',

@@ -12,7 +12,6 @@ import tempfile
 import time
 
 from rmlgs_ros.supervisor.processes import Process, stop_all
-import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -108,29 +107,6 @@ def wait(main: Process, timeout: float, poll=None, others=()) -> int:
     return main.returncode
 
 
-def parameter_file(folder: str, args, lcs: dict = None) -> str:
-    """
-    Write a run's parameter file as the supervisor does, for its ``args``; return its path.
-
-    config/rmlgs.yaml with ``lcs`` (``lcs.*`` names -> values, for every LCS), then the run's own
-    settings (``settings.run_parameters``).
-    """
-    from rmlgs_ros.report.writer import RunReport
-    from rmlgs_ros.supervisor.settings import run_parameters
-    with open(os.path.join(ROOT, 'config', 'rmlgs.yaml')) as f:
-        params = yaml.safe_load(f)
-    shared = params['/**']['ros__parameters']
-    values = {f'lcs.{k}': v for k, v in (lcs or {}).items()}
-    unknown = sorted(set(values) - set(shared))
-    if unknown:
-        raise RuntimeError(f'config/rmlgs.yaml has no {", ".join(unknown)}')
-    shared.update(values)
-    base = os.path.join(folder, 'rmlgs.yaml')
-    with open(base, 'w') as f:
-        yaml.safe_dump(params, f, sort_keys=False)
-    return run_parameters(args, base, RunReport(os.path.join(folder, 'parameters'), {}))[0]
-
-
 def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(), lcs=None,
                    poll=None) -> float:
     """
@@ -140,11 +116,10 @@ def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(
     number of robots of the run are checked.
     """
     from rmlgs_ros.core.world import ENV_TYPES
-    from rmlgs_ros.supervisor.cli import parse_args
     with tempfile.TemporaryDirectory(prefix='bench_') as tmp:
         argv = ['--isolated', '--steps', str(steps), '--env-type', str(env_type), '--seed',
-                str(seed), '--report-dir', tmp, '--progress', '0', *extra]
-        argv += ['--params-file', parameter_file(tmp, parse_args(argv), lcs)]
+                str(seed), '--report-dir', tmp, '--progress', '0', *extra,
+                *(f'--set=lcs.{k}={v}' for k, v in (lcs or {}).items())]
         log = os.path.join(tmp, 'supervisor.out')
         exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
         code = wait(start('supervisor', [exe, *argv], log_path=log), timeout, poll)

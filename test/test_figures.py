@@ -5,6 +5,7 @@ import os
 import shutil
 import struct
 
+import numpy as np
 import pytest
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import Performance
@@ -244,3 +245,65 @@ def test_the_grid_comes_from_the_runs_parameter_file(tmp_path):
             assert path.light[-1] == (3, 4)
     assert any(r.get('outcome') == 'goal' for r in records)
     assert len(figures.make_figures(str(folder))) == len(NAMES)
+
+
+@pytest.fixture(scope='module')
+def drawn(run, tmp_path_factory):
+    """Return {file name: Figure} of the run's figures, as they were saved."""
+    figs, save = {}, figures._save
+
+    def keep(fig, out, name):
+        figs[name] = fig
+        return save(fig, out, name)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, '_save', keep)
+        figures.make_figures(str(run[0]), str(tmp_path_factory.mktemp('drawn')))
+    return figs
+
+
+def test_the_world_legend_shows_what_the_plot_draws(drawn):
+    """The robots' end markers: in the legend in the robot's colour; no label needs the paper."""
+    for name in ('world_initial.png', 'world_final.png'):
+        ax = drawn[name].axes[0]
+        legend = ax.get_legend()
+        labels = [t.get_text() for t in legend.get_texts()]
+        assert not any('paper' in label for label in labels), labels
+        ends = {label: handle for label, handle in zip(labels, legend.legend_handles)
+                if 'at the end' in label}
+        assert ends, labels
+        drawn_ends = {line.get_label(): line for line in ax.get_lines()
+                      if 'at the end' in line.get_label() and len(line.get_xdata())}
+        assert set(drawn_ends) == set(ends)
+        for label, handle in ends.items():
+            assert handle.get_markerfacecolor() == drawn_ends[label].get_markerfacecolor()
+            assert handle.get_markerfacecolor() in figures.ROBOT_COLOURS
+
+
+def test_the_rules_tables_name_each_bit_once_and_fill_the_figure(drawn):
+    """Each column header names a bit once (Em: the emergency bit); no empty band below."""
+    fig = drawn['rules.png']
+    fig.canvas.draw()
+    tables = [t for ax in fig.axes for t in ax.tables]
+    for table in tables:
+        for (row, _), cell in table.get_celld().items():
+            bits = cell.get_text().get_text().split('\n')[-1].replace('|', ' ').split()
+            if row == 0 and len(bits) > 1:
+                assert len(bits) == len(set(bits)), bits
+    bottom = min(t.get_window_extent().y0 for t in tables) / fig.dpi
+    assert 0 < bottom < 0.5, bottom  # inches below the lowest table
+
+
+def test_the_offspring_winners_panel_counts_the_cycles_won(run, tmp_path, monkeypatch):
+    """The panel shows the cycles won by a GA offspring so far: a count, not a tiny fraction."""
+    drawn = {}
+    monkeypatch.setattr(figures, '_save', lambda fig, out, name: drawn.setdefault(name, fig))
+    report = figures.load_report(str(run[0]))
+    population = {'lcs_c': {'step': np.array([99.0, 199.0, 299.0]),
+                            'cycle': np.array([100.0, 200.0, 300.0]),
+                            **{k: np.array([0.0, 1.0, 3.0]) for k in
+                               ('size', 'distinct', 'mean_specificity', 'covered', 'offspring',
+                                'offspring_winners', 'removed')}}}
+    figures.draw_population(report, population, str(tmp_path))
+    (panel,) = [ax for ax in drawn['population.png'].axes
+                if 'GA offspring' in ax.get_ylabel() and 'won' in ax.get_ylabel()]
+    assert list(panel.get_lines()[0].get_ydata()) == [0.0, 1.0, 3.0]

@@ -5,6 +5,7 @@ import os
 
 import pytest
 from rmlgs_ros.core.files import check_writable, Journal, previous, read_journal, write_json
+from rmlgs_ros.report.writer import new_folder
 
 
 def test_journal_returns_the_last_whole_states(tmp_path):
@@ -45,6 +46,18 @@ def test_write_json_leaves_no_temporary_file(tmp_path):
     """An atomic write leaves the file and nothing else."""
     write_json(tmp_path / 'a.json', {'x': 1})
     assert [p.name for p in tmp_path.iterdir()] == ['a.json']
+
+
+def test_write_json_gives_the_mode_open_would(tmp_path):
+    """An atomic write is readable like any other file: 0666 less the umask (mkstemp: 0600)."""
+    mask = os.umask(0o027)
+    try:
+        write_json(tmp_path / 'a.json', {'x': 1})
+    finally:
+        os.umask(mask)
+    assert (tmp_path / 'a.json').stat().st_mode & 0o777 == 0o640
+    write_json(tmp_path / 'b.json', {'x': 1})
+    assert (tmp_path / 'b.json').stat().st_mode & 0o777 == 0o666 & ~mask
 
 
 def test_a_truncated_journal_falls_back_to_its_previous_version(tmp_path):
@@ -101,3 +114,12 @@ def test_check_writable(tmp_path):
     with pytest.raises(ValueError, match='is a directory'):
         check_writable(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ['f']
+
+
+def test_a_report_folder_is_never_shared(tmp_path):
+    """Two runs with the same folder name get two folders, each created by the run itself."""
+    base = str(tmp_path / 'reports' / '20260101-000000_env4_seed1')
+    first, second = new_folder(base), new_folder(base)
+    assert first == base and second == base + '_2'
+    assert sorted(os.listdir(tmp_path / 'reports')) == [os.path.basename(first),
+                                                        os.path.basename(second)]

@@ -5,13 +5,13 @@ import csv
 import json
 import os
 
-from helpers import leftovers, supervisor
+from helpers import finish, leftovers, supervisor
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, episode_from_ros,
                                    performance_from_ros, reward_from_ros, step_done_from_ros)
 from rmlgs_ros.core.roles import LCS_NAMES, MOVERS
 from rmlgs_ros.nodes.config import TrainerParams
-from rmlgs_ros.report.writer import APPLIED_COLUMNS, step_row
+from rmlgs_ros.report.writer import APPLIED_COLUMNS, step_row, versions
 from rmlgs_ros.supervisor.recorder import typestore
 from rosbags import rosbag2
 import yaml
@@ -60,7 +60,7 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
     """Every topic with its type; one message per step where the step loop sends one; = csv."""
     proc, tag = supervisor(tmp_path, '--record', '--steps', str(STEPS), '--seed', '2',
                            '--env-type', '4', '--no-figures')
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     assert leftovers(tag) == []
     (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
@@ -70,6 +70,15 @@ def test_record_writes_the_runs_topics_as_an_mcap_bag(tmp_path):
         episodes = list(csv.DictReader(f))
     assert len(rows) == STEPS
     assert (folder / 'bag' / 'metadata.yaml').is_file()
+    info = yaml.safe_load((folder / 'bag' / 'metadata.yaml').read_text())
+    assert info['rosbag2_bagfile_information']['ros_distro'] == versions()['ros_distro']
+    assert versions()['ros_distro'] in ('humble', 'jazzy', 'kilted')
+    mask = os.umask(0o022)
+    os.umask(mask)
+    modes = {str(p.relative_to(folder)): p.stat().st_mode & 0o777 for p in folder.rglob('*')
+             if p.is_file()}
+    assert 'summary.json' in modes and any(p.startswith('rules') for p in modes)
+    assert modes == dict.fromkeys(modes, 0o666 & ~mask)
     assert list((folder / 'bag').glob('*.mcap'))
     types, messages = read_bag(folder / 'bag')
     namespace = json.loads((folder / 'config.json').read_text())['namespace']

@@ -2,18 +2,20 @@
 
 import csv
 import os
-import select
+import shutil
 import signal
 import subprocess
 import time
 
-from helpers import BIN, command_of, diagnosis, finish, leftovers, supervisor
+from helpers import (BIN, command_of, diagnosis, finish, leftovers, read_until, spin_until,
+                     started, supervisor, timeout, wait_for, wait_rows)
 import pytest
 import rclpy
 from rmlgs_ros.contract import PERFORMANCE, STATUS_QOS
 from rmlgs_ros.core.roles import Options
 from rmlgs_ros.nodes.graph import NEWCOMER_AGE
 from rmlgs_ros.nodes.world_node import WAIT_LOG_PERIOD
+from rmlgs_ros.supervisor.grants import GRANT_WINDOW
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 from std_msgs.msg import String
 
@@ -51,12 +53,9 @@ class Probe:
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def spin_until(self, done, timeout):
-        """Spin until ``done()`` or the deadline; return ``done()``."""
-        deadline = time.monotonic() + timeout
-        while not done() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-        return done()
+    def spin_until(self, done, seconds):
+        """Spin until ``done()`` or ``seconds`` (scaled) pass; return ``done()``."""
+        return spin_until(self.executor, done, seconds)
 
     def nodes(self):
         """Return the full names of the nodes on the graph."""
@@ -69,24 +68,10 @@ class Probe:
         self.context.try_shutdown()
 
 
-def read_until(proc, text, timeout):
-    """Read a process's output lines until one holds ``text`` (or ``timeout``); return them."""
-    lines, deadline = [], time.monotonic() + timeout
-    while time.monotonic() < deadline and \
-            select.select([proc.stdout], [], [], max(deadline - time.monotonic(), 0))[0]:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if text in line:
-            break
-    return lines
-
-
-def stop_group(proc, timeout=20):
+def stop_group(proc, seconds=20):
     """SIGINT to the process group (a terminal's Ctrl-C); return (exit code, output)."""
     os.killpg(proc.pid, signal.SIGINT)
-    out, _ = proc.communicate(timeout=timeout)
+    out, _ = proc.communicate(timeout=timeout(seconds))
     return proc.returncode, out
 
 
@@ -101,13 +86,15 @@ def test_the_run_is_in_the_users_domain_and_root_namespace(domain, tmp_path):
     try:
         hint = proc.stdout.readline() + proc.stdout.readline()
         assert f'domain {domain_id}, processes' in hint
-        assert f'ROS_DOMAIN_ID={domain_id} ' in hint and 'ros2 topic echo /performance' in hint
+        watch = 'ros2 topic echo /performance std_msgs/msg/String' if shutil.which('ros2') \
+            else 'watch'  # the command that works here
+        assert f'ROS_DOMAIN_ID={domain_id} ' in hint and hint.rstrip().endswith(watch)
         assert probe.spin_until(lambda: len(probe.lines) >= 5, 60), 'no /performance'
         assert probe.lines[-1].startswith('step=')
         expected = {'/world', '/trainer', '/lcs_c', '/lcs_1', '/lcs_2', '/supervisor'}
         assert probe.spin_until(lambda: expected <= probe.nodes(), 30), probe.nodes()
         second = subprocess.run(cmd[:-1] + [str(tmp_path / 'b')], env=env, capture_output=True,
-                                text=True, timeout=60)
+                                text=True, timeout=timeout(60))
         assert second.returncode == 2, second.stdout + second.stderr
         errors = second.stderr.strip().splitlines()
         assert len(errors) == 1 and 'already on the graph' in errors[0]
@@ -116,8 +103,8 @@ def test_the_run_is_in_the_users_domain_and_root_namespace(domain, tmp_path):
     finally:
         probe.close()
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 130, out
+        out, _ = proc.communicate(timeout=timeout(60))
+    assert proc.returncode == 0, out  # a user's stop
     assert 'Traceback' not in out
 
 
@@ -151,18 +138,20 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
         # WAIT_LOG_PERIOD after its node was made; a loaded machine takes seconds to get there).
         seen = read_until(first, 'waiting for', 60)
         assert seen and 'waiting for' in seen[-1], seen
-        time.sleep(NEWCOMER_AGE - WAIT_LOG_PERIOD + 1.0)
+        time.sleep(NEWCOMER_AGE - WAIT_LOG_PERIOD + 1.0)  # an age to reach: the clock's time
         second = start('world', env)
-        out, _ = second.communicate(timeout=30)
+        out, _ = second.communicate(timeout=timeout(30))
         assert second.returncode == 2, out
         errors = [line for line in out.splitlines() if 'error' in line.lower()]
         assert len(errors) == 1 and errors[0].startswith('error: ') and '/world' in errors[0]
         assert 'running already' in errors[0] and 'Traceback' not in out, out
         other = start('world', env, namespace='/elsewhere')  # another namespace is fine
-        time.sleep(4.0)
-        assert other.poll() is None
+        # Its second "waiting for" line: it is NEWCOMER_AGE old, past refusing its name.
+        lines = read_until(other, 'waiting for', 60)
+        lines += read_until(other, 'waiting for', 60)
+        assert other.poll() is None and sum('waiting for' in t for t in lines) == 2, lines
         assert stop_group(other)[0] == 0
-        time.sleep(2.5)
+        seen += read_until(first, 'waiting for', 60)  # the first waits on, undisturbed
     finally:
         code, out = stop_group(first)
     out = ''.join(seen) + out
@@ -175,19 +164,13 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
 def test_no_node_outlives_a_killed_supervisor_and_the_report_is_flushed(tmp_path):
     """SIGKILL of the supervisor: every node ends by itself; steps.csv has whole rows only."""
     proc, tag = supervisor(tmp_path, '--steps', '10000000')
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and 'all 5 nodes discovered' not in proc.stdout.readline():
-        pass
-    (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
-    while time.monotonic() < deadline and (folder / 'steps.csv').stat().st_size < 20000:
-        time.sleep(0.1)
+    started(proc, tmp_path)
+    folder = wait_rows(tmp_path, 300, proc, 60)
     proc.kill()
-    proc.communicate(timeout=10)
-    deadline = time.monotonic() + 20
-    while leftovers(tag) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    left = leftovers(tag)
-    assert left == [], [command_of(pid) for pid in left]  # which node outlived it
+    proc.communicate(timeout=timeout(10))
+    # Every node ends by itself (within ORPHAN_GRACE); a failure names the one that outlived it.
+    wait_for(lambda: leftovers(tag) == [], 20, 'every node to end',
+             lambda: str([command_of(pid) for pid in leftovers(tag)]))
     with open(folder / 'steps.csv', newline='') as f:
         text = f.read()
     assert text.endswith('\n')  # no row cut short: each was flushed whole
@@ -200,7 +183,7 @@ def test_a_report_dir_that_cannot_be_written_is_one_line(tmp_path):
     """--report-dir under a file: one line, exit 2, no traceback."""
     (tmp_path / 'file').write_text('')
     proc, tag = supervisor(tmp_path / 'file' / 'runs', '--steps', '10')
-    out, _ = proc.communicate(timeout=60)
+    out, _ = proc.communicate(timeout=timeout(60))
     assert proc.returncode == 2, out
     assert out.strip().splitlines() == [out.strip()] and 'report' in out, out
     assert 'Traceback' not in out
@@ -224,7 +207,7 @@ def small_disk(tmp_path):
 def test_a_full_disk_stops_the_run_cleanly(small_disk):
     """The report's disk fills: every node stops, the reason is said, no traceback."""
     proc, tag = supervisor(small_disk, '--steps', '10000000', '--no-figures')
-    out, _ = proc.communicate(timeout=180)
+    out = finish(proc, small_disk, 180)
     assert proc.returncode == 1, out
     assert 'Traceback' not in out, out
     assert 'No space left on device' in out, out
@@ -234,19 +217,19 @@ def test_a_full_disk_stops_the_run_cleanly(small_disk):
 
 def test_a_supervisor_that_lags_loses_no_record(tmp_path):
     """The supervisor stopped for 5 s while the nodes run on: it catches up on every step."""
-    proc, tag = supervisor(tmp_path, '--steps', '4000', '--no-figures')
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and 'all 5 nodes discovered' not in proc.stdout.readline():
-        pass
-    time.sleep(0.5)
+    # Long enough to run on past the window of steps the nodes take ahead meanwhile (the grant).
+    steps = 3 * GRANT_WINDOW
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--no-figures')
+    started(proc, tmp_path)
+    wait_rows(tmp_path, 50, proc, 60)  # the step loop is going
     os.kill(proc.pid, signal.SIGSTOP)  # as a starved process: the step loop goes on meanwhile
-    time.sleep(5.0)
+    time.sleep(5.0)  # the length of the stop is the test's input, not a wait
     os.kill(proc.pid, signal.SIGCONT)
     out = finish(proc, tmp_path, 180)
     assert proc.returncode == 0, out
     (folder,) = [tmp_path / d for d in os.listdir(tmp_path)]
     with open(folder / 'steps.csv', newline='') as f:
-        assert [int(r['step']) for r in csv.DictReader(f)] == list(range(4000))
+        assert [int(r['step']) for r in csv.DictReader(f)] == list(range(steps))
     assert leftovers(tag) == []
 
 

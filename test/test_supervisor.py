@@ -3,9 +3,9 @@
 import os
 import signal
 import subprocess
-import time
 
-from helpers import BIN, core_rows, leftovers, report_rows, supervisor
+from helpers import (BIN, core_rows, finish, leftovers, report_rows, started, supervisor,
+                     timeout, wait_rows)
 import pytest
 from rmlgs_ros.core.reinforcement import MEASURES
 from rmlgs_ros.core.roles import LCS_NAMES
@@ -15,7 +15,7 @@ from rmlgs_ros.core.roles import LCS_NAMES
 def test_run_summary_report_and_no_child_left(tmp_path, mode):
     """A short run: exit 0, a summary, the full report, the same steps as the pure core."""
     proc, tag = supervisor(tmp_path, '--env-type', '3', '--steps', '300', '--seed', '4', *mode)
-    out, _ = proc.communicate(timeout=120)
+    out = finish(proc, tmp_path, 120)
     assert proc.returncode == 0, out
     assert 'all 5 nodes discovered' in out
     assert 'RMLGS run: env type 3, 300/300 steps, seed 4' in out
@@ -30,20 +30,14 @@ def test_run_summary_report_and_no_child_left(tmp_path, mode):
 
 
 def test_ctrl_c_stops_every_node(tmp_path):
-    """SIGINT during a long run: every node stops, the rule stores are saved, exit 130."""
+    """SIGINT during a long run: every node stops, the rule stores are saved, exit 0."""
     proc, tag = supervisor(tmp_path, '--steps', '10000000')
-    lines = []
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        lines.append(proc.stdout.readline())
-        if 'all 5 nodes discovered' in lines[-1]:
-            break
+    lines = started(proc, tmp_path)
     assert len(leftovers(tag)) == 6, ''.join(lines)  # the supervisor and five nodes
-    while time.monotonic() < deadline and len(report_rows(tmp_path)[1]) < 100:
-        time.sleep(0.2)  # let it run a while
+    wait_rows(tmp_path, 100, proc, 60)  # it runs a while
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 130, out
+    out = finish(proc, tmp_path, 30)
+    assert proc.returncode == 0, out  # a user's stop
     assert leftovers(tag) == []
     folder, rows = report_rows(tmp_path)
     assert len(rows) > 0
@@ -53,7 +47,8 @@ def test_ctrl_c_stops_every_node(tmp_path):
 def test_invalid_parameter_is_one_clear_line():
     """An unknown environment type: one line naming the parameter, exit 2, no traceback."""
     proc = subprocess.run([os.path.join(BIN, 'world'), '--ros-args', '-p',
-                           'world.env_type:=9'], capture_output=True, text=True, timeout=30)
+                           'world.env_type:=9'], capture_output=True, text=True,
+                          timeout=timeout(30))
     assert proc.returncode == 2
     assert 'env_type' in proc.stderr and 'Traceback' not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1

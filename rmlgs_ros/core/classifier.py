@@ -31,7 +31,7 @@ from typing import Iterable, NamedTuple, Optional
 
 import numpy as np
 
-from rmlgs_ros.core.errors import ParameterError
+from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
 from rmlgs_ros.core.files import write_json
 
 FORMAT = 'rmlgs_ros.classifier_system/1'
@@ -118,50 +118,54 @@ class Params:
     """
 
     c_bid: float = dataclasses.field(default=0.1, metadata={
-        'doc': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S'})
-    bid1: float = dataclasses.field(default=1.0, metadata={'doc': 'constant part of the bid'})
-    bid2: float = dataclasses.field(
-        default=0.25, metadata={'doc': 'bid per specific (non-#) condition position'})
-    sigma_bid: float = dataclasses.field(
-        default=0.075, metadata={'doc': 'standard deviation of the Gaussian noise on the bid'})
+        'doc': 'bid coefficient C_bid: B = c_bid * (bid1 + bid2 * specificity) * S',
+        'range': Range(0, 1, open_lo=True)})
+    bid1: float = dataclasses.field(default=1.0, metadata={
+        'doc': 'constant part of the bid', 'range': Range(0)})
+    bid2: float = dataclasses.field(default=0.25, metadata={
+        'doc': 'bid per specific (non-#) condition position', 'range': Range(0)})
+    sigma_bid: float = dataclasses.field(default=0.075, metadata={
+        'doc': 'standard deviation of the Gaussian noise on the bid', 'range': Range(0)})
     tax_life: float = dataclasses.field(default=0.0001, metadata={
-        'doc': 'life tax: fraction of strength taken from every rule every cycle'})
-    tax_bid: float = dataclasses.field(
-        default=0.01, metadata={'doc': 'bid tax: fraction of strength taken from every bidder'})
-    initial_strength: float = dataclasses.field(
-        default=10.0, metadata={'doc': 'strength of initial and covering rules'})
-    initial_size: int = dataclasses.field(
-        default=50, metadata={'doc': 'number of random rules at start'})
-    max_size: int = dataclasses.field(
-        default=400, metadata={'doc': 'largest rule store', 'read_only': True})
+        'doc': 'life tax: fraction of strength taken from every rule every cycle',
+        'range': Range(0, 1, open_hi=True)})
+    tax_bid: float = dataclasses.field(default=0.01, metadata={
+        'doc': 'bid tax: fraction of strength taken from every bidder',
+        'range': Range(0, 1, open_hi=True)})
+    initial_strength: float = dataclasses.field(default=10.0, metadata={
+        'doc': 'strength of initial and covering rules', 'range': Range(0, open_lo=True)})
+    initial_size: int = dataclasses.field(default=50, metadata={
+        'doc': 'number of random rules at start', 'range': Range(0)})
+    max_size: int = dataclasses.field(default=400, metadata={
+        'doc': 'largest rule store', 'read_only': True, 'range': Range(1)})
     strength_floor: float = dataclasses.field(
         default=0.0, metadata={
             'doc': 'with punish_removes: a rule a punishment takes below this is removed'})
-    p_hash: float = dataclasses.field(
-        default=0.8, metadata={'doc': 'probability of # in an initial random condition'})
+    p_hash: float = dataclasses.field(default=0.8, metadata={
+        'doc': 'probability of # in an initial random condition', 'range': Range(0, 1)})
     covering: bool = dataclasses.field(
         default=True, metadata={'doc': 'create a rule when no rule matches'})
-    cover_p_hash: float = dataclasses.field(
-        default=0.0, metadata={'doc': 'probability of # in a covering condition'})
-    ga_period: int = dataclasses.field(
-        default=100, metadata={'doc': 'cycles between GA runs (0: no GA)'})
-    ga_fraction: float = dataclasses.field(
-        default=0.2, metadata={'doc': 'fraction of the store bred per GA run'})
-    p_crossover: float = dataclasses.field(
-        default=1.0, metadata={'doc': 'probability of single-point crossover per pair'})
-    p_mutation: float = dataclasses.field(
-        default=0.02, metadata={'doc': 'probability of mutation per position'})
-    offspring_strength: float = dataclasses.field(
-        default=0.5, metadata={'doc': ("offspring strength: this fraction of the parents' mean "
-                                       'strength, at most of initial_strength (an untried rule)')})
+    cover_p_hash: float = dataclasses.field(default=0.0, metadata={
+        'doc': 'probability of # in a covering condition', 'range': Range(0, 1)})
+    ga_period: int = dataclasses.field(default=100, metadata={
+        'doc': 'cycles between GA runs (0: no GA)', 'range': Range(0)})
+    ga_fraction: float = dataclasses.field(default=0.2, metadata={
+        'doc': 'fraction of the store bred per GA run', 'range': Range(0, 1)})
+    p_crossover: float = dataclasses.field(default=1.0, metadata={
+        'doc': 'probability of single-point crossover per pair', 'range': Range(0, 1)})
+    p_mutation: float = dataclasses.field(default=0.02, metadata={
+        'doc': 'probability of mutation per position', 'range': Range(0, 1)})
+    offspring_strength: float = dataclasses.field(default=0.5, metadata={
+        'doc': ("offspring strength: this fraction of the parents' mean strength, at most of "
+                'initial_strength (an untried rule)'), 'range': Range(0, 1, open_lo=True)})
     replacement: str = dataclasses.field(default='crowding', metadata={
         'doc': "which rules offspring replace: 'crowding' or 'weakest'"})
-    crowding_factor: int = dataclasses.field(
-        default=3, metadata={'doc': 'crowding: candidate subpopulations per offspring'})
-    crowding_subpop: int = dataclasses.field(
-        default=3, metadata={'doc': 'crowding: rules per subpopulation'})
-    message_list_size: int = dataclasses.field(
-        default=16, metadata={'doc': 'capacity of the message list', 'read_only': True})
+    crowding_factor: int = dataclasses.field(default=3, metadata={
+        'doc': 'crowding: candidate subpopulations per offspring', 'range': Range(1)})
+    crowding_subpop: int = dataclasses.field(default=3, metadata={
+        'doc': 'crowding: rules per subpopulation', 'range': Range(1)})
+    message_list_size: int = dataclasses.field(default=16, metadata={
+        'doc': 'capacity of the message list', 'read_only': True, 'range': Range(1)})
     learning: bool = dataclasses.field(default=True, metadata={
         'doc': 'learn (false: a trained controller, highest bid wins, nothing changes)'})
     action_set: bool = dataclasses.field(default=True, metadata={'doc': (
@@ -169,7 +173,8 @@ class Params:
         'action pays its bid and gets the reward (false: the winner alone)')})
     others_punishment: float = dataclasses.field(default=20.0, metadata={'doc': (
         'when the winner is rewarded, every matching rule that advocates another action pays '
-        'its bid and loses this much (0: off; the paper: punishment for the others)')})
+        'its bid and loses this much (0: off; the paper: punishment for the others)'),
+        'range': Range(0)})
     cover_all_actions: bool = dataclasses.field(default=True, metadata={'doc': (
         'covering makes a specific rule for every action that no specific matching rule '
         'advocates, so untried actions outbid punished ones (false: one rule with a random '
@@ -208,28 +213,11 @@ class Params:
                 ok = isinstance(value, str)
             if not ok:
                 raise ParameterError(f.name, f'expected {f.type}, got {value!r}')
+        check_ranges(self)
         checks = {
-            'c_bid': 0 < self.c_bid <= 1,
-            'bid1': self.bid1 >= 0,
-            'bid2': self.bid2 >= 0 and self.bid1 + self.bid2 > 0,
-            'sigma_bid': self.sigma_bid >= 0,
-            'tax_life': 0 <= self.tax_life < 1,
-            'tax_bid': 0 <= self.tax_bid < 1,
-            'initial_strength': self.initial_strength > 0,
-            'max_size': self.max_size >= 1,
-            'initial_size': 0 <= self.initial_size <= self.max_size,
-            'p_hash': 0 <= self.p_hash <= 1,
-            'cover_p_hash': 0 <= self.cover_p_hash <= 1,
-            'ga_period': self.ga_period >= 0,
-            'ga_fraction': 0 <= self.ga_fraction <= 1,
-            'p_crossover': 0 <= self.p_crossover <= 1,
-            'p_mutation': 0 <= self.p_mutation <= 1,
-            'offspring_strength': 0 < self.offspring_strength <= 1,
+            'bid2': self.bid1 + self.bid2 > 0,
+            'initial_size': self.initial_size <= self.max_size,
             'replacement': self.replacement in REPLACEMENTS,
-            'crowding_factor': self.crowding_factor >= 1,
-            'crowding_subpop': self.crowding_subpop >= 1,
-            'message_list_size': self.message_list_size >= 1,
-            'others_punishment': self.others_punishment >= 0,
         }
         for name, ok in checks.items():
             if not ok:

@@ -135,7 +135,10 @@ def write_text(path, text: str, fsync: bool = False, keep_previous: bool = False
     folder = os.path.dirname(path) or '.'
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix='.tmp-', dir=folder)
+    mask = os.umask(0o022)  # mkstemp makes it 0600: give it the mode open() would
+    os.umask(mask)
     try:
+        os.fchmod(fd, 0o666 & ~mask)
         with os.fdopen(fd, 'w') as f:
             f.write(text)
             if fsync:

@@ -20,7 +20,7 @@ import dataclasses
 import math
 from typing import Optional
 
-from rmlgs_ros.core.errors import ParameterError
+from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
 from rmlgs_ros.core.world import move_of
 
 MEASURES = ('lcs_c', 'lcs_1', 'lcs_2', 'system')
@@ -91,23 +91,23 @@ class TrainerConfig:
     """The reinforcement program's parameters."""
 
     reward: float = dataclasses.field(default=3.0, metadata={
-        'doc': 'reinforcement of a correct response (> 0)'})
+        'doc': 'reinforcement of a correct response (> 0)', 'range': Range(0, open_lo=True)})
     punishment: float = dataclasses.field(default=-20.0, metadata={
-        'doc': 'reinforcement of a wrong response (< 0)'})
+        'doc': 'reinforcement of a wrong response (< 0)', 'range': Range(None, 0, open_hi=True)})
     block: int = dataclasses.field(default=50, metadata={
-        'doc': 'responses per block of the last-block performance', 'read_only': True})
+        'doc': 'responses per block of the last-block performance', 'read_only': True,
+        'range': Range(1)})
 
     def __post_init__(self):
         """Check the values; raise ``ValueError`` naming the bad one."""
         def number(v):
             return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
-        for name, ok in (('reward', number(self.reward) and self.reward > 0),
-                         ('punishment', number(self.punishment) and self.punishment < 0),
-                         ('block', isinstance(self.block, int) and not isinstance(self.block, bool)
-                          and self.block >= 1)):
+        for name, ok in (('reward', number(self.reward)), ('punishment', number(self.punishment)),
+                         ('block', number(self.block) and isinstance(self.block, int))):
             if not ok:
                 raise ParameterError(name, f'value {getattr(self, name)!r} is invalid')
+        check_ranges(self)
 
 
 class ReinforcementProgram:

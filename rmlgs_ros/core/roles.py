@@ -13,7 +13,7 @@ import dataclasses
 from typing import Optional, Tuple
 import zlib
 
-from rmlgs_ros.core.errors import ParameterError
+from rmlgs_ros.core.errors import ParameterError, Range
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import move_of
 
@@ -61,10 +61,10 @@ class Options:
         'read_only': True})
     pretrain_steps: int = dataclasses.field(default=1000, metadata={
         'doc': "steps of LCS-1's and LCS-2's training alone (schedule 'modular')",
-        'read_only': True})
+        'read_only': True, 'range': Range(1)})
     population_period: int = dataclasses.field(default=100, metadata={
         'doc': 'cycles of an LCS between its population samples (<lcs>/population)',
-        'read_only': True})
+        'read_only': True, 'range': Range(1)})
 
     def __post_init__(self):
         """Check the combination; raise ``ParameterError`` naming the parameter."""
@@ -136,8 +136,9 @@ def check_options(architecture: str, schedule: str, credit: str, pretrain_steps:
             raise ParameterError(name, f'{name} {value!r}: expected one of {", ".join(allowed)}')
     for name, value in (('pretrain_steps', pretrain_steps),
                         ('population_period', population_period)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ParameterError(name, f'{name} {value!r}: expected an integer >= 1')
+        bounds = Options.__dataclass_fields__[name].metadata['range']
+        if not isinstance(value, int) or isinstance(value, bool) or not bounds.holds(value):
+            raise ParameterError(name, f'{name} {value!r}: expected an integer in {bounds}')
     if architecture == 'flat' and (schedule, credit) != ('holistic', 'immediate'):
         raise ParameterError('architecture', 'the flat architecture has one LCS: only schedule '
                              'holistic and credit immediate apply to it')

@@ -14,7 +14,7 @@ import dataclasses
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
-from rmlgs_ros.core.errors import ParameterError
+from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
 
 ENV_TYPES = {1: (1, False), 2: (1, True), 3: (3, False), 4: (3, True)}  # robots, random starts
 ENV_NAMES = {1: 'one robot, fixed start', 2: 'one robot, random start',
@@ -81,18 +81,20 @@ class WorldConfig:
 
     env_type: int = dataclasses.field(default=1, metadata={
         'doc': 'environment type: 1 one robot, fixed start; 2 one robot, random start; '
-               '3 three robots, fixed starts; 4 three robots, random starts', 'read_only': True})
-    width: int = dataclasses.field(default=20, metadata={'doc': 'grid width (cells)',
-                                                         'read_only': True})
-    height: int = dataclasses.field(default=20, metadata={'doc': 'grid height (cells)',
-                                                          'read_only': True})
+               '3 three robots, fixed starts; 4 three robots, random starts', 'read_only': True,
+        'range': Range(min(ENV_TYPES), max(ENV_TYPES))})
+    width: int = dataclasses.field(default=20, metadata={
+        'doc': 'grid width (cells)', 'read_only': True, 'range': Range(2)})
+    height: int = dataclasses.field(default=20, metadata={
+        'doc': 'grid height (cells)', 'read_only': True, 'range': Range(2)})
     goal: Tuple[int, int] = dataclasses.field(default=(10, 10), metadata={
         'doc': 'goal cell [x, y]', 'read_only': True})
     light_move_probability: float = dataclasses.field(default=0.5, metadata={
-        'doc': 'probability that the light moves in a step', 'read_only': True})
+        'doc': 'probability that the light moves in a step', 'read_only': True,
+        'range': Range(0, 1)})
     emergency_distance: int = dataclasses.field(default=4, metadata={
         'doc': 'the emergency is heard when the light is this close to the goal',
-        'read_only': True})
+        'read_only': True, 'range': Range(0)})
     robot_starts: Tuple[Cell, ...] = dataclasses.field(
         default=((0, 0), (19, 0), (0, 19)),
         metadata={'doc': 'fixed robot starts, flat [x0, y0, x1, y1, x2, y2]', 'read_only': True})
@@ -105,14 +107,11 @@ class WorldConfig:
 
         object.__setattr__(self, 'goal', tuple(self.goal))
         object.__setattr__(self, 'robot_starts', tuple(tuple(c) for c in self.robot_starts))
-        need(isinstance(self.env_type, int) and not isinstance(self.env_type, bool)
-             and self.env_type in ENV_TYPES, 'env_type')
-        for name in ('width', 'height', 'emergency_distance'):
+        for name in ('env_type', 'width', 'height', 'emergency_distance'):
             value = getattr(self, name)
-            need(isinstance(value, int) and not isinstance(value, bool) and value >= 0, name)
-        need(self.width >= 2 and self.height >= 2, 'width' if self.width < 2 else 'height')
-        need(isinstance(self.light_move_probability, (int, float))
-             and 0 <= self.light_move_probability <= 1, 'light_move_probability')
+            need(isinstance(value, int) and not isinstance(value, bool), name)
+        need(isinstance(self.light_move_probability, (int, float)), 'light_move_probability')
+        check_ranges(self)
         need(len(self.goal) == 2 and self.inside(self.goal), 'goal')
         robots = ENV_TYPES[self.env_type][0]
         need(self.width * self.height >= robots + 2, 'width')  # room for robots, goal, light

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 import time
@@ -13,9 +14,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from rmlgs_ros.core.files import read_journal
 from rmlgs_ros.lifecycle import (die_with_parent, end_within, EXIT_CONFIG, EXIT_IO, ORPHAN_GRACE,
                                  StopRequest)
+from rmlgs_ros.nodes.config import usage
 from rmlgs_ros.nodes.graph import GRAPH_CHECK_PERIOD, names_taken, NEWCOMER_AGE, refuse_duplicate
 from rmlgs_ros.nodes.parameters import ConfigError, Parameters
 
@@ -100,6 +103,31 @@ def resume_journal(node: Node, path: str, keep: int, restore: Callable[[dict], o
     raise refusal(f'{path}: no valid state')
 
 
+def answer_arguments(args=None) -> Optional[int]:
+    """
+    Answer the arguments outside ``--ros-args``: return None if there are none (start the node).
+
+    ``-h``/``--help`` prints the usage and the parameters of the node kind the executable is
+    named after (setup.py's entry points), exit 0; anything else, and ROS arguments that rcl
+    cannot parse (a bad ``-p`` or parameter file), are refused in one line (exit 2).
+    """
+    argv = sys.argv if args is None else args
+    kind = os.path.basename(argv[0]) if argv else 'node'
+    try:
+        rest = remove_ros_args(argv)[1:]
+    except _rclpy.RCLError as e:
+        reason = re.sub(r', at \S+:\d+', '', str(e))
+        print(f'error: invalid ROS arguments: {reason}', file=sys.stderr)
+        return EXIT_CONFIG
+    if not rest:
+        return None
+    if '-h' in rest or '--help' in rest:
+        print(usage(kind))
+        return 0
+    print(f'error: {kind}: unrecognized argument {rest[0]!r} (see {kind} --help)', file=sys.stderr)
+    return EXIT_CONFIG
+
+
 def run(make_node: Callable[[], Node], args=None) -> int:
     """
     Run one node until Ctrl-C, SIGTERM or shutdown; return the exit status.
@@ -109,17 +137,14 @@ def run(make_node: Callable[[], Node], args=None) -> int:
     checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
     name runs already (seen within GRAPH_WAIT before it spins, or while it is younger than
     NEWCOMER_AGE); a supervised one leaves that to its supervisor and dies with it. A bad
-    parameter, a taken name: one line, exit 2; a file that cannot be written: one line, exit 74.
+    parameter, a taken name, an unknown argument (``answer_arguments``): one line, exit 2; a
+    file that cannot be written: one line, exit 74.
     """
-    code = 0
-    node, supervised = None, False
+    if (answer := answer_arguments(args)) is not None:
+        return answer
+    code, node, supervised = 0, None, False
     with StopRequest() as stop:
-        try:
-            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        except _rclpy.RCLError as e:  # --ros-args that rcl cannot parse (a bad -p or params file)
-            reason = re.sub(r', at \S+:\d+', '', str(e))
-            print(f'error: invalid ROS arguments: {reason}', file=sys.stderr)
-            return EXIT_CONFIG
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:
             supervised = die_with_parent()
             node = make_node()
@@ -154,7 +179,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
                 try:
                     node.close()
                 except OSError as e:
-                    print(f'error: {node.get_name()}: {e}', file=sys.stderr)
+                    if not code:  # the error that stopped it is said already
+                        print(f'error: {node.get_name()}: {e}', file=sys.stderr)
                     code = code or EXIT_IO
                 node.destroy_node()
             rclpy.try_shutdown()

@@ -2,11 +2,13 @@
 Every node's parameters, declared once: dataclass fields that carry their descriptions.
 
 A field is ``dataclasses.field(default=..., metadata={'doc': '...'})``; ``'read_only': True``
-fixes it at start. A node's parameters are groups ``(prefix, dataclass instance)``: the engine's
-``Params`` (``lcs.*``), ``WorldConfig`` (``world.*``), ``TrainerConfig`` (``trainer.*``) and the
-node-level dataclasses below. Each dataclass checks its values when it is built (a bad one is a
-``ParameterError`` naming its field), so building all of a node's groups validates a whole batch
-of parameters before any of it is applied.
+fixes it at start; ``'range': Range(lo, hi)`` bounds a number (``core.errors.Range``; a number
+without one is bounded only by its type: int64, or the largest float). A node's parameters are
+groups ``(prefix, dataclass instance)``: the engine's ``Params`` (``lcs.*``), ``WorldConfig``
+(``world.*``), ``TrainerConfig`` (``trainer.*``) and the node-level dataclasses below. Each
+dataclass checks its values when it is built (a bad one is a ``ParameterError`` naming its
+field), so building all of a node's groups validates a whole batch of parameters before any of
+it is applied.
 
 Plain Python (no rclpy): the nodes declare their parameters from here, ``test/test_config.py``
 checks ``config/rmlgs.yaml`` against it, and ``python -m rmlgs_ros.nodes.config`` prints the
@@ -17,10 +19,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Dict, Iterable, List, NamedTuple, Tuple
+from typing import Dict, Iterable, List, NamedTuple, Optional, Tuple
 
 from rmlgs_ros.core.classifier import MAX_BITS, Params
-from rmlgs_ros.core.errors import ParameterError
+from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
 from rmlgs_ros.core.files import check_writable
 from rmlgs_ros.core.reinforcement import TrainerConfig
 from rmlgs_ros.core.roles import FLAT_SPECS, Options, SPECS
@@ -30,9 +32,10 @@ ROLES = (*SPECS, *FLAT_SPECS)  # the hierarchy's LCS, and the flat architecture'
 MAX_CELLS = max(spec.cells for spec in SPECS.values())
 
 
-def param(default, doc: str, read_only: bool = False):
-    """Return a dataclass field for a parameter: its default, description and mutability."""
-    return dataclasses.field(default=default, metadata={'doc': doc, 'read_only': read_only})
+def param(default, doc: str, read_only: bool = False, within: Optional[Range] = None):
+    """Return a dataclass field for a parameter: its default, description, mutability, range."""
+    return dataclasses.field(default=default, metadata={'doc': doc, 'read_only': read_only,
+                                                        'range': within})
 
 
 def _is_int(value) -> bool:
@@ -44,7 +47,7 @@ def _is_float(value) -> bool:
 
 
 class _Checked:
-    """A node-level group: checks each field's type, then the rules in ``_rules()``."""
+    """A node-level group: checks each field's type and range, then the rules in ``_rules()``."""
 
     def __post_init__(self):
         """Check every value; raise ``ParameterError`` naming the first bad one."""
@@ -65,6 +68,7 @@ class _Checked:
                 expected = {list: 'a list of strings', tuple: 'a list of strings',
                             float: 'a finite number'}.get(type(default), type(default).__name__)
                 raise ParameterError(f.name, f'value {value!r} is invalid (expected {expected})')
+        check_ranges(self)
         for field, ok, need in self._rules():
             if not ok:
                 raise ParameterError(field, f'value {getattr(self, field)!r} is invalid ({need})')
@@ -77,16 +81,19 @@ class _Checked:
 class LcsParams(_Checked):
     """The LCS node's own parameters (the engine's are ``Params``, as ``lcs.*``)."""
 
-    condition_bits: int = param(SPECS['lcs_1'].condition_bits, 'message length', True)
-    action_bits: int = param(SPECS['lcs_1'].action_bits, 'action length', True)
+    condition_bits: int = param(SPECS['lcs_1'].condition_bits, 'message length', True,
+                                Range(1, MAX_BITS))
+    action_bits: int = param(SPECS['lcs_1'].action_bits, 'action length', True,
+                             Range(1, MAX_BITS))
     cells: int = param(SPECS['lcs_1'].cells,
                        'cells moved per step (0: route the message instead, as LCS-C; the flat '
-                       'LCS: 0, its speed bit says)', True)
+                       'LCS: 0, its speed bit says)', True, Range(0, MAX_CELLS))
     seed: int = param(0, "the run's seed (each node derives its own stream from it and its "
-                      'name)', True)
+                      'name)', True, Range(0))
     rules_file: str = param('', 'rule store to start from (the engine save format; empty: '
                             'random rules)')
-    max_abs_reward: float = param(1000.0, 'rewards larger in magnitude than this are refused')
+    max_abs_reward: float = param(1000.0, 'rewards larger in magnitude than this are refused',
+                                  within=Range(0, open_lo=True))
 
     @classmethod
     def for_role(cls, role: str) -> 'LcsParams':
@@ -96,15 +103,10 @@ class LcsParams(_Checked):
 
     def _rules(self):
         return (
-            ('condition_bits', 1 <= self.condition_bits <= MAX_BITS
-             and (self.cells or self.condition_bits >= 2),
-             f'1 to {MAX_BITS}; at least 2 to route (cells 0)'),
-            ('action_bits', 1 <= self.action_bits <= MAX_BITS
-             and (not self.cells or self.action_bits == 4),
-             f'1 to {MAX_BITS}; 4 (north, east, south, west) to move'),
-            ('cells', 0 <= self.cells <= MAX_CELLS, f'0 to {MAX_CELLS}'),
-            ('seed', self.seed >= 0, '>= 0'),
-            ('max_abs_reward', self.max_abs_reward > 0, '> 0'),
+            ('condition_bits', self.cells or self.condition_bits >= 2,
+             'at least 2 to route (cells 0)'),
+            ('action_bits', not self.cells or self.action_bits == 4,
+             '4 (north, east, south, west) to move'),
         )
 
 
@@ -113,12 +115,12 @@ class LcsCheckpoint(_Checked):
     """Where and how often an LCS node saves its rule store (``checkpoint.*``)."""
 
     path: str = param('', 'file the rule store is saved to (empty: not saved)')
-    period: int = param(0, 'cycles between checkpoints (0: only at shutdown)')
+    period: int = param(0, 'cycles between checkpoints (0: only at shutdown)', within=Range(0))
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
 
     def _rules(self):
         problem = _path_problem(self.path)
-        return (('path', not problem, problem), ('period', self.period >= 0, '>= 0'))
+        return (('path', not problem, problem),)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,17 +139,15 @@ class JournalCheckpoint(_Checked):
 class WorldParams(_Checked):
     """The world node's own parameters (the world's are ``WorldConfig``, as ``world.*``)."""
 
-    seed: int = param(0, "the run's seed (the world's random stream is derived from it)", True)
-    steps: int = param(0, 'steps to run (0: no limit)', True)
+    seed: int = param(0, "the run's seed (the world's random stream is derived from it)", True,
+                      Range(0))
+    steps: int = param(0, 'steps to run (0: no limit)', True, Range(0))
     resend_timeout: float = param(
-        0.5, 'seconds without an answer before the pending step is re-sent', True)
+        0.5, 'seconds without an answer before the pending step is re-sent', True,
+        Range(0, open_lo=True))
     recorders: int = param(
-        0, 'subscribers of step_record to wait for before step 0 (the supervisor: 1)', True)
-
-    def _rules(self):
-        return (('seed', self.seed >= 0, '>= 0'), ('steps', self.steps >= 0, '>= 0'),
-                ('resend_timeout', self.resend_timeout > 0, '> 0 s'),
-                ('recorders', self.recorders >= 0, '>= 0'))
+        0, 'subscribers of step_record to wait for before step 0 (the supervisor: 1)', True,
+        Range(0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,10 +155,8 @@ class TrainerParams(_Checked):
     """The trainer node's own parameters (the program's are ``TrainerConfig``, ``trainer.*``)."""
 
     performance_period: int = param(
-        10, 'steps between performance messages (and after the last step of a run)')
-
-    def _rules(self):
-        return (('performance_period', self.performance_period >= 1, '>= 1'),)
+        10, 'steps between performance messages (and after the last step of a run)',
+        within=Range(1))
 
 
 def _path_problem(path: str) -> str:
@@ -195,6 +193,7 @@ class Declared(NamedTuple):
     default: object
     doc: str
     read_only: bool
+    bounds: Optional[Range]  # None: not a number
 
 
 def to_ros(value):
@@ -227,8 +226,11 @@ def declared(node: str) -> List[Declared]:
     out = []
     for prefix, defaults in groups(node):
         for f in dataclasses.fields(defaults):
-            out.append(Declared(name_of(prefix, f.name), to_ros(getattr(defaults, f.name)),
-                                f.metadata.get('doc', ''), f.metadata.get('read_only', False)))
+            default = to_ros(getattr(defaults, f.name))
+            number = _is_int(default) or isinstance(default, float)
+            out.append(Declared(name_of(prefix, f.name), default, f.metadata.get('doc', ''),
+                                f.metadata.get('read_only', False),
+                                (f.metadata.get('range') or Range()) if number else None))
     return out
 
 
@@ -263,9 +265,30 @@ def _cell(value) -> str:
     return str(value)
 
 
+def ros_type(value) -> str:
+    """Return the ROS 2 parameter type of a value (as ``ros2 param describe`` names it)."""
+    if isinstance(value, (list, tuple)):
+        return ros_type(value[0] if value else '') + '_array'
+    return {bool: 'bool', int: 'integer', float: 'double'}.get(type(value), 'string')
+
+
+def usage(node: str) -> str:
+    """Return a node executable's ``--help``: how to start it, then its parameters one a line."""
+    lines = [f'usage: {node} [-h] [--ros-args -p NAME:=VALUE ... --params-file FILE]', '',
+             f'Start the {node} node of an RMLGS run (the supervisor starts them all).', '',
+             'parameters:']
+    for d in declared(node) if node in ('world', 'trainer', *ROLES) else ():
+        bounds = f', range {d.bounds}' if d.bounds else ''
+        fixed = ', read-only' if d.read_only else ''
+        default = _cell(d.default) or "''"
+        lines.append(f'  {d.name} ({ros_type(d.default)}, default {default}{bounds}'
+                     f'{fixed}): {d.doc}')
+    return '\n'.join(lines)
+
+
 def table() -> str:
     """Return the parameter table in markdown: a row per parameter and node kind."""
-    rows = ['| node | parameter | default | meaning |', '|---|---|---|---|']
+    rows = ['| node | parameter | default | range | meaning |', '|---|---|---|---|---|']
     for label, nodes in (('world', ('world',)), ('trainer', ('trainer',)),
                          (', '.join(ROLES), ROLES)):
         per_node = [{d.name: d for d in declared(n)} for n in nodes]
@@ -274,7 +297,8 @@ def table() -> str:
             defaults = [_cell(p[name].default) for p in per_node]
             default = defaults[0] if len(set(defaults)) == 1 else ' / '.join(defaults)
             doc = d.doc + (' (read-only)' if d.read_only else '')
-            rows.append(f'| {label} | `{name}` | `{default}` | {doc} |')
+            bounds = f'`{d.bounds}`' if d.bounds else ''
+            rows.append(f'| {label} | `{name}` | `{default}` | {bounds} | {doc} |')
     return '\n'.join(rows) + '\n'
 
 

@@ -129,16 +129,8 @@ def strongest_rules(data: dict, k: int = TOP_RULES) -> List[Tuple[str, str, floa
 
 
 def population_values(data: Dict[str, np.ndarray], key: str, increments: bool) -> np.ndarray:
-    """
-    Return one LCS's series of a population panel.
-
-    A cumulative counter per sample interval when ``increments``; GA offspring among the
-    winners as a fraction of the interval's cycles.
-    """
-    values = np.diff(data[key], prepend=0.0) if increments else data[key]
-    if key == 'offspring_winners':
-        values = values / np.diff(data['cycle'], prepend=0.0)
-    return values
+    """Return one LCS's series of a population panel (a counter per sample when ``increments``)."""
+    return np.diff(data[key], prepend=0.0) if increments else data[key]
 
 
 class Band(NamedTuple):

@@ -31,6 +31,7 @@ from typing import Dict, List, Optional
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.table import Table
 import numpy as np
 from rmlgs_ros.core.roles import ALL_LCS, FLAT, SPECS
 from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES
@@ -50,6 +51,7 @@ ROBOT_COLOURS = ('#1f77b4', '#9467bd', '#8c564b')
 LIGHT_COLOUR = '#ff7f0e'
 MOVE_STYLE = {'lcs_1': ('-', 1.6), 'lcs_2': ('--', 2.6)}
 DPI = 100
+ROW_SCALE, TITLES_IN = 1.35, 1.0  # the rules tables: row height, and inches above them
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
@@ -172,14 +174,14 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
     ax.text(*goal, 'G', ha='center', va='center', fontsize=10, fontweight='bold', zorder=3)
     lx, ly = zip(*path.light)
     ax.plot(lx, ly, color=LIGHT_COLOUR, marker='+', markersize=9, markeredgewidth=1.6,
-            linewidth=1.0, zorder=4, label="light's path (paper: +)")
+            linewidth=1.0, zorder=4, label="light's path")
     ax.plot(lx[0], ly[0], marker='o', markersize=11, markerfacecolor='none',
             markeredgecolor=LIGHT_COLOUR, markeredgewidth=2, linestyle='none', zorder=4,
             label='light at the start')
     for lcs, (style, width) in MOVE_STYLE.items():
         ax.plot([], [], color='black', linestyle=style, linewidth=width,
-                label=('LCS-1 move, 1 cell (paper: _)' if lcs == 'lcs_1'
-                       else 'LCS-2 move, 2 cells (paper: ^)'))
+                label=('LCS-1 move (chase, 1 cell)' if lcs == 'lcs_1'
+                       else 'LCS-2 move (approach, 2 cells)'))
     for k, lcs, start, end in path.moves:
         style, width = MOVE_STYLE.get(lcs, ('-', 1.6))
         ax.annotate('', xy=end, xytext=start, zorder=5,
@@ -196,9 +198,7 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
                 color='white', fontsize=8, fontweight='bold', zorder=7)
         if cells[-1] != cells[0]:
             ax.plot(*cells[-1], marker='o', markersize=9, color=colour, linestyle='none',
-                    zorder=6, markeredgecolor='black')
-    ax.plot([], [], marker='o', markersize=9, color='#bbbbbb', markeredgecolor='black',
-            linestyle='none', label='robot at the end')
+                    zorder=6, markeredgecolor='black', label=label.replace('start', 'at the end'))
     if path.outcome == 'caught':
         ax.plot(*path.light[-1], marker='x', markersize=16, markeredgewidth=3, color='black',
                 linestyle='none', zorder=8, label='light caught here')
@@ -223,11 +223,14 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
 
 def draw_rules(report: Report, out: str) -> str:
     """Draw the strongest rules of each LCS as tables."""
-    fig = _figure(14, 4.9)
     names = [FLAT] if FLAT in report.rules else list(SPECS)
+    rows = max([len(strongest_rules(report.rules[n])) for n in names if n in report.rules] or [1])
+    # As high as the tables: a row is 1.2 lines of the table's font, scaled by ROW_SCALE; the
+    # header 1.5 rows; above them the titles (TITLES_IN).
+    height = TITLES_IN + (rows + 1.5) * 1.2 * Table.FONTSIZE / 72 * ROW_SCALE + 0.3
+    fig = _figure(14, height)
     axes = np.atleast_1d(fig.subplots(1, len(names)))
-    headers = {'lcs_c': 'E N E S W', 'lcs_1': 'N E S W', 'lcs_2': 'N E S W',
-               FLAT: 'E N E S W'}
+    emergency = {'lcs_c', FLAT}  # their condition: the emergency bit, then N E S W
     for ax, name in zip(axes, names):
         ax.axis('off')
         data = report.rules.get(name)
@@ -236,10 +239,12 @@ def draw_rules(report: Report, out: str) -> str:
             ax.set_title(f'{title}\n(no rules/{name}.json)', fontsize=10)
             continue
         top = strongest_rules(data)
-        cells = [[str(i + 1), ' '.join(c), ' '.join(a), rule_meaning(name, a), f'{s:.1f}']
+        cells = [[str(i + 1), f'{c[0]} | {" ".join(c[1:])}' if name in emergency
+                  else ' '.join(c), ' '.join(a), rule_meaning(name, a), f'{s:.1f}']
                  for i, (c, a, s) in enumerate(top)]
         table = ax.table(cellText=cells or [['', '', '', '', '']],
-                         colLabels=['#', f'condition\n{headers[name]}',
+                         colLabels=['#', 'condition\n' + ('Em | N E S W' if name in emergency
+                                                          else 'N E S W'),
                                     'action\n' + {'lcs_c': 'to', FLAT: 'N E S W V'}.get(
                                         name, 'N E S W'),
                                     'meaning', 'strength'],
@@ -247,7 +252,7 @@ def draw_rules(report: Report, out: str) -> str:
                          colWidths=[0.08, 0.32, 0.22, 0.2, 0.18])
         table.auto_set_font_size(False)
         table.set_fontsize(9)
-        table.scale(1.0, 1.35)
+        table.scale(1.0, ROW_SCALE)
         for (row, _), cell in table.get_celld().items():
             if row == 0:
                 cell.set_facecolor('#e8e8e8')
@@ -256,8 +261,9 @@ def draw_rules(report: Report, out: str) -> str:
         ax.set_title(f'{title}\n{len(data["rules"])} rules; {counters.get("cycles", "?")} '
                      f'cycles, {counters.get("ga_runs", "?")} GA runs', fontsize=10)
     fig.suptitle(f'The {TOP_RULES} strongest rules of each LCS at the end of the run '
-                 '(# = any bit; E = emergency)\n' + _run_title(report), fontsize=11)
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.8, bottom=0.02, wspace=0.12)
+                 '(# = any bit; Em = the emergency bit)\n' + _run_title(report), fontsize=11)
+    fig.subplots_adjust(left=0.02, right=0.98, top=1 - TITLES_IN / height, bottom=0.02,
+                        wspace=0.12)
     return _save(fig, out, 'rules.png')
 
 
@@ -265,8 +271,7 @@ POPULATION_PANELS = (('size', 'rules in the store (solid)\nand distinct rules (d
                      ('mean_specificity', 'mean specificity\n(non-# positions / bits)', False),
                      ('covered', 'rules made by covering\n(per sample interval)', True),
                      ('offspring', 'GA offspring added\n(per sample interval)', True),
-                     ('offspring_winners', 'GA offspring among the winners\n(fraction of the '
-                      "interval's cycles)", True),
+                     ('offspring_winners', 'cycles won by a GA offspring\n(so far)', False),
                      ('removed', 'rules removed\n(per sample interval)', True))
 
 

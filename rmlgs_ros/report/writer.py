@@ -13,6 +13,7 @@ is ``rmlgs_ros.report.reader``.
 
 import csv
 import importlib.metadata
+import itertools
 import json
 import os
 import platform
@@ -47,7 +48,7 @@ def _write_error(name: str, e: OSError) -> ReportWriteError:
 
 
 def versions() -> dict:
-    """Return the versions of rmlgs_ros, rclpy (as installed) and numpy."""
+    """Return the versions of rmlgs_ros, rclpy (as installed), the distribution and numpy."""
     rclpy_version = None
     for dist in ('rclpy', 'ros-rclpy', 'ros-jazzy-rclpy'):
         try:
@@ -55,14 +56,27 @@ def versions() -> dict:
             break
         except importlib.metadata.PackageNotFoundError:
             continue
-    return {'rmlgs_ros': rmlgs_ros.__version__, 'rclpy': rclpy_version,
-            'ros_distro': os.environ.get('ROS_DISTRO'), 'numpy': np.__version__,
-            'python': platform.python_version()}
+    major = (rclpy_version or '7').split('.')[0]  # rclpy's major version names its distribution
+    distro = os.environ.get('ROS_DISTRO') or {'3': 'humble', '9': 'kilted'}.get(major, 'jazzy')
+    return {'rmlgs_ros': rmlgs_ros.__version__, 'rclpy': rclpy_version, 'ros_distro': distro,
+            'numpy': np.__version__, 'python': platform.python_version()}
 
 
 def run_name(env_type: int, seed: int) -> str:
     """Return a report folder name: the time, the environment type and the seed."""
     return time.strftime('%Y%m%d-%H%M%S') + f'_env{env_type}_seed{seed}'
+
+
+def new_folder(path: str) -> str:
+    """Create the folder ``path`` exclusively (else ``path_2``, ``path_3``, ...); return it."""
+    os.makedirs(os.path.dirname(path) or '.', exist_ok=True)
+    for n in itertools.count(1):
+        folder = path if n == 1 else f'{path}_{n}'
+        try:
+            os.mkdir(folder)
+            return folder
+        except FileExistsError:
+            continue
 
 
 def step_row(record: dict) -> list:

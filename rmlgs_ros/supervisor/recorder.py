@@ -21,7 +21,9 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rmlgs_ros.contract import GRANT_REPEAT, STEP_RECORD, topics
+from rmlgs_ros.core.files import write_text
 from rmlgs_ros.nodes.graph import names_in_namespace
+from rmlgs_ros.report.writer import versions
 from rmlgs_ros.supervisor.grants import BAG_EVERY, BAG_READER, BAG_WINDOW, Grant
 
 SETTLE = 1.0  # seconds, after the nodes of the run are all seen, for their endpoints to appear
@@ -32,12 +34,7 @@ DEPTH = 10000  # messages the recorder's subscriptions keep while it is busy (it
 def typestore():
     """Return the rosbags type store of the running ROS 2 distribution (its std message types)."""
     from rosbags.typesys import get_typestore, Stores
-    distro = os.environ.get('ROS_DISTRO', '')
-    if not distro:
-        from rmlgs_ros.report.writer import versions
-        major = (versions()['rclpy'] or '7').split('.')[0]
-        distro = {'3': 'humble', '7': 'jazzy', '9': 'kilted'}.get(major, 'jazzy')
-    store = getattr(Stores, f'ROS2_{distro.upper()}', Stores.ROS2_JAZZY)
+    store = getattr(Stores, f'ROS2_{versions()["ros_distro"].upper()}', Stores.ROS2_JAZZY)
     return get_typestore(store)
 
 
@@ -130,3 +127,8 @@ class Recorder(Node):
         if self.writer is not None:
             self.writer.close()
             self.writer = None
+            meta = os.path.join(self.path, 'metadata.yaml')  # rosbags names itself there
+            with open(meta) as f:
+                text = f.read()
+            write_text(meta, text.replace('ros_distro: rosbags',
+                                          f'ros_distro: {versions()["ros_distro"]}'))

@@ -9,32 +9,37 @@ the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its su
 
 import contextlib
 import os
+import shutil
+import sys
 import time
 from typing import Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
+from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.lifecycle import EXIT_CONFIG, EXIT_IO, StopRequest
 from rmlgs_ros.nodes.base import make_executor, spin_for
 from rmlgs_ros.nodes.graph import names_in_namespace, names_taken, NEWCOMER_AGE
 from rmlgs_ros.nodes.parameters import ConfigError
-from rmlgs_ros.report.writer import ReportWriteError, run_name, RunReport
+from rmlgs_ros.report.writer import new_folder, ReportWriteError, run_name, RunReport
 from rmlgs_ros.supervisor.grants import Grant
 from rmlgs_ros.supervisor.isolation import transports_after_crash
 from rmlgs_ros.supervisor.monitor import Monitor
-from rmlgs_ros.supervisor.processes import Event, find_executable, Process, Respawn, stop_all
+from rmlgs_ros.supervisor.processes import (Event, find_executable, Process, Respawn, stop_all,
+                                            StopTimeouts)
 from rmlgs_ros.supervisor.settings import (instruments, node_arguments, PACKAGE, ros_settings,
                                            run_parameters, SetupError, share_file, watch_hint)
+from rmlgs_ros.supervisor.watch import progress_bar
 import yaml
 
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
 GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
+USER_STOP = StopTimeouts(sigint=1.5, sigterm=0.5, sigkill=0.5)  # Ctrl-C: all gone within 3 s
 
 
 class Interrupted(Exception):
-    """SIGINT or SIGTERM came (exit 128 + the signal)."""
+    """SIGINT or SIGTERM came: a user's stop (exit 0, the report marked interrupted)."""
 
 
 class Run:
@@ -50,6 +55,7 @@ class Run:
         self.folder = self.report = self.params_file = self.udp_profile = None
         self.executor = self.monitor = self.grant = self.recorder = None
         self.processes, self.stopped, self.failure, self.status = {}, {}, None, 1
+        self.interrupted = False
         self.started = self.ended = self.summary = self.summary_error = None
 
     def execute(self, stack: contextlib.ExitStack) -> int:
@@ -64,7 +70,7 @@ class Run:
                 self.failure = self._follow()
             self.status = 0 if self.failure is None else 1
         except Interrupted:
-            self.failure, self.status = 'interrupted', 128 + self.stop.signum
+            self.interrupted, self.status = True, 0
         except (SetupError, ConfigError) as e:  # ConfigError: an in-process node's parameter
             self.failure, self.status = str(e), 2
         except ReportWriteError as e:
@@ -84,9 +90,11 @@ class Run:
         except FileNotFoundError as e:
             raise SetupError(str(e)) from None
         self.domain, self.env, self.namespace, self.lock_fds = ros_settings(args, stack)
+        hint = watch_hint(self.domain, self.env, self.namespace)  # what differs from this shell
         os.environ.update({k: v for k, v in self.env.items() if k.startswith('ROS_')})
         self.folder = os.path.join(args.report_dir, run_name(args.env_type, args.seed))
         try:
+            self.folder = new_folder(self.folder)  # never another run's
             self.report = RunReport(self.folder, {
                 'env_type': args.env_type, 'steps': args.steps, 'seed': args.seed,
                 'mode': self.mode, 'domain_id': self.domain, 'namespace': self.namespace,
@@ -103,8 +111,7 @@ class Run:
         self._start_readers(stack, world_params)
         ns = f', namespace {self.namespace}' if self.namespace != '/' else ''
         self.log(f'domain {self.domain}{ns}, {self.mode}, report {self.folder}')
-        self.log(f'watch it from another terminal: '
-                 f'{watch_hint(self.domain, self.env, self.namespace)}')
+        self.log(f'watch it from another terminal: {hint}')
 
     def _start_readers(self, stack: contextlib.ExitStack, world_params: dict) -> None:
         """Start the supervisor's nodes: the monitor (and its live view), the bag's recorder."""
@@ -209,10 +216,17 @@ class Run:
                 f'{", ".join(missing)}')
 
     def _follow(self) -> Optional[str]:
-        """Spin until every step is recorded, handling each event; return None or why not."""
+        """Follow the steps with a progress bar, handling each event; return None or why not."""
         args, monitor = self.args, self.monitor
-        next_progress = time.monotonic() + args.progress
-        monitor.last_record_at = time.monotonic()
+        bar = progress_bar(args.steps, args.progress, file=sys.stdout, disable=not args.progress)
+        with bar:
+            monitor.last_record_at = time.monotonic()
+            failure = self._steps(bar)
+        return failure or self._on_finished()
+
+    def _steps(self, bar) -> Optional[str]:
+        """Spin until every step is recorded; return None or why not."""
+        args, monitor = self.args, self.monitor
         while monitor.steps < args.steps:
             self._spin()
             now = time.monotonic()
@@ -224,18 +238,20 @@ class Run:
             failure = self._on_stall(now)
             if failure:
                 return failure
-            if args.progress and now >= next_progress:
-                next_progress = now + args.progress
-                self.log(performance_line(monitor.steps, monitor.program.summary()))
-        return self._on_finished()
+            bar.update(monitor.steps - bar.n)
+        return None
 
     def _on_stall(self, now: float) -> Optional[str]:
         """Fail the run when no step came for the stall timeout, naming the nodes gone."""
         if now - self.monitor.last_record_at <= self.args.stall_timeout:
             return None
         missing = self._gone()
+        stuck = [n for n in missing if n in self.processes  # alive, off the graph: stopped
+                 and self.processes[n].popen is not None and self.processes[n].returncode is None]
+        gone = [n for n in missing if n not in stuck]
         return (f'no step for {self.args.stall_timeout:.0f} s at step {self.monitor.steps}'
-                + (f'; gone: {", ".join(missing)}' if missing else ''))
+                + (f'; not responding: {", ".join(stuck)}' if stuck else '')
+                + (f'; gone: {", ".join(gone)}' if gone else ''))
 
     def _on_finished(self) -> None:
         """Every step is recorded: spin a little for the last messages, the bag's too."""
@@ -266,10 +282,14 @@ class Run:
         node.destroy_node()
 
     def _stop_processes(self) -> None:
-        self.stopped = stop_all(self.processes.values())
+        self.stopped = stop_all(self.processes.values(),
+                                USER_STOP if self.interrupted else StopTimeouts())
 
     def _finish_report(self) -> None:
         """Write the summary (the nodes are stopped); say so if the disk refuses it."""
+        if self.status == 2:  # refused before it began: nothing is left behind
+            shutil.rmtree(self.folder, ignore_errors=True)
+            return
         started = self.started or self.ended or time.monotonic()
         self.summary = summary_of(self, max((self.ended or time.monotonic()) - started, 0.0))
         try:
@@ -289,7 +309,7 @@ def summary_of(run: Run, elapsed: float) -> dict:
         'report': run.folder, 'elapsed_s': elapsed,
         'steps_per_second': steps / max(elapsed, 1e-9),
         'first_perfect_block': monitor.first_perfect if monitor else {},
-        'failure': run.failure, 'stopped_with': run.stopped,
+        'failure': run.failure, 'interrupted': run.interrupted, 'stopped_with': run.stopped,
         'restarts': {n: p.retries for n, p in run.processes.items() if p.retries},
         'trainer_performance': monitor.trainer_performance if monitor else None,
         'refused_messages': monitor.refused if monitor else 0,
@@ -324,7 +344,7 @@ ON_EVENT = {'died': on_exited, 'gave up': on_exited, 'respawned': on_restarted}
 
 
 def run_experiment(args, log=print, conclude=lambda run: None) -> int:
-    """Run one experiment, then ``conclude(run)``; return the exit status (130 after Ctrl-C)."""
+    """Run one experiment, then ``conclude(run)``; return the exit status (0 after Ctrl-C)."""
     with StopRequest() as stop:
         run = Run(args, log, stop)
         with contextlib.ExitStack() as stack:

@@ -7,11 +7,14 @@ same way.
 
 import contextlib
 import dataclasses
+import difflib
 import os
+import shutil
 import sys
 
 from rmlgs_ros.contract import PERFORMANCE
 from rmlgs_ros.core.roles import Options
+from rmlgs_ros.nodes.config import declared, ROLES
 from rmlgs_ros.report.writer import RunReport
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 import yaml
@@ -20,6 +23,8 @@ PACKAGE = 'rmlgs_ros'
 DISCOVERY_ENV = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY')
 # The options a run chooses: Options' fields but the population samples' period (the default).
 INSTRUMENTS = tuple(f for f in dataclasses.fields(Options) if f.name != 'population_period')
+SHARED = '/**'  # the section of every node
+ROS_WIDE = ('use_sim_time',)  # a parameter every ROS 2 node has
 
 
 class SetupError(Exception):
@@ -50,37 +55,90 @@ def instruments(options: Options) -> dict:
     return values
 
 
+def load_params(path: str) -> dict:
+    """Return a ROS 2 parameter file's sections; ``SetupError`` if it is missing or malformed."""
+    try:
+        with open(path) as f:
+            params = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as e:
+        raise SetupError(f'--params-file {path}: {getattr(e, "strerror", None) or e}'
+                         .replace('\n', ' ')) from None
+    if not isinstance(params, dict) or not all(
+            isinstance(v, dict) and isinstance(v.get('ros__parameters', {}), dict)
+            for v in params.values()):
+        raise SetupError(f'--params-file {path}: not a ROS 2 parameter file '
+                         '(<node>: {ros__parameters: {name: value}})')
+    return params
+
+
+def section(params: dict, node: str) -> dict:
+    """Return a node's ``ros__parameters`` in ``params`` (``/**``: every node's), made if new."""
+    key = SHARED if node == SHARED else f'/**/{node}'
+    return params.setdefault(key, {}).setdefault('ros__parameters', {})
+
+
+def merge(params: dict, other: dict) -> dict:
+    """Merge the sections of ``other`` into ``params`` (its values win); return ``params``."""
+    for key, body in other.items():
+        params.setdefault(key, {}).setdefault('ros__parameters', {}).update(
+            body.get('ros__parameters', {}))
+    return params
+
+
+def value_of(params: dict, node: str, name: str, default=None):
+    """Return the value ``params`` gives a node's parameter: its own section's, else ``/**``'s."""
+    for key in (f'/**/{node}', node, f'/{node}', SHARED):
+        values = params.get(key, {}).get('ros__parameters', {})
+        if name in values:
+            return values[name]
+    return default
+
+
+def check_names(params: dict) -> None:
+    """Refuse (``SetupError``) an entry that names no parameter of its node, naming close ones."""
+    names = {node: [d.name for d in declared(node)] + list(ROS_WIDE)
+             for node in ('world', 'trainer', *ROLES)}
+    names[SHARED] = sorted({n for node in names.values() for n in node})
+    for key, body in params.items():
+        node = key if key == SHARED else key.rsplit('/', 1)[-1]
+        if node not in names:
+            raise SetupError(f'{key}: no such node of a run; the nodes are '
+                             f'{", ".join(n for n in names if n != SHARED)}')
+        for name in body.get('ros__parameters', {}):
+            if name not in names[node]:
+                close = difflib.get_close_matches(name, names[node], n=3)
+                where = 'no node has' if node == SHARED else f'{node} has'
+                raise SetupError(f'{where} no parameter {name}' + (
+                    f'; did you mean {", ".join(close)}?' if close else ''))
+
+
 def run_parameters(args, params_file: str, report: RunReport) -> tuple:
     """
     Write the run's parameter file into the report; return its path and the world's section.
 
-    The file is the given one plus this run's settings, each node's in its own ``/**/<node>``
-    section (on the command line, ``-p`` would lose to a node section of the file).
+    The file is the given one, then the user's own (``args.user_params``: ``--set``, the files
+    and ``-p`` of ``--ros-args``), then this run's settings (resolved from the user's values and
+    flags), each node's in its own ``/**/<node>`` section (on the command line, ``-p`` would lose
+    to a node section of the file).
     """
-    with open(params_file) as f:
-        params = yaml.safe_load(f)
-    if not isinstance(params, dict):
-        raise ValueError(f'{params_file}: not a ROS 2 parameter file')
-
-    def section(name):
-        return params.setdefault(f'/**/{name}', {}).setdefault('ros__parameters', {})
-    params.setdefault('/**', {}).setdefault('ros__parameters', {})['seed'] = args.seed
+    params = merge(load_params(params_file), getattr(args, 'user_params', {}))
+    section(params, SHARED)['seed'] = args.seed
     options = {f'experiment.{k}': v for k, v in dataclasses.asdict(args.options).items()}
     # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
-    section('world').update({'world.env_type': args.env_type, 'steps': args.steps,
-                             'recorders': 1 + bool(args.record)})
+    section(params, 'world').update({'world.env_type': args.env_type, 'steps': args.steps,
+                                     'recorders': 1 + bool(args.record)})
     # Checkpoints: a node that is restarted goes on from where it was.
     for name in args.options.nodes:
         lcs = name in args.options.lcs_names
         folder = 'rules' if lcs else 'state'
-        section(name).update({'checkpoint.path': report.path(folder, name + '.json'),
-                              'checkpoint.resume': True, **options})  # the run's instruments
+        section(params, name).update({'checkpoint.path': report.path(folder, name + '.json'),
+                                      'checkpoint.resume': True, **options})  # the instruments
         if lcs:
-            section(name)['checkpoint.period'] = args.checkpoint_period
+            section(params, name)['checkpoint.period'] = args.checkpoint_period
     path = report.path('parameters.yaml')
     with open(path, 'w') as f:
         yaml.safe_dump(params, f, sort_keys=False)
-    return path, section('world')
+    return path, section(params, 'world')
 
 
 def node_arguments(name: str, params_file: str, namespace: str) -> list:
@@ -121,8 +179,12 @@ def ros_settings(args, stack: contextlib.ExitStack):
 
 
 def watch_hint(domain: int, env: dict, namespace: str) -> str:
-    """Return the command that shows the run from another terminal of this machine."""
+    """Return the command that shows the run from another terminal: ros2 if there, else watch."""
     words = [] if domain == 0 else [f'ROS_DOMAIN_ID={domain}']
     words += [f'{k}={env[k]}' for k in DISCOVERY_ENV if k in env and env[k] != os.environ.get(k)]
-    topic = namespace.rstrip('/') + '/' + PERFORMANCE
-    return ' '.join(words + ['ros2', 'topic', 'echo', topic])
+    if shutil.which('ros2'):
+        topic = namespace.rstrip('/') + '/' + PERFORMANCE
+        return ' '.join(words + ['ros2', 'topic', 'echo', topic, 'std_msgs/msg/String'])
+    own = os.path.join(os.path.dirname(sys.executable), 'watch')
+    command = 'watch' if shutil.which('watch') == own else own
+    return ' '.join(words + [command] + (['--namespace', namespace] if namespace != '/' else []))
