@@ -143,15 +143,22 @@ class Params:
     cover_p_hash: float = dataclasses.field(
         default=0.0, metadata={'doc': 'probability of # in a covering condition'})
     ga_period: int = dataclasses.field(
-        default=100, metadata={'doc': 'cycles between GA runs (0: no GA)'})
+        default=1, metadata={'doc': (
+            'the GA runs every ga_period cycles (0: no GA): with ga_niche in the reinforced '
+            'action set, else over the whole store')})
+    ga_niche: bool = dataclasses.field(default=True, metadata={'doc': (
+        'the GA breeds two offspring from the reinforced action set (roulette on strength, '
+        'mutation to # or the message bit, so they match it): general rules that are right in '
+        'more messages are in more action sets and breed more (false: ga_fraction of the whole '
+        'store is bred, the paper\'s panmictic GA)')})
     ga_fraction: float = dataclasses.field(
-        default=0.2, metadata={'doc': 'fraction of the store bred per GA run'})
+        default=0.2, metadata={'doc': 'without ga_niche: fraction of the store bred per GA run'})
     p_crossover: float = dataclasses.field(
         default=1.0, metadata={'doc': 'probability of single-point crossover per pair'})
     p_mutation: float = dataclasses.field(
         default=0.02, metadata={'doc': 'probability of mutation per position'})
     offspring_strength: float = dataclasses.field(
-        default=0.5, metadata={'doc': ("offspring strength: this fraction of the parents' mean "
+        default=1.0, metadata={'doc': ("offspring strength: this fraction of the parents' mean "
                                        'strength, at most of initial_strength (an untried rule)')})
     replacement: str = dataclasses.field(default='crowding', metadata={
         'doc': "which rules offspring replace: 'crowding' or 'weakest'"})
@@ -188,6 +195,9 @@ class Params:
         "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
     ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
         'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
+    subsume_after: int = dataclasses.field(default=20, metadata={'doc': (
+        'GA subsumption: an offspring is dropped when a parent with its action, rewarded at '
+        'least this many times and never punished, covers its condition (0: off)')})
     remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
         'before the auction, a general matching rule is removed when the specific rules of the '
         'message show its action wrong there (a punished, never rewarded one with that action, '
@@ -220,6 +230,7 @@ class Params:
             'p_hash': 0 <= self.p_hash <= 1,
             'cover_p_hash': 0 <= self.cover_p_hash <= 1,
             'ga_period': self.ga_period >= 0,
+            'subsume_after': self.subsume_after >= 0,
             'ga_fraction': 0 <= self.ga_fraction <= 1,
             'p_crossover': 0 <= self.p_crossover <= 1,
             'p_mutation': 0 <= self.p_mutation <= 1,
@@ -250,6 +261,30 @@ class Params:
     def to_dict(self) -> dict:
         """Return the parameters as a plain dict."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> 'Params':
+        """Return the preset ``name`` (``PRESETS``), with ``overrides`` on top."""
+        if name not in PRESETS:
+            raise ValueError(f'unknown preset {name!r}: expected one of {", ".join(PRESETS)}')
+        return cls.from_dict({**PRESETS[name], **overrides})
+
+
+PRESETS = {
+    # The engine's defaults: the paper's mechanisms and the additions that do the learning.
+    'default': {},
+    # The paper's mechanisms and nothing else: ternary rules with strength, the auction with
+    # noise on equation 1's bid (B = c_bid * S), the winner alone pays and is reinforced (reward
+    # and punishment), life and bid tax, a random initial population, and the panmictic GA
+    # (roulette selection, crossover, mutation; SCS crowding replacement) as the only discovery,
+    # into a store that grows to max_size. No covering and none of the additions.
+    'paper': {
+        'bid2': 0.0, 'covering': False, 'cover_all_actions': False, 'action_set': False,
+        'others_punishment': 0.0, 'punish_removes': False, 'protect_experienced': False,
+        'remove_punished_general': False, 'pay_specificity': False, 'ga_drop_copies': False,
+        'remove_known_wrong': False, 'ga_niche': False, 'ga_period': 100, 'subsume_after': 0,
+        'offspring_strength': 0.5},
+}
 
 
 def check_bits(message, length: int, alphabet=_BINARY, what='message') -> str:
@@ -320,6 +355,7 @@ class ClassifierSystem:
         self._ashift = np.arange(action_bits - 1, -1, -1, dtype=np.uint64)
         self._allocate(self.params.max_size)
         self._pending: Optional[int] = None
+        self._pending_bits = 0  # the message of the pending cycle (the niche GA's)
         self._last_bid: Optional[float] = None
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.messages = MessageList(self.params.message_list_size, condition_bits)
@@ -389,7 +425,7 @@ class ClassifierSystem:
         if self._pending is not None:
             self.counters['unrewarded'] += 1
             self._pending = None
-        if p.learning and p.ga_period and self.counters['cycles'] \
+        if p.learning and p.ga_period and not p.ga_niche and self.counters['cycles'] \
                 and self.counters['cycles'] % p.ga_period == 0:
             self._ga()
         found = self._matching(bits)
@@ -422,7 +458,7 @@ class ClassifierSystem:
             self._strength[matched] -= p.tax_bid * strength
             pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
             self._strength[matched[same]] -= pay
-        self._pending = winner
+        self._pending, self._pending_bits = winner, bits
         self._pending_set = matched[same]
         self._pending_others = others
         # What the winner was charged (the bucket brigade passes it on).
@@ -460,9 +496,18 @@ class ClassifierSystem:
             punished = winners if reward < 0 else (others if p.others_punishment > 0
                                                    and reward > 0 else winners[:0])
             doomed.append(punished[self._spec[punished] < self.condition_bits])
-        if doomed and any(d.size for d in doomed):
-            for i in np.unique(np.concatenate(doomed))[::-1].tolist():
-                self._remove(i)
+        if p.subsume_after and reward > 0:
+            doomed.append(self._subsumed(winners))
+        doomed = np.unique(np.concatenate(doomed)) if doomed else winners[:0]
+        children = None
+        if p.ga_niche and p.ga_period and self.counters['cycles'] % p.ga_period == 0:
+            parents = winners[~np.isin(winners, doomed)] if doomed.size else winners
+            if parents.size:
+                children = self._breed(parents, self._pending_bits)
+        for i in doomed[::-1].tolist():
+            self._remove(i)
+        if children is not None:
+            self._add_offspring(*children)
 
     def post(self, messages: Iterable[str], tag=None) -> None:
         """Queue messages on the message list (all or none), each with ``tag``."""
@@ -487,6 +532,8 @@ class ClassifierSystem:
             'pending': self._pending,
             'pending_set': self._pending_set.tolist() if self._pending is not None else [],
             'pending_others': self._pending_others.tolist() if self._pending is not None else [],
+            'pending_message': (format(self._pending_bits, f'0{self.condition_bits}b')
+                                if self._pending is not None else None),
             'messages': [list(item) for item in self.messages],
             'rng': self._rng.bit_generator.state,
             'rules': [list(row) for row in zip(*columns[:3], *columns[4:])],
@@ -573,6 +620,11 @@ class ClassifierSystem:
                 isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
                 for j in members), key)
             sets.append(np.array(members, dtype=np.int64))
+        bits = data.get('pending_message')
+        try:
+            bits = 0 if bits is None else int(check_bits(bits, self.condition_bits), 2)
+        except (TypeError, ValueError):
+            need(False, 'pending_message')
         messages = MessageList(self.params.message_list_size, self.condition_bits)
         try:
             for message, tag in data.get('messages', []):
@@ -593,7 +645,7 @@ class ClassifierSystem:
             self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
         self.counters = dict(counters)
-        self._pending = pending
+        self._pending, self._pending_bits = pending, bits
         self._pending_set, self._pending_others = sets
         self.messages = messages
         self._rng = rng
@@ -780,8 +832,12 @@ class ClassifierSystem:
         if found.full:
             return 0
         actions = 1 << self.action_bits
-        have = set(self._action[found.specific].tolist())
-        if len(have) == actions:
+        if self.params.cover_p_hash > 0:  # general covering: what any matching rule advocates
+            have = set(found.actions.tolist())
+            proven = ((self._rewarded[found.rules] > 0) & (self._punished[found.rules] == 0)).any()
+        else:  # specific covering: the message's own record
+            have, proven = set(self._action[found.specific].tolist()), False
+        if len(have) == actions or proven:
             found.full = True
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
@@ -825,33 +881,7 @@ class ClassifierSystem:
         parent_strength = np.minimum(
             self._strength[parents].reshape(-1, 2).mean(axis=1).repeat(2),
             p.initial_strength) * p.offspring_strength
-        care, value, action = self._encode(children)
-        if p.ga_drop_copies:
-            new = self._keys(care, value, action)
-            _, first = np.unique(new, return_index=True)
-            fresh = np.zeros(count, bool)
-            fresh[first] = True
-            fresh &= ~np.isin(new, self._keys(self._care[:n], self._value[:n], self._action[:n]))
-            care, value, action = care[fresh], value[fresh], action[fresh]
-            parent_strength = parent_strength[fresh]
-            count = int(fresh.sum())
-
-        room = min(len(self._care) - n, count)
-        self._append(care[:room], value[:room], action[:room], parent_strength[:room])
-        self._offspring[n:n + room] = True
-        if room < count:
-            rest = slice(room, count)
-            victims = self._victims(care[rest], value[rest], n)  # old rules only
-            victims, first = np.unique(victims, return_index=True)
-            chosen = np.arange(room, count)[first]
-            spared = ~np.isfinite(self._replace_key(n)[victims])
-            victims, chosen = victims[~spared], chosen[~spared]
-            self._put(victims, care[chosen], value[chosen], action[chosen],
-                      parent_strength[chosen])
-            self._offspring[victims] = True
-            self.counters['removed'] += len(victims)
-            count = room + len(victims)
-        self.counters['offspring'] += count
+        self._add_offspring(*self._encode(children), parent_strength)
         keep = self._strength[:self._n] >= p.strength_floor
         if p.punish_removes and not keep.all():
             n = int(keep.sum())
@@ -860,6 +890,79 @@ class ClassifierSystem:
             self.counters['removed'] += self._n - n
             self._n = n
             self._matches = {}
+
+    def _breed(self, members: np.ndarray, bits: int):
+        """Two offspring of the action set ``members`` (message ``bits``); or None (subsumed)."""
+        p, c = self.params, self.condition_bits
+        self.counters['ga_runs'] += 1
+        fitness = np.maximum(self._strength[members], 0.0)
+        total = fitness.sum()
+        parents = members[self._rng.choice(members.size, 2,
+                                           p=fitness / total if total > 0 else None)]
+        care, value = self._care[parents], self._value[parents]
+        if c > 1 and self._rng.random() < p.p_crossover:
+            tail = np.uint64((1 << (c - int(self._rng.integers(1, c)))) - 1)  # positions cut..
+            care = (care & ~tail) | (care[::-1] & tail)
+            value = (value & ~tail) | (value[::-1] & tail)
+        # Mutation: a position becomes # or, if it was #, the message's bit (so both match it).
+        mutate = np.bitwise_or.reduce(
+            (self._rng.random((2, c)) < p.p_mutation).astype(np.uint64) << self._cshift, axis=1)
+        care = care ^ mutate
+        value = (value & ~mutate) | (np.uint64(bits) & mutate & care)
+        action = self._action[parents]
+        strength = np.full(2, min(self._strength[parents].mean(), p.initial_strength)
+                           * p.offspring_strength)
+        keep = np.ones(2, bool)
+        if p.subsume_after:
+            ok = (self._rewarded[parents] >= p.subsume_after) & (self._punished[parents] == 0)
+            for pc, pv in zip(self._care[parents][ok], self._value[parents][ok]):
+                keep &= ((pc & care) != pc) | (((value ^ pv) & pc) != 0)
+        if not keep.any():
+            return None
+        return care[keep], value[keep], action[keep], strength[keep]
+
+    def _subsumed(self, members: np.ndarray) -> np.ndarray:
+        """The general rules of ``members`` that its most general experienced right rule covers."""
+        ok = (self._rewarded[members] >= self.params.subsume_after) \
+            & (self._punished[members] == 0)
+        if not ok.any():
+            return members[:0]
+        best = members[ok][int(self._spec[members[ok]].argmin())]
+        pc, pv = self._care[best], self._value[best]
+        care, value = self._care[members], self._value[members]
+        covered = ((pc & care) == pc) & (((value ^ pv) & pc) == 0) & (members != best) \
+            & (self._spec[members] < self.condition_bits)
+        return members[covered]
+
+    def _add_offspring(self, care, value, action, strength) -> None:
+        """Add offspring while the store has room, then replace (``replacement``)."""
+        p, n, count = self.params, self._n, len(care)
+        if p.ga_drop_copies:
+            fresh = np.ones(count, bool)
+            for j in range(count):  # a few offspring: one comparison with the store each
+                same = (self._care[:n] == care[j]) & (self._value[:n] == value[j]) \
+                    & (self._action[:n] == action[j])
+                fresh[j] = not same.any() and not any(
+                    care[i] == care[j] and value[i] == value[j] and action[i] == action[j]
+                    for i in range(j) if fresh[i])
+            care, value, action = care[fresh], value[fresh], action[fresh]
+            strength = strength[fresh]
+            count = int(fresh.sum())
+        room = min(len(self._care) - n, count)
+        self._append(care[:room], value[:room], action[:room], strength[:room])
+        self._offspring[n:n + room] = True
+        if room < count:
+            rest = slice(room, count)
+            victims = self._victims(care[rest], value[rest], n)  # old rules only
+            victims, first = np.unique(victims, return_index=True)
+            chosen = np.arange(room, count)[first]
+            spared = ~np.isfinite(self._replace_key(n)[victims])
+            victims, chosen = victims[~spared], chosen[~spared]
+            self._put(victims, care[chosen], value[chosen], action[chosen], strength[chosen])
+            self._offspring[victims] = True
+            self.counters['removed'] += len(victims)
+            count = room + len(victims)
+        self.counters['offspring'] += count
 
     @staticmethod
     def _keys(care, value, action) -> np.ndarray:
