@@ -52,7 +52,7 @@ import sys
 import time
 
 import numpy as np
-from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.classifier import PRESETS, Params
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import judge
 from rmlgs_ros.core.roles import MOVERS, SPECS, stream_seed
@@ -99,6 +99,9 @@ ABLATIONS = {
     'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
     'no removal of known-wrong general rules': {'remove_known_wrong': False},
+    'panmictic GA (ga_niche off, ga_period 100)': {'ga_niche': False, 'ga_period': 100},
+    'no subsumption (subsume_after 0)': {'subsume_after': 0},
+    'the paper preset': PRESETS['paper'],
     'no initial random rules': {'initial_size': 0},
     'no initial random rules, no GA': {'initial_size': 0, 'ga_period': 0},
     'no life tax': {'tax_life': 0.0},
@@ -447,6 +450,8 @@ def main(argv=None):
     parser.add_argument('--learners', nargs='+', default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument('--ablation', action='store_true',
                         help='the default against each mechanism switched off (and the table)')
+    parser.add_argument('--rows', nargs='+', metavar='LABEL', choices=list(ABLATIONS),
+                        help='with --ablation: only these rows (and the table)')
     parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE',
                         help='classifier-system parameters other than the defaults (YAML values)')
     parser.add_argument('--json', metavar='PATH', help='write every result here as JSON')
@@ -459,7 +464,8 @@ def main(argv=None):
         name, _, value = item.partition('=')
         base[name] = yaml.safe_load(value)
     if args.ablation:
-        jobs = [(label, 'rmlgs', {**base, **o}) for label, o in ABLATIONS.items()] \
+        jobs = [(label, 'rmlgs', {**base, **o}) for label, o in ABLATIONS.items()
+                if not args.rows or label in args.rows] \
             + [('table', 'table', {})]
     else:
         jobs = [(learner, learner, base) for learner in args.learners]

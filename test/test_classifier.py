@@ -33,13 +33,15 @@ def quiet(**values):
     Return Params for a hand-built store: no random rules, no bid noise, no GA, no covering.
 
     The values the hand computations use are all given here, so a change of a default
-    does not change these tests. The mechanisms added for issue 8 are off (``BASE``: the winner
-    alone pays the whole bid and is reinforced, punished rules are removed, covering makes one
-    rule when nothing matches); ``learning()`` turns them on for their own tests.
+    does not change these tests. The learning mechanisms added to the paper's are off (``BASE``:
+    the winner alone pays the whole bid and is reinforced, punished rules are removed, covering
+    makes one rule when nothing matches), and the GA, when a test runs it, is the paper's
+    (panmictic); ``learning()`` turns the mechanisms on for their own tests.
     """
     base = {'initial_size': 0, 'sigma_bid': 0.0, 'ga_period': 0, 'covering': False,
             'c_bid': 0.1, 'bid1': 1.0, 'bid2': 0.0, 'tax_life': 0.005, 'tax_bid': 0.01,
-            'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0, **BASE}
+            'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0,
+            'ga_niche': False, 'subsume_after': 0, **BASE}
     base.update(values)
     return Params(**base)
 
@@ -427,7 +429,7 @@ def test_store_size_grows_and_never_exceeds_max_size():
 def test_ga_invariants_on_random_messages():
     """With the GA every cycle: rules stay well formed, counters add up, size <= max_size."""
     p = Params(initial_size=30, max_size=60, ga_period=1, ga_fraction=0.3, p_mutation=0.1,
-               covering=True, cover_p_hash=0.3)
+               covering=True, cover_p_hash=0.3, ga_niche=False)
     cs = ClassifierSystem(8, 3, p, seed=4)
     gen = np.random.default_rng(8)
     condition, action = re.compile('[01#]{8}'), re.compile('[01]{3}')
@@ -907,10 +909,10 @@ def test_counters_after_learning_are_consistent(learned):
         assert collections.Counter(len(r.condition) for r in cs.rules()) == {4: cs.size}
 
 
-# --- the learning mechanisms of issue 8 (exact numbers on hand-built stores) -------------------
+# --- the learning mechanisms added to the paper's (exact numbers on hand-built stores) ----------
 
 def learning(**values):
-    """Return a hand-built system with the issue-8 mechanisms on (their defaults)."""
+    """Return a hand-built system with the added learning mechanisms on (their defaults)."""
     on = {name: getattr(Params(), name) for name in BASE}
     return system(**{**on, **values})
 
@@ -1184,3 +1186,157 @@ def test_the_kept_match_sets_change_nothing(tmp_path, seed, values, task):
             kept.save(tmp_path / 'store.json')
             kept.load(tmp_path / 'store.json')
         assert kept.state() == anew.state()
+
+
+# --- the niche GA, subsumption, general covering and the presets -------------------------------
+
+def niche(**values):
+    """Return a hand-built system with the niche GA every cycle and nothing else random."""
+    return system(**{'ga_niche': True, 'ga_period': 1, 'action_set': True, **values})
+
+
+def test_the_niche_ga_breeds_in_the_action_set_offspring_that_match_the_message():
+    """Parents come from the reinforced action set; mutation keeps the message matched."""
+    cs = niche(condition_bits=6, action_bits=3, p_mutation=0.5, p_crossover=1.0,
+               ga_drop_copies=True, max_size=50)
+    cs.add_rule('1#0#1#', '101', 10.0)
+    cs.add_rule('##0##0', '101', 10.0)
+    cs.add_rule('110##0', '011', 10.0)   # matches, another action: not a parent
+    cs.add_rule('0#####', '101', 10.0)   # does not match: not a parent
+    for _ in range(20):
+        assert cs.act('110010') == '101'
+        cs.reinforce(3.0)
+    children = cs.rules()[4:]
+    assert cs.counters['ga_runs'] == 20 and cs.counters['offspring'] == len(children) > 0
+    for rule in children:
+        assert rule.action == '101' and '110010' in matches(cs, rule)
+        assert rule.strength == pytest.approx(cs.params.initial_strength, rel=0.1) \
+            or rule.rewarded > 0
+    assert cs.rules()[3][:2] == ('0#####', '101') and cs.rules()[2][:2] == ('110##0', '011')
+
+
+def test_the_niche_ga_runs_every_ga_period_cycles_and_not_at_all_with_0():
+    """ga_period counts cycles between niche GA runs; 0 turns the GA off."""
+    for period, runs in ((1, 12), (4, 3), (0, 0)):
+        cs = niche(ga_period=period, p_mutation=0.3)
+        cs.add_rule('1###', '1000', 10.0)
+        for _ in range(12):
+            cs.act('1000')
+            cs.reinforce(3.0)
+        assert cs.counters['ga_runs'] == runs, period
+
+
+def test_an_offspring_an_experienced_right_parent_covers_is_dropped():
+    """GA subsumption: a child more specific than an experienced, never punished parent."""
+    for after, dropped in ((3, True), (0, False)):
+        cs = niche(p_mutation=1.0, p_crossover=0.0, subsume_after=after, max_size=10)
+        cs.add_rule('1###', '1000', 10.0)
+        for _ in range(4):   # rewarded 4 times; every position mutates: #### -> the message
+            cs.act('1000')
+            cs.reinforce(3.0)
+        children = [r for r in cs.rules() if r.condition != '1###']
+        assert (not children) == dropped, (after, children)
+
+
+def test_the_most_general_experienced_right_rule_subsumes_its_action_set():
+    """Action-set subsumption removes covered general rules; specific ones and others stay."""
+    cs = niche(ga_period=0, subsume_after=2)
+    for condition in ('1###', '10##', '1#0#', '1000', '0###'):
+        cs.add_rule(condition, '1000', 10.0)
+    cs.add_rule('#0##', '1000', 10.0)      # not covered by 1###
+    cs.act('1000')
+    cs.reinforce(3.0)
+    assert cs.size == 6                    # nothing is experienced yet
+    cs.act('1000')
+    cs.reinforce(3.0)
+    assert sorted(r.condition for r in cs.rules()) == ['#0##', '0###', '1###', '1000']
+
+
+def test_general_covering_covers_only_actions_no_matching_rule_advocates():
+    """cover_p_hash > 0: the actions absent from the match set; none once a rule is proven."""
+    cs = system(condition_bits=6, action_bits=2, covering=True, cover_all_actions=True,
+                cover_p_hash=0.5, action_set=True)
+    cs.add_rule('1#####', '01', 10.0)
+    cs.act('101010')
+    assert cs.counters['covered'] == 3
+    assert sorted(r.action for r in cs.rules()) == ['00', '01', '10', '11']
+    for rule in cs.rules():
+        assert '101010' in matches(cs, rule)
+    proven = system(condition_bits=6, action_bits=2, covering=True, cover_all_actions=True,
+                    cover_p_hash=0.5, action_set=True)
+    proven.add_rule('1#####', '01', 10.0)
+    proven.act('111111')
+    proven.reinforce(3.0)                  # the rules of action 01 are proven right
+    covered = proven.counters['covered']
+    proven.act('100000')
+    assert proven.counters['covered'] == covered
+
+
+def test_the_pending_message_survives_save_and_load(tmp_path):
+    """The niche GA breeds on the pending cycle's message: a loaded system does the same."""
+    a = niche(p_mutation=0.5, max_size=30, seed=3)
+    a.add_rule('1###', '1000', 10.0)
+    a.act('1000')
+    a.save(tmp_path / 'store.json')
+    b = niche(p_mutation=0.5, max_size=30, seed=4)
+    b.load(tmp_path / 'store.json')
+    for cs in (a, b):
+        cs.reinforce(3.0)
+    assert a.state() == b.state() and a.size > 1
+
+
+def test_presets_are_the_defaults_and_the_papers_mechanisms():
+    """'default' is Params(); 'paper' turns every addition and covering off; unknown raises."""
+    assert Params.preset('default') == Params()
+    assert Params.preset('default', max_size=80).max_size == 80
+    paper = Params.preset('paper')
+    assert not (paper.covering or paper.action_set or paper.ga_niche or paper.punish_removes
+                or paper.protect_experienced or paper.remove_punished_general
+                or paper.ga_drop_copies or paper.remove_known_wrong or paper.pay_specificity)
+    assert paper.others_punishment == 0 and paper.subsume_after == 0 and paper.bid2 == 0
+    assert paper.ga_period > 0 and paper.initial_size > 0 and paper.sigma_bid > 0
+    assert paper.tax_life > 0 and paper.tax_bid > 0 and paper.initial_size < paper.max_size
+    with pytest.raises(ValueError, match='unknown preset'):
+        Params.preset('xcs')
+
+
+def test_the_paper_preset_learns_by_its_ga_alone():
+    """No covering: the store changes only by the GA; with it off the store never changes."""
+    for period in (100, 0):
+        cs = ClassifierSystem(4, 4, Params.preset('paper', ga_period=period), seed=1)
+        gen = np.random.default_rng(5)
+        for _ in range(1000):
+            m = DIRECTIONS[int(gen.integers(9))]
+            action = cs.act(m)
+            if action is not None:
+                cs.reinforce(3.0 if action == m else -20.0)
+        c = cs.counters
+        assert c['covered'] == 0 and (c['offspring'] > 0) == (period > 0)
+        assert cs.size == 50 + c['offspring'] - c['removed']
+
+
+def multiplexer_accuracy(ga_period, seed, steps=6000, last=1000):
+    """Return the proportion right over the last ``last`` of ``steps`` 11-bit multiplexer steps."""
+    params = Params.preset('default', max_size=800, initial_size=0, cover_p_hash=0.5,
+                           ga_period=ga_period)
+    cs = ClassifierSystem(11, 1, params, seed=seed)
+    gen = np.random.default_rng([seed, 11])
+    right = 0
+    for step in range(steps):
+        m = random_message(gen, 11)
+        ok = cs.act(m) == m[3 + int(m[:3], 2)]
+        cs.reinforce(3.0 if ok else -20.0)
+        right += ok and step >= steps - last
+    return right / last
+
+
+def test_the_niche_ga_generalises_on_the_multiplexer():
+    """
+    11-bit multiplexer, 6,000 steps: the GA finds the general rules; without it, far fewer.
+
+    With the GA off the same engine keeps the covered rules (half their positions #) and only
+    removes the wrong ones (scripts/bench_multiplexer.py measures both on 10 seeds).
+    """
+    on = [multiplexer_accuracy(1, seed) for seed in range(2)]
+    off = [multiplexer_accuracy(0, seed) for seed in range(2)]
+    assert min(on) >= 0.95 and max(off) < min(on) - 0.03, (on, off)

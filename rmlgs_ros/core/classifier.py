@@ -9,12 +9,26 @@ matching rule with the winner's action, ``action_set``) pay equation 1's bid ``c
 (``pay_specificity``: the whole ``B``) and share the reward (``R > 0``) or punishment
 (``R < 0``) that arrives before the next cycle: ``S(t + 1) = S(t) - B(t) + R(t) - T(t)`` where
 ``T`` is the life tax (every rule, every cycle) plus the bid tax (every bidder). When the winner is
-rewarded, the other matching rules pay their bid and lose ``others_punishment``. Covering makes a
-specific rule for every action no specific matching rule advocates (``cover_all_actions``), so an
-untried action outbids a punished one. A genetic algorithm breeds part of the store every
-``ga_period`` cycles; offspring are untried rules (at most ``offspring_strength`` x
-``initial_strength``), copies are dropped, and replacement spares experienced rules
-(``protect_experienced``). Each rule counts the times it was rewarded and punished.
+rewarded, the other matching rules pay their bid and lose ``others_punishment``; a general rule
+that is punished is removed (in a deterministic task it is overgeneral).
+
+Covering (``cover_all_actions``): with specific covering (``cover_p_hash`` 0) a rule for every
+action no specific matching rule advocates, so an untried action outbids a punished one; with
+general covering a rule for every action no matching rule advocates, none once a matching rule is
+proven right (rewarded, never punished).
+
+Discovery is a genetic algorithm. By default (``ga_niche``) it runs in the reinforced action set
+every ``ga_period`` cycles, as in XCS: two parents by roulette on strength, single-point
+crossover, mutation of a position to ``#`` or to the message's bit (the offspring match the
+message and advocate the set's action). A rule that is right in many messages is in many action
+sets, so it breeds more: that is the pressure towards general rules. Offspring start as untried
+rules (``offspring_strength`` x the lower of their parents' mean strength and
+``initial_strength``); a child an experienced right parent covers is dropped, and the most general
+experienced right rule of a rewarded action set removes the general rules it covers
+(``subsume_after``). Without ``ga_niche`` the paper's GA breeds ``ga_fraction`` of the whole
+store. Copies are dropped and replacement spares experienced rules (``protect_experienced``).
+Each rule counts the times it was rewarded and punished. ``PRESETS`` names parameter sets:
+``default`` and ``paper`` (the paper's mechanisms only).
 
 The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
 their values), so matching and taxation are vectorised over the whole store.
@@ -100,14 +114,15 @@ class Params:
     Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions
     of strength. Store: ``initial_size`` random rules of ``initial_strength``, at most
     ``max_size``; with ``punish_removes`` a rule is removed as soon as a punishment takes it below
-    ``strength_floor`` (and any rule below it when the GA runs). The mechanisms of issue 8
+    ``strength_floor`` (and any rule below it when the GA runs). The other mechanisms
     (``action_set`` ... ``remove_known_wrong``) are described on their fields. ``p_hash`` is the
     chance of a ``#`` in a random
     initial condition; ``covering`` makes a rule of ``initial_strength`` with a random action
     when nothing matches, each position ``#`` with probability ``cover_p_hash``.
-    GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by
-    roulette-wheel selection, single-point crossover (``p_crossover``) and mutation
-    (``p_mutation`` per position); offspring get ``offspring_strength`` times the lower of
+    GA: every ``ga_period`` cycles (0: never), in the reinforced action set (``ga_niche``,
+    two offspring) or over the whole store (``ga_fraction`` of it), by roulette-wheel
+    selection, single-point crossover (``p_crossover``) and mutation (``p_mutation`` per
+    position); offspring get ``offspring_strength`` times the lower of
     their parents' mean strength and ``initial_strength`` and are added while the store has
     room, then replace weak rules by
     ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
@@ -150,7 +165,7 @@ class Params:
         'the GA breeds two offspring from the reinforced action set (roulette on strength, '
         'mutation to # or the message bit, so they match it): general rules that are right in '
         'more messages are in more action sets and breed more (false: ga_fraction of the whole '
-        'store is bred, the paper\'s panmictic GA)')})
+        "store is bred, the paper's panmictic GA)")})
     ga_fraction: float = dataclasses.field(
         default=0.2, metadata={'doc': 'without ga_niche: fraction of the store bred per GA run'})
     p_crossover: float = dataclasses.field(
@@ -177,9 +192,10 @@ class Params:
         'when the winner is rewarded, every matching rule that advocates another action pays '
         'its bid and loses this much (0: off; the paper: punishment for the others)')})
     cover_all_actions: bool = dataclasses.field(default=True, metadata={'doc': (
-        'covering makes a specific rule for every action that no specific matching rule '
-        'advocates, so untried actions outbid punished ones (false: one rule with a random '
-        'action when nothing matches; actions wider than 8 bits always so)')})
+        'covering makes a rule for every action that no specific matching rule advocates, so '
+        'untried actions outbid punished ones (with cover_p_hash > 0: that no matching rule '
+        'advocates, and none once a matching rule is proven right; false: one rule with a '
+        'random action when nothing matches; actions wider than 8 bits always so)')})
     punish_removes: bool = dataclasses.field(default=False, metadata={'doc': (
         'a rule that a punishment takes below strength_floor is removed at once, and the GA '
         'removes every rule below it (false: removal is left to replacement)')})
@@ -892,7 +908,7 @@ class ClassifierSystem:
             self._matches = {}
 
     def _breed(self, members: np.ndarray, bits: int):
-        """Two offspring of the action set ``members`` (message ``bits``); or None (subsumed)."""
+        """Return two offspring of the action set ``members`` (message ``bits``), or None."""
         p, c = self.params, self.condition_bits
         self.counters['ga_runs'] += 1
         fitness = np.maximum(self._strength[members], 0.0)
@@ -922,7 +938,7 @@ class ClassifierSystem:
         return care[keep], value[keep], action[keep], strength[keep]
 
     def _subsumed(self, members: np.ndarray) -> np.ndarray:
-        """The general rules of ``members`` that its most general experienced right rule covers."""
+        """Return the general rules of ``members`` its most general proven rule covers."""
         ok = (self._rewarded[members] >= self.params.subsume_after) \
             & (self._punished[members] == 0)
         if not ok.any():
