@@ -173,7 +173,10 @@ def main(argv=None):
         for learner in learners:
             for seed in range(args.seeds):
                 results.append(run(size, learner, seed, steps))
-            print(f'  {size}-bit {learner}: done', flush=True)
+                r = results[-1]
+                print(f'  {size}-bit {learner} seed {seed}: final {r["final_accuracy"]:.3f}, '
+                      f'first 99% window {r["first_good_window"]}, rules {r["rules"]}, '
+                      f'{r["steps_per_second"]:.0f} steps/s', flush=True)
     wall = time.perf_counter() - start
     head = (f'{"mux":>4} {"steps":>7} {"learner":<6} | {"final accuracy":<21} | '
             f'{"first 99% window at":<23} | {"rules":>5} | {"steps/s":>7}')

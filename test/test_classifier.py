@@ -1209,7 +1209,7 @@ def test_the_niche_ga_breeds_in_the_action_set_offspring_that_match_the_message(
     children = cs.rules()[4:]
     assert cs.counters['ga_runs'] == 20 and cs.counters['offspring'] == len(children) > 0
     for rule in children:
-        assert rule.action == '101' and '110010' in matches(cs, rule)
+        assert rule.action == '101' and matches(rule.condition, '110010')
         assert rule.strength == pytest.approx(cs.params.initial_strength, rel=0.1) \
             or rule.rewarded > 0
     assert cs.rules()[3][:2] == ('0#####', '101') and cs.rules()[2][:2] == ('110##0', '011')
@@ -1261,7 +1261,7 @@ def test_general_covering_covers_only_actions_no_matching_rule_advocates():
     assert cs.counters['covered'] == 3
     assert sorted(r.action for r in cs.rules()) == ['00', '01', '10', '11']
     for rule in cs.rules():
-        assert '101010' in matches(cs, rule)
+        assert matches(rule.condition, '101010')
     proven = system(condition_bits=6, action_bits=2, covering=True, cover_all_actions=True,
                     cover_p_hash=0.5, action_set=True)
     proven.add_rule('1#####', '01', 10.0)

@@ -909,33 +909,41 @@ class ClassifierSystem:
 
     def _breed(self, members: np.ndarray, bits: int):
         """Return two offspring of the action set ``members`` (message ``bits``), or None."""
-        p, c = self.params, self.condition_bits
+        p, c, rng = self.params, self.condition_bits, self._rng
         self.counters['ga_runs'] += 1
-        fitness = np.maximum(self._strength[members], 0.0)
-        total = fitness.sum()
-        parents = members[self._rng.choice(members.size, 2,
-                                           p=fitness / total if total > 0 else None)]
-        care, value = self._care[parents], self._value[parents]
-        if c > 1 and self._rng.random() < p.p_crossover:
-            tail = np.uint64((1 << (c - int(self._rng.integers(1, c)))) - 1)  # positions cut..
-            care = (care & ~tail) | (care[::-1] & tail)
-            value = (value & ~tail) | (value[::-1] & tail)
+        wheel = np.cumsum(np.maximum(self._strength[members], 0.0))
+        if wheel[-1] > 0:
+            picks = np.searchsorted(wheel, rng.random(2) * wheel[-1], side='right')
+            parents = members[np.minimum(picks, members.size - 1)].tolist()
+        else:
+            parents = members[rng.integers(0, members.size, 2)].tolist()
+        care = [int(self._care[i]) for i in parents]
+        value = [int(self._value[i]) for i in parents]
+        if c > 1 and rng.random() < p.p_crossover:
+            tail = (1 << (c - int(rng.integers(1, c)))) - 1  # the positions after the cut
+            care = [(care[0] & ~tail) | (care[1] & tail), (care[1] & ~tail) | (care[0] & tail)]
+            value = [(value[0] & ~tail) | (value[1] & tail),
+                     (value[1] & ~tail) | (value[0] & tail)]
         # Mutation: a position becomes # or, if it was #, the message's bit (so both match it).
-        mutate = np.bitwise_or.reduce(
-            (self._rng.random((2, c)) < p.p_mutation).astype(np.uint64) << self._cshift, axis=1)
-        care = care ^ mutate
-        value = (value & ~mutate) | (np.uint64(bits) & mutate & care)
-        action = self._action[parents]
-        strength = np.full(2, min(self._strength[parents].mean(), p.initial_strength)
-                           * p.offspring_strength)
-        keep = np.ones(2, bool)
-        if p.subsume_after:
-            ok = (self._rewarded[parents] >= p.subsume_after) & (self._punished[parents] == 0)
-            for pc, pv in zip(self._care[parents][ok], self._value[parents][ok]):
-                keep &= ((pc & care) != pc) | (((value ^ pv) & pc) != 0)
-        if not keep.any():
+        flips = np.bitwise_or.reduce(
+            (rng.random((2, c)) < p.p_mutation).astype(np.uint64) << self._cshift, axis=1)
+        strength = min((self._strength[parents[0]] + self._strength[parents[1]]) / 2,
+                       p.initial_strength) * p.offspring_strength
+        proven = [i for i in parents if p.subsume_after and self._punished[i] == 0
+                  and self._rewarded[i] >= p.subsume_after]
+        kept = []
+        for k in range(2):
+            m = int(flips[k])
+            ck = care[k] ^ m
+            vk = (value[k] & ~m) | (bits & m & ck)
+            if not any((int(self._care[i]) & ~ck) == 0 and (vk ^ int(self._value[i]))
+                       & int(self._care[i]) == 0 for i in proven):
+                kept.append((ck, vk))
+        if not kept:
             return None
-        return care[keep], value[keep], action[keep], strength[keep]
+        action = self._action[parents[0]]
+        care, value = (np.array(column, np.uint64) for column in zip(*kept))
+        return care, value, np.full(len(kept), action, np.uint64), np.full(len(kept), strength)
 
     def _subsumed(self, members: np.ndarray) -> np.ndarray:
         """Return the general rules of ``members`` its most general proven rule covers."""
