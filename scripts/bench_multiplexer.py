@@ -190,7 +190,7 @@ def main(argv=None):
             print(f'{size:>4} {rs[0]["steps"]:>7} {learner:<6} | '
                   f'{median_iqr([r["final_accuracy"] for r in rs]):<21} | '
                   f'{median_iqr([r["first_good_window"] for r in rs], 0):<23} | '
-                  f'{np.median(rules) if rules else "-":>5} | '
+                  f'{f"{np.median(rules):.0f}" if rules else "-":>5} | '
                   f'{np.median([r["steps_per_second"] for r in rs]):>7.0f}')
     print(f'\n(median [IQR] over {args.seeds} seeds; xcsf: steps are its explore and exploit '
           f'trials, responses its exploit trials; {len(results)} runs in {wall:.0f} s)')

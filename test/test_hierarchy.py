@@ -260,7 +260,7 @@ def test_strongest_rules_give_the_right_answers(env_type):
         assert good >= 9, (name, report)
 
 
-# --- issue 8: no forgetting, and LCS-C's generalisation ------------------------------------
+# --- no forgetting, and LCS-C's generalisation ----------------------------------------------
 
 GENERAL_SEEDS = range(10)
 GENERAL_STEPS = 3000
@@ -268,11 +268,12 @@ MOVES = DIRECTIONS[1:]  # the 8 directions the detectors report while the light 
 
 
 @functools.lru_cache(maxsize=None)
-def general_runs():
+def general_runs(values=()):
     """Env 1 (fixed start: several messages never come), seeds 0-9, 3,000 steps each."""
     runs = []
+    params = {name: Params(**dict(values)) for name in SPECS}
     for seed in GENERAL_SEEDS:
-        experiment = Experiment(world_config(1), TRAINER, seed=seed)
+        experiment = Experiment(world_config(1), TRAINER, params=params, seed=seed)
         right = {name: set() for name in SPECS}
         first_perfect, forgetting = {}, 0
         for step in range(GENERAL_STEPS):
