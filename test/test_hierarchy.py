@@ -296,12 +296,15 @@ def test_no_forgetting_after_the_first_perfect_block():
     """
     An LCS hardly ever errs, after its first perfect block, on an input it had answered right.
 
-    The target is at most 20 such mistakes in 40 runs of 20,000 steps (scripts/bench_learning.py
-    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 1; the engine before
-    issue 8 made about 20 per run).
+    The target is none such mistakes in 40 runs of 20,000 steps (scripts/bench_learning.py
+    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 0). The removal of
+    general rules the message's specific record shows wrong (``remove_known_wrong``) does it:
+    without it the same runs forget (measured: 28).
     """
     forgetting = [forgetting for _, forgetting, _ in general_runs()]
     assert sum(forgetting) <= 2, forgetting
+    without = [forgetting for _, forgetting, _ in general_runs((('remove_known_wrong', False),))]
+    assert sum(without) > 10, without
 
 
 def test_lcs_c_generalises_to_messages_it_never_saw():
