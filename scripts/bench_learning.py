@@ -52,7 +52,7 @@ import sys
 import time
 
 import numpy as np
-from rmlgs_ros.core.classifier import PRESETS, Params
+from rmlgs_ros.core.classifier import Params, PRESETS
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import judge
 from rmlgs_ros.core.roles import MOVERS, SPECS, stream_seed

@@ -6,6 +6,7 @@ out by hand in each test, so the tests check the arithmetic, not a copy of it.
 """
 
 import collections
+import dataclasses
 import json
 import math
 import os
@@ -41,7 +42,7 @@ def quiet(**values):
     base = {'initial_size': 0, 'sigma_bid': 0.0, 'ga_period': 0, 'covering': False,
             'c_bid': 0.1, 'bid1': 1.0, 'bid2': 0.0, 'tax_life': 0.005, 'tax_bid': 0.01,
             'initial_strength': 10.0, 'max_size': 200, 'strength_floor': 0.0,
-            'ga_niche': False, 'subsume_after': 0, **BASE}
+            'ga_niche': False, 'subsume_after': 0, 'offspring_strength': 0.5, **BASE}
     base.update(values)
     return Params(**base)
 
@@ -852,7 +853,7 @@ def test_same_seed_same_run_different_seed_differs():
     """The same seed gives identical rules and actions over 500 cycles; another seed differs."""
     a, b, c = run_seeded(17), run_seeded(17), run_seeded(18)
     assert a == b
-    assert a[2]['ga_runs'] == 4
+    assert a[2]['ga_runs'] == 5   # the niche GA after cycles 100, 200, ..., 500
     assert a[1] != c[1] and a[0] != c[0]
 
 
@@ -1192,7 +1193,8 @@ def test_the_kept_match_sets_change_nothing(tmp_path, seed, values, task):
 
 def niche(**values):
     """Return a hand-built system with the niche GA every cycle and nothing else random."""
-    return system(**{'ga_niche': True, 'ga_period': 1, 'action_set': True, **values})
+    return system(**{'ga_niche': True, 'ga_period': 1, 'action_set': True,
+                     'offspring_strength': 1.0, 'ga_drop_copies': True, **values})
 
 
 def test_the_niche_ga_breeds_in_the_action_set_offspring_that_match_the_message():
@@ -1229,13 +1231,17 @@ def test_the_niche_ga_runs_every_ga_period_cycles_and_not_at_all_with_0():
 def test_an_offspring_an_experienced_right_parent_covers_is_dropped():
     """GA subsumption: a child more specific than an experienced, never punished parent."""
     for after, dropped in ((3, True), (0, False)):
-        cs = niche(p_mutation=1.0, p_crossover=0.0, subsume_after=after, max_size=10)
-        cs.add_rule('1###', '1000', 10.0)
-        for _ in range(4):   # rewarded 4 times; every position mutates: #### -> the message
+        cs = niche(ga_period=0, p_mutation=1.0, p_crossover=0.0, subsume_after=after)
+        cs.add_rule('####', '1000', 10.0)
+        for _ in range(3):   # rewarded 3 times, no GA yet
             cs.act('1000')
             cs.reinforce(3.0)
-        children = [r for r in cs.rules() if r.condition != '1###']
-        assert (not children) == dropped, (after, children)
+        cs.params = dataclasses.replace(cs.params, ga_period=1)
+        cs.act('1000')
+        cs.reinforce(3.0)    # the GA: every position mutates, #### -> 1000
+        assert cs.counters['ga_runs'] == 1
+        children = [r.condition for r in cs.rules() if r.condition != '####']
+        assert children == ([] if dropped else ['1000']), (after, children)
 
 
 def test_the_most_general_experienced_right_rule_subsumes_its_action_set():
