@@ -27,6 +27,7 @@
     lcs.covering: true
     lcs.cover_p_hash: 0.0
     lcs.ga_period: 100
+    lcs.ga_niche: false
     lcs.ga_fraction: 0.2
     lcs.p_crossover: 1.0
     lcs.p_mutation: 0.02
@@ -44,6 +45,7 @@
     lcs.remove_punished_general: true
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
+    lcs.subsume_after: 0
     lcs.remove_known_wrong: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)

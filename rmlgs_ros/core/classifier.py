@@ -9,12 +9,26 @@ matching rule with the winner's action, ``action_set``) pay equation 1's bid ``c
 (``pay_specificity``: the whole ``B``) and share the reward (``R > 0``) or punishment
 (``R < 0``) that arrives before the next cycle: ``S(t + 1) = S(t) - B(t) + R(t) - T(t)`` where
 ``T`` is the life tax (every rule, every cycle) plus the bid tax (every bidder). When the winner is
-rewarded, the other matching rules pay their bid and lose ``others_punishment``. Covering makes a
-specific rule for every action no specific matching rule advocates (``cover_all_actions``), so an
-untried action outbids a punished one. A genetic algorithm breeds part of the store every
-``ga_period`` cycles; offspring are untried rules (at most ``offspring_strength`` x
-``initial_strength``), copies are dropped, and replacement spares experienced rules
-(``protect_experienced``). Each rule counts the times it was rewarded and punished.
+rewarded, the other matching rules pay their bid and lose ``others_punishment``; a general rule
+that is punished is removed (in a deterministic task it is overgeneral).
+
+Covering (``cover_all_actions``): with specific covering (``cover_p_hash`` 0) a rule for every
+action no specific matching rule advocates, so an untried action outbids a punished one; with
+general covering a rule for every action no matching rule advocates, none once a matching rule is
+proven right (rewarded, never punished).
+
+Discovery is a genetic algorithm. By default (``ga_niche``) it runs in the reinforced action set
+every ``ga_period`` cycles, as in XCS: two parents by roulette on strength, single-point
+crossover, mutation of a position to ``#`` or to the message's bit (the offspring match the
+message and advocate the set's action). A rule that is right in many messages is in many action
+sets, so it breeds more: that is the pressure towards general rules. Offspring start as untried
+rules (``offspring_strength`` x the lower of their parents' mean strength and
+``initial_strength``); a child an experienced right parent covers is dropped, and the most general
+experienced right rule of a rewarded action set removes the general rules it covers
+(``subsume_after``). Without ``ga_niche`` the paper's GA breeds ``ga_fraction`` of the whole
+store. Copies are dropped and replacement spares experienced rules (``protect_experienced``).
+Each rule counts the times it was rewarded and punished. ``PRESETS`` names parameter sets:
+``default``, ``paper`` (the paper's mechanisms only) and ``niche`` (the niche GA).
 
 The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
 their values), so matching and taxation are vectorised over the whole store.
@@ -88,6 +102,12 @@ class _Match:
         self.checked = -1  # ClassifierSystem._tried when no general rule was known wrong here
 
 
+def _need(ok, what: str) -> None:
+    """Raise ``ValueError`` naming what is invalid in a rule store unless ``ok``."""
+    if not ok:
+        raise ValueError(f'invalid rule store: {what}')
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -101,14 +121,15 @@ class Params:
     Taxes: ``tax_life`` (every rule, every cycle) and ``tax_bid`` (every bidder), as fractions
     of strength. Store: ``initial_size`` random rules of ``initial_strength``, at most
     ``max_size``; with ``punish_removes`` a rule is removed as soon as a punishment takes it below
-    ``strength_floor`` (and any rule below it when the GA runs). The mechanisms of issue 8
+    ``strength_floor`` (and any rule below it when the GA runs). The other mechanisms
     (``action_set`` ... ``remove_known_wrong``) are described on their fields. ``p_hash`` is the
     chance of a ``#`` in a random
     initial condition; ``covering`` makes a rule of ``initial_strength`` with a random action
     when nothing matches, each position ``#`` with probability ``cover_p_hash``.
-    GA: every ``ga_period`` cycles (0: never) ``ga_fraction`` of the store is bred by
-    roulette-wheel selection, single-point crossover (``p_crossover``) and mutation
-    (``p_mutation`` per position); offspring get ``offspring_strength`` times the lower of
+    GA: every ``ga_period`` cycles (0: never), in the reinforced action set (``ga_niche``,
+    two offspring) or over the whole store (``ga_fraction`` of it), by roulette-wheel
+    selection, single-point crossover (``p_crossover``) and mutation (``p_mutation`` per
+    position); offspring get ``offspring_strength`` times the lower of
     their parents' mean strength and ``initial_strength`` and are added while the store has
     room, then replace weak rules by
     ``replacement``: ``'crowding'`` (SCS: the most similar of ``crowding_factor``
@@ -148,9 +169,15 @@ class Params:
     cover_p_hash: float = dataclasses.field(default=0.0, metadata={
         'doc': 'probability of # in a covering condition', 'range': Range(0, 1)})
     ga_period: int = dataclasses.field(default=100, metadata={
-        'doc': 'cycles between GA runs (0: no GA)', 'range': Range(0)})
+        'doc': ('the GA runs every ga_period cycles (0: no GA): with ga_niche in the reinforced '
+                'action set, else over the whole store'), 'range': Range(0)})
+    ga_niche: bool = dataclasses.field(default=False, metadata={'doc': (
+        'the GA breeds two offspring from the reinforced action set (roulette on strength, '
+        'mutation to # or the message bit, so they match it): general rules that are right in '
+        'more messages are in more action sets and breed more (false: ga_fraction of the whole '
+        "store is bred, the paper's panmictic GA)")})
     ga_fraction: float = dataclasses.field(default=0.2, metadata={
-        'doc': 'fraction of the store bred per GA run', 'range': Range(0, 1)})
+        'doc': 'without ga_niche: fraction of the store bred per GA run', 'range': Range(0, 1)})
     p_crossover: float = dataclasses.field(default=1.0, metadata={
         'doc': 'probability of single-point crossover per pair', 'range': Range(0, 1)})
     p_mutation: float = dataclasses.field(default=0.02, metadata={
@@ -176,9 +203,10 @@ class Params:
         'its bid and loses this much (0: off; the paper: punishment for the others)'),
         'range': Range(0)})
     cover_all_actions: bool = dataclasses.field(default=True, metadata={'doc': (
-        'covering makes a specific rule for every action that no specific matching rule '
-        'advocates, so untried actions outbid punished ones (false: one rule with a random '
-        'action when nothing matches; actions wider than 8 bits always so)')})
+        'covering makes a rule for every action that no specific matching rule advocates, so '
+        'untried actions outbid punished ones (with cover_p_hash > 0: that no matching rule '
+        'advocates, and none once a matching rule is proven right; false: one rule with a '
+        'random action when nothing matches; actions wider than 8 bits always so)')})
     punish_removes: bool = dataclasses.field(default=False, metadata={'doc': (
         'a rule that a punishment takes below strength_floor is removed at once, and the GA '
         'removes every rule below it (false: removal is left to replacement)')})
@@ -194,6 +222,10 @@ class Params:
         "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
     ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
         'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
+    subsume_after: int = dataclasses.field(default=0, metadata={'doc': (
+        'GA subsumption: an offspring is dropped when a parent with its action, rewarded at '
+        'least this many times and never punished, covers its condition (0: off)'),
+        'range': Range(0)})
     remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
         'before the auction, a general matching rule is removed when the specific rules of the '
         'message show its action wrong there (a punished, never rewarded one with that action, '
@@ -238,6 +270,33 @@ class Params:
     def to_dict(self) -> dict:
         """Return the parameters as a plain dict."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> 'Params':
+        """Return the preset ``name`` (``PRESETS``), with ``overrides`` on top."""
+        if name not in PRESETS:
+            raise ValueError(f'unknown preset {name!r}: expected one of {", ".join(PRESETS)}')
+        return cls.from_dict({**PRESETS[name], **overrides})
+
+
+PRESETS = {
+    # The engine's defaults: the paper's mechanisms and the additions that do the learning.
+    'default': {},
+    # The paper's mechanisms and nothing else: ternary rules with strength, the auction with
+    # noise on equation 1's bid (B = c_bid * S), the winner alone pays and is reinforced (reward
+    # and punishment), life and bid tax, a random initial population, and the panmictic GA
+    # (roulette selection, crossover, mutation; SCS crowding replacement) as the only discovery,
+    # into a store that grows to max_size. No covering and none of the additions.
+    'paper': {
+        'bid2': 0.0, 'covering': False, 'cover_all_actions': False, 'action_set': False,
+        'others_punishment': 0.0, 'punish_removes': False, 'protect_experienced': False,
+        'remove_punished_general': False, 'pay_specificity': False, 'ga_drop_copies': False,
+        'remove_known_wrong': False, 'ga_niche': False, 'ga_period': 100, 'subsume_after': 0,
+        'offspring_strength': 0.5},
+    # The niche GA (in the reinforced action set, every cycle) with subsumption: the GA that
+    # discovers general rules where generalisation pays (the multiplexer).
+    'niche': {'ga_niche': True, 'ga_period': 1, 'offspring_strength': 1.0, 'subsume_after': 20},
+}
 
 
 def check_bits(message, length: int, alphabet=_BINARY, what='message') -> str:
@@ -308,6 +367,7 @@ class ClassifierSystem:
         self._ashift = np.arange(action_bits - 1, -1, -1, dtype=np.uint64)
         self._allocate(self.params.max_size)
         self._pending: Optional[int] = None
+        self._pending_bits = 0  # the message of the pending cycle (the niche GA's)
         self._last_bid: Optional[float] = None
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.messages = MessageList(self.params.message_list_size, condition_bits)
@@ -377,7 +437,7 @@ class ClassifierSystem:
         if self._pending is not None:
             self.counters['unrewarded'] += 1
             self._pending = None
-        if p.learning and p.ga_period and self.counters['cycles'] \
+        if p.learning and p.ga_period and not p.ga_niche and self.counters['cycles'] \
                 and self.counters['cycles'] % p.ga_period == 0:
             self._ga()
         found = self._matching(bits)
@@ -410,7 +470,7 @@ class ClassifierSystem:
             self._strength[matched] -= p.tax_bid * strength
             pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
             self._strength[matched[same]] -= pay
-        self._pending = winner
+        self._pending, self._pending_bits = winner, bits
         self._pending_set = matched[same]
         self._pending_others = others
         # What the winner was charged (the bucket brigade passes it on).
@@ -448,9 +508,18 @@ class ClassifierSystem:
             punished = winners if reward < 0 else (others if p.others_punishment > 0
                                                    and reward > 0 else winners[:0])
             doomed.append(punished[self._spec[punished] < self.condition_bits])
-        if doomed and any(d.size for d in doomed):
-            for i in np.unique(np.concatenate(doomed))[::-1].tolist():
-                self._remove(i)
+        if p.subsume_after and reward > 0:
+            doomed.append(self._subsumed(winners))
+        doomed = np.unique(np.concatenate(doomed)) if doomed else winners[:0]
+        children = None
+        if p.ga_niche and p.ga_period and self.counters['cycles'] % p.ga_period == 0:
+            parents = winners[~np.isin(winners, doomed)] if doomed.size else winners
+            if parents.size:
+                children = self._breed(parents, self._pending_bits)
+        for i in doomed[::-1].tolist():
+            self._remove(i)
+        if children is not None:
+            self._add_offspring(*children)
 
     def post(self, messages: Iterable[str], tag=None) -> None:
         """Queue messages on the message list (all or none), each with ``tag``."""
@@ -475,6 +544,8 @@ class ClassifierSystem:
             'pending': self._pending,
             'pending_set': self._pending_set.tolist() if self._pending is not None else [],
             'pending_others': self._pending_others.tolist() if self._pending is not None else [],
+            'pending_message': (format(self._pending_bits, f'0{self.condition_bits}b')
+                                if self._pending is not None else None),
             'messages': [list(item) for item in self.messages],
             'rng': self._rng.bit_generator.state,
             'rules': [list(row) for row in zip(*columns[:3], *columns[4:])],
@@ -510,57 +581,63 @@ class ClassifierSystem:
             raise ValueError(f'{path}: {e}') from None
         return data.get('extra')
 
-    def set_state(self, data: dict) -> None:
-        """Restore a ``state()``; validate all of it first, so a bad one changes nothing."""
-        def need(ok, what):
-            if not ok:
-                raise ValueError(f'invalid rule store: {what}')
-
-        need(isinstance(data, dict) and data.get('format') == FORMAT, f'format is not {FORMAT}')
-        for key in ('condition_bits', 'action_bits'):
-            need(data.get(key) == getattr(self, key),
-                 f'{key} is {data.get(key)!r}, this system has {getattr(self, key)}')
-        rules = data.get('rules')
-        need(isinstance(rules, list), 'rules missing')
-        need(len(rules) <= self.params.max_size,
-             f'{len(rules)} rules exceed max_size {self.params.max_size}')
+    def _read_rules(self, rules) -> tuple:
+        """Return the store's arrays (care, value, action, strength, record) of ``rules``."""
         care, value, action, strength, record = [], [], [], [], []
         for i, rule in enumerate(rules):
-            need(isinstance(rule, list) and len(rule) in (3, 5),
-                 f'rule {i} is not [cond, action, S] or [cond, action, S, rewarded, punished]')
+            _need(isinstance(rule, list) and len(rule) in (3, 5),
+                  f'rule {i} is not [cond, action, S] or [cond, action, S, rewarded, punished]')
             try:
                 check_bits(rule[0], self.condition_bits, _TERNARY, 'condition')
                 check_bits(rule[1], self.action_bits, what='action')
             except ValueError as e:
                 raise ValueError(f'invalid rule store: rule {i}: {e}') from None
-            need(_is_number(rule[2]), f'rule {i}: strength {rule[2]!r}')
+            _need(_is_number(rule[2]), f'rule {i}: strength {rule[2]!r}')
             counts = rule[3:] or [0, 0]
-            need(all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts),
-                 f'rule {i}: rewarded / punished counts {counts!r}')
+            _need(all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts),
+                  f'rule {i}: rewarded / punished counts {counts!r}')
             record.append(counts)
             c, v = self._encode_condition(rule[0])
             care.append(c)
             value.append(v)
             action.append(int(rule[1], 2))
             strength.append(float(rule[2]))
+        return care, value, action, strength, record
+
+    def set_state(self, data: dict) -> None:
+        """Restore a ``state()``; validate all of it first, so a bad one changes nothing."""
+        _need(isinstance(data, dict) and data.get('format') == FORMAT, f'format is not {FORMAT}')
+        for key in ('condition_bits', 'action_bits'):
+            _need(data.get(key) == getattr(self, key),
+                  f'{key} is {data.get(key)!r}, this system has {getattr(self, key)}')
+        rules = data.get('rules')
+        _need(isinstance(rules, list), 'rules missing')
+        _need(len(rules) <= self.params.max_size,
+              f'{len(rules)} rules exceed max_size {self.params.max_size}')
+        care, value, action, strength, record = self._read_rules(rules)
         counters = data.get('counters')
-        need(isinstance(counters, dict) and set(counters) == set(COUNTERS)
-             and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
-                     for v in counters.values()), 'counters')
+        _need(isinstance(counters, dict) and set(counters) == set(COUNTERS)
+              and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                      for v in counters.values()), 'counters')
         pending = data.get('pending')
-        need(pending is None or (isinstance(pending, int) and not isinstance(pending, bool)
-                                 and 0 <= pending < len(rules)),
-             'pending')
+        _need(pending is None or (isinstance(pending, int) and not isinstance(pending, bool)
+                                  and 0 <= pending < len(rules)),
+              'pending')
         sets = []
         for key, default in (('pending_set', [] if pending is None else [pending]),
                              ('pending_others', [])):
             # With nothing pending the sets mean nothing (files of earlier versions kept them
             # after the reward, pointing past the store once rules were removed): not read.
             members = data.get(key, default) if pending is not None else []
-            need(isinstance(members, list) and all(
-                isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
-                for j in members), key)
+            _need(isinstance(members, list) and all(
+                 isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
+                 for j in members), key)
             sets.append(np.array(members, dtype=np.int64))
+        bits = data.get('pending_message')
+        try:
+            bits = 0 if bits is None else int(check_bits(bits, self.condition_bits), 2)
+        except (TypeError, ValueError):
+            _need(False, 'pending_message')
         messages = MessageList(self.params.message_list_size, self.condition_bits)
         try:
             for message, tag in data.get('messages', []):
@@ -581,7 +658,7 @@ class ClassifierSystem:
             self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
         self.counters = dict(counters)
-        self._pending = pending
+        self._pending, self._pending_bits = pending, bits
         self._pending_set, self._pending_others = sets
         self.messages = messages
         self._rng = rng
@@ -768,8 +845,12 @@ class ClassifierSystem:
         if found.full:
             return 0
         actions = 1 << self.action_bits
-        have = set(self._action[found.specific].tolist())
-        if len(have) == actions:
+        if self.params.cover_p_hash > 0:  # general covering: what any matching rule advocates
+            have = set(found.actions.tolist())
+            proven = ((self._rewarded[found.rules] > 0) & (self._punished[found.rules] == 0)).any()
+        else:  # specific covering: the message's own record
+            have, proven = set(self._action[found.specific].tolist()), False
+        if len(have) == actions or proven:
             found.full = True
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
@@ -813,33 +894,7 @@ class ClassifierSystem:
         parent_strength = np.minimum(
             self._strength[parents].reshape(-1, 2).mean(axis=1).repeat(2),
             p.initial_strength) * p.offspring_strength
-        care, value, action = self._encode(children)
-        if p.ga_drop_copies:
-            new = self._keys(care, value, action)
-            _, first = np.unique(new, return_index=True)
-            fresh = np.zeros(count, bool)
-            fresh[first] = True
-            fresh &= ~np.isin(new, self._keys(self._care[:n], self._value[:n], self._action[:n]))
-            care, value, action = care[fresh], value[fresh], action[fresh]
-            parent_strength = parent_strength[fresh]
-            count = int(fresh.sum())
-
-        room = min(len(self._care) - n, count)
-        self._append(care[:room], value[:room], action[:room], parent_strength[:room])
-        self._offspring[n:n + room] = True
-        if room < count:
-            rest = slice(room, count)
-            victims = self._victims(care[rest], value[rest], n)  # old rules only
-            victims, first = np.unique(victims, return_index=True)
-            chosen = np.arange(room, count)[first]
-            spared = ~np.isfinite(self._replace_key(n)[victims])
-            victims, chosen = victims[~spared], chosen[~spared]
-            self._put(victims, care[chosen], value[chosen], action[chosen],
-                      parent_strength[chosen])
-            self._offspring[victims] = True
-            self.counters['removed'] += len(victims)
-            count = room + len(victims)
-        self.counters['offspring'] += count
+        self._add_offspring(*self._encode(children), parent_strength)
         keep = self._strength[:self._n] >= p.strength_floor
         if p.punish_removes and not keep.all():
             n = int(keep.sum())
@@ -848,6 +903,87 @@ class ClassifierSystem:
             self.counters['removed'] += self._n - n
             self._n = n
             self._matches = {}
+
+    def _breed(self, members: np.ndarray, bits: int):
+        """Return two offspring of the action set ``members`` (message ``bits``), or None."""
+        p, c, rng = self.params, self.condition_bits, self._rng
+        self.counters['ga_runs'] += 1
+        wheel = np.cumsum(np.maximum(self._strength[members], 0.0))
+        if wheel[-1] > 0:
+            picks = np.searchsorted(wheel, rng.random(2) * wheel[-1], side='right')
+            parents = members[np.minimum(picks, members.size - 1)].tolist()
+        else:
+            parents = members[rng.integers(0, members.size, 2)].tolist()
+        care = [int(self._care[i]) for i in parents]
+        value = [int(self._value[i]) for i in parents]
+        if c > 1 and rng.random() < p.p_crossover:
+            tail = (1 << (c - int(rng.integers(1, c)))) - 1  # the positions after the cut
+            care = [(care[0] & ~tail) | (care[1] & tail), (care[1] & ~tail) | (care[0] & tail)]
+            value = [(value[0] & ~tail) | (value[1] & tail),
+                     (value[1] & ~tail) | (value[0] & tail)]
+        # Mutation: a position becomes # or, if it was #, the message's bit (so both match it).
+        flips = np.bitwise_or.reduce(
+            (rng.random((2, c)) < p.p_mutation).astype(np.uint64) << self._cshift, axis=1)
+        strength = min((self._strength[parents[0]] + self._strength[parents[1]]) / 2,
+                       p.initial_strength) * p.offspring_strength
+        proven = [i for i in parents if p.subsume_after and self._punished[i] == 0
+                  and self._rewarded[i] >= p.subsume_after]
+        kept = []
+        for k in range(2):
+            m = int(flips[k])
+            ck = care[k] ^ m
+            vk = (value[k] & ~m) | (bits & m & ck)
+            if not any((int(self._care[i]) & ~ck) == 0 and (vk ^ int(self._value[i]))
+                       & int(self._care[i]) == 0 for i in proven):
+                kept.append((ck, vk))
+        if not kept:
+            return None
+        action = self._action[parents[0]]
+        care, value = (np.array(column, np.uint64) for column in zip(*kept))
+        return care, value, np.full(len(kept), action, np.uint64), np.full(len(kept), strength)
+
+    def _subsumed(self, members: np.ndarray) -> np.ndarray:
+        """Return the general rules of ``members`` its most general proven rule covers."""
+        ok = (self._rewarded[members] >= self.params.subsume_after) \
+            & (self._punished[members] == 0)
+        if not ok.any():
+            return members[:0]
+        best = members[ok][int(self._spec[members[ok]].argmin())]
+        pc, pv = self._care[best], self._value[best]
+        care, value = self._care[members], self._value[members]
+        covered = ((pc & care) == pc) & (((value ^ pv) & pc) == 0) & (members != best) \
+            & (self._spec[members] < self.condition_bits)
+        return members[covered]
+
+    def _add_offspring(self, care, value, action, strength) -> None:
+        """Add offspring while the store has room, then replace (``replacement``)."""
+        p, n, count = self.params, self._n, len(care)
+        if p.ga_drop_copies:
+            fresh = np.ones(count, bool)
+            for j in range(count):  # a few offspring: one comparison with the store each
+                same = (self._care[:n] == care[j]) & (self._value[:n] == value[j]) \
+                    & (self._action[:n] == action[j])
+                fresh[j] = not same.any() and not any(
+                    care[i] == care[j] and value[i] == value[j] and action[i] == action[j]
+                    for i in range(j) if fresh[i])
+            care, value, action = care[fresh], value[fresh], action[fresh]
+            strength = strength[fresh]
+            count = int(fresh.sum())
+        room = min(len(self._care) - n, count)
+        self._append(care[:room], value[:room], action[:room], strength[:room])
+        self._offspring[n:n + room] = True
+        if room < count:
+            rest = slice(room, count)
+            victims = self._victims(care[rest], value[rest], n)  # old rules only
+            victims, first = np.unique(victims, return_index=True)
+            chosen = np.arange(room, count)[first]
+            spared = ~np.isfinite(self._replace_key(n)[victims])
+            victims, chosen = victims[~spared], chosen[~spared]
+            self._put(victims, care[chosen], value[chosen], action[chosen], strength[chosen])
+            self._offspring[victims] = True
+            self.counters['removed'] += len(victims)
+            count = room + len(victims)
+        self.counters['offspring'] += count
 
     @staticmethod
     def _keys(care, value, action) -> np.ndarray:
