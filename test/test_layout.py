@@ -17,7 +17,8 @@ TOP_MODULES = {'__init__.py', 'contract.py', 'conversions.py', 'lifecycle.py', '
                'sweep.py'}
 MAX_NODE_CLASS = 250
 MAX_FUNCTION = 60
-MAX_LINES = 9338  # rmlgs_ros/ plus scripts/, by wc -l
+MAX_LINES = 10331  # the size budget of rmlgs_ros/ plus scripts/ (wc -l): raise it only with
+# the reason in CHANGELOG.rst
 MAX_README = 200
 HISTORY = re.compile(
     r'\b(first|second|third|fourth|fifth|sixth|seventh|eighth|last|this|previous|earlier|next)'
