@@ -37,6 +37,7 @@ ALL_LCS = (*LCS_NAMES, FLAT)  # every LCS of either architecture
 ARCHITECTURES = ('hierarchy', 'flat')
 SCHEDULES = ('holistic', 'modular')
 CREDITS = ('immediate', 'bucket_brigade')
+CHOICES = {'architecture': ARCHITECTURES, 'schedule': SCHEDULES, 'credit': CREDITS}
 POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specificity', 'covered',
                      'offspring', 'offspring_winners', 'removed')
 
@@ -130,8 +131,9 @@ def stream_seed(seed: int, name: str) -> list:
 def check_options(architecture: str, schedule: str, credit: str, pretrain_steps: int = 1000,
                   population_period: int = 100) -> None:
     """Raise ``ParameterError`` naming the option when a combination is invalid or meaningless."""
-    for name, value, allowed in (('architecture', architecture, ARCHITECTURES),
-                                 ('schedule', schedule, SCHEDULES), ('credit', credit, CREDITS)):
+    values = {'architecture': architecture, 'schedule': schedule, 'credit': credit}
+    for name, allowed in CHOICES.items():
+        value = values[name]
         if value not in allowed:
             raise ParameterError(name, f'{name} {value!r}: expected one of {", ".join(allowed)}')
     for name, value in (('pretrain_steps', pretrain_steps),

@@ -130,9 +130,7 @@ class JournalCheckpoint(_Checked):
     path: str = param('', 'journal the node is saved to after each step (empty: none)', True)
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
 
-    def _rules(self):
-        problem = _path_problem(self.path)
-        return (('path', not problem, problem),)
+    _rules = LcsCheckpoint._rules  # the path is checked as the rule store's
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,14 +11,13 @@ import os
 import sys
 
 from rmlgs_ros.core.errors import ParameterError
-from rmlgs_ros.core.roles import ARCHITECTURES, CREDITS, Options, SCHEDULES
+from rmlgs_ros.core.roles import CHOICES, Options
 from rmlgs_ros.core.world import ENV_TYPES
 from rmlgs_ros.supervisor.run import run_experiment
 from rmlgs_ros.supervisor.settings import (check_names, INSTRUMENTS, load_params, merge,
                                            section, SetupError, SHARED, value_of)
 import yaml
 
-CHOICES = {'architecture': ARCHITECTURES, 'schedule': SCHEDULES, 'credit': CREDITS}
 # The run's values a flag sets, else the user's parameters: (flag, node, parameter, default).
 RUN_VALUES = (('env_type', 'world', 'world.env_type', 1), ('steps', 'world', 'steps', 2000),
               ('seed', 'world', 'seed', 0))
