@@ -985,12 +985,6 @@ class ClassifierSystem:
             count = room + len(victims)
         self.counters['offspring'] += count
 
-    @staticmethod
-    def _keys(care, value, action) -> np.ndarray:
-        """One comparable key per rule (its condition and action)."""
-        rows = np.ascontiguousarray(np.stack([care, value, action], axis=1).astype(np.uint64))
-        return rows.view(np.dtype((np.void, 24))).ravel()
-
     def _victims(self, care, value, n: int) -> np.ndarray:
         """Choose one of the first ``n`` rules to replace for each child (crowding or weakest)."""
         p, k = self.params, len(care)
