@@ -119,7 +119,9 @@ def _check_layout(msg, expected: MultiArrayLayout, what: str) -> None:
     want = expected.dim[0]
     if layout.data_offset or len(dim) != 1 or dim[0].label != want.label \
             or dim[0].size != want.size:
-        raise ValueError(f'{what}: layout {[d.label for d in dim]} is not [{want.label!r}]')
+        found = [(d.label, d.size) for d in dim]
+        raise ValueError(f'{what}: layout {found} (label, size) is not {[(want.label, want.size)]}'
+                         + (f', data_offset {layout.data_offset}' if layout.data_offset else ''))
 
 
 def _step(value, what: str) -> int:

@@ -16,8 +16,9 @@ from helpers import (BIN, core_rows, core_run, finish, leftovers, option_args, r
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_from_ros, bits_to_ros, payment_from_ros, payment_to_ros,
-                                   reward_to_ros, step_done_to_ros)
+from rmlgs_ros.conversions import (applied_to_ros, bits_from_ros, bits_to_ros, payment_from_ros,
+                                   payment_to_ros, reward_to_ros, step_done_to_ros)
+from rmlgs_ros.core.record import applied_fields
 from rmlgs_ros.core.roles import MOVERS
 from rmlgs_ros.nodes import factory
 from rmlgs_ros.nodes.base import make_executor
@@ -172,8 +173,14 @@ def test_bad_and_stale_payments_change_nothing(system_factory, ros_context):
     ('flat', {}, ('done', 'next', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('next', 'done', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('done', 'next', 'reward'))])
-def test_the_next_step_before_the_reward_is_held(make_node, ros_context, role, options, order):
-    """The world's step k+1 before step_done k or the reward (payment) k: answered, no resend."""
+def test_the_next_step_before_it_is_pending_waits_for_the_resend(make_node, ros_context, role,
+                                                                  options, order):
+    """
+    The world's step k+1 before step_done k or the reward (payment) k changes nothing.
+
+    It is dropped; the world's resend of it, once step_done k (after the world's applied k)
+    and the reward are in, is answered.
+    """
     node = make_node(factory.make_node, role, cli_args=['--ros-args', *option_args(options)])
     probe = make_node(rclpy.create_node, 'probe')
     executor = make_executor(ros_context)
@@ -184,7 +191,7 @@ def test_the_next_step_before_the_reward_is_held(make_node, ros_context, role, o
     c.subscribe(probe, c.lcs_topic(role, 'action'),
                 lambda m: actions.append(bits_from_ros(m, width)[0]))
     pubs = {'observation': c.advertise(probe, c.OBSERVATION),
-            'done': c.advertise(probe, c.STEP_DONE)}
+            'done': c.advertise(probe, c.STEP_DONE), 'applied': c.advertise(probe, c.APPLIED)}
     if role == 'flat':
         pubs['reward'], reward = c.advertise(probe, c.lcs_topic(role, 'reward')), reward_to_ros
     else:
@@ -195,11 +202,13 @@ def test_the_next_step_before_the_reward_is_held(make_node, ros_context, role, o
                       10)
     pubs['observation'].publish(bits_to_ros(0, '01000'))
     assert spin_until(executor, lambda: actions == [0], 10)
+    pubs['applied'].publish(applied_to_ros(0, applied_fields((0, 1), 1, (2, 3), (4, 5))))
     for what in order:
         topic, msg = messages[what]
         pubs[topic].publish(msg)
         spin_until(executor, lambda: False, 0.2)  # each one in, in this order
-    assert spin_until(executor, lambda: actions == [0, 1], 10), actions
-    assert node.recorded.last == 0 and node.pending_step == 1
-    assert node.dropped == 0
+    assert node.recorded.last == 0 and node.last_step == 0 and 1 not in actions
+    pubs['observation'].publish(messages['next'][1])  # the world sends it again
+    assert spin_until(executor, lambda: 1 in actions, 10), actions
+    assert actions.count(1) == 1 and node.last_step == 1 and node.pending_step == 1
     executor.shutdown()

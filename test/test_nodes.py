@@ -102,28 +102,41 @@ def test_figures_every_period_and_after_the_last_step(system_factory):
     assert spin_until(s.executor, lambda: s.lines[-1].startswith('step=22 |'), 10)
 
 
-def test_lcs_c_takes_the_next_step_before_its_step_done_once_rewarded(ros_context):
-    """
-    The world's next observation may overtake the trainer's step_done (another publisher).
+def applied(step):
+    """Return the world's applied message of ``step`` (a move north, the robot and the light)."""
+    from rmlgs_ros.conversions import applied_to_ros
+    from rmlgs_ros.core.record import applied_fields
+    return applied_to_ros(step, applied_fields((0, 1), 1, (2, 3), (4, 5)))
 
-    LCS-C, answered and rewarded for the pending step, takes it at once: no wait for a resend.
-    Before it is rewarded, an input for the next step is dropped, as any other step's.
+
+def test_lcs_c_takes_a_step_only_once_it_is_pending(ros_context):
+    """
+    A step_done or an observation of the next step changes nothing until that step is pending.
+
+    A step_done is taken once the world applied its step (its applied, or its observation of
+    the step after); the next step, once LCS-C was rewarded and that step_done is in. An earlier
+    observation is dropped (the world sends it again).
     """
     from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
     from rmlgs_ros.nodes.factory import make_node
     node = make_node('lcs_c', context=ros_context)
     try:
         node.on_input(bits_to_ros(0, '01100'))
-        assert node.last_step == 0 and node.pending_step == 0
-        node.on_input(bits_to_ros(1, '00011'))  # not rewarded yet: dropped
-        assert node.last_step == 0 and node.dropped == 1
         node.on_reward(reward_to_ros(0, 3.0))
-        node.on_input(bits_to_ros(1, '00011'))  # step_done(0) is still on its way
-        assert node.last_step == 1 and node.pending_step == 1 and node.dropped == 1
-        node.on_step_done(step_done_to_ros(0))
-        assert node.recorded.last == 0 and node.dropped == 1
+        node.on_step_done(step_done_to_ros(0))  # nothing says the world applied step 0: held
+        assert node.recorded.last == -1 and node.last_step == 0
+        node.on_input(bits_to_ros(1, '00011'))  # the world's step 1: step 0 was applied
+        assert node.recorded.last == 0 and node.last_step == 1 and node.dropped == 0
         node.on_input(bits_to_ros(2, '00011'))  # step 1 is not rewarded: dropped
+        node.on_reward(reward_to_ros(1, 3.0))
+        node.on_input(bits_to_ros(2, '00011'))  # rewarded, but step_done(1) is not in: dropped
         assert node.last_step == 1 and node.dropped == 2
+        node.on_applied(applied(1))
+        node.on_step_done(step_done_to_ros(2))  # a step the world has not applied: held
+        node.on_step_done(step_done_to_ros(1))
+        assert node.recorded.last == 1
+        node.on_input(bits_to_ros(2, '00011'))  # the world sends it again
+        assert node.last_step == 2 and node.pending_step == 2 and node.recorded.last == 1
     finally:
         node.destroy_node()
 
@@ -145,6 +158,7 @@ def test_lcs_c_asks_again_for_a_reward_lost_before_the_trainer_matched_it(ros_co
     node.action_pub.publish = sent.append
     try:
         node.on_input(bits_to_ros(0, '01100'))
+        node.on_applied(applied(0))
         node.on_step_done(step_done_to_ros(0))
         assert node.recorded.last == -1 and len(sent) == 1  # held until the reward comes
         node.on_input(bits_to_ros(1, '00011'))

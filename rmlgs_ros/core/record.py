@@ -122,6 +122,56 @@ class Episodes:
         return episode
 
 
+class WorldSteps:
+    """
+    The world's own messages of each step, as heard: a record must be made of them.
+
+    A record of a step is the world's when its observation, positions and applied move are
+    among the ``observation``, ``state`` and ``applied`` messages heard for that step (at most
+    ``CANDIDATES`` of each kind, a new one replacing the oldest), so a record forged for a step
+    the world has not made yet is found out. Steps older than ``keep`` steps are forgotten.
+    """
+
+    CANDIDATES = 4
+    KINDS = ('observation', 'state', 'applied')
+
+    def __init__(self, keep: int = 1000):
+        self.keep = keep
+        self.steps = {}  # step -> {kind: [values]}
+        self.last = -1   # the latest step heard
+
+    def add(self, step: int, kind: str, value) -> None:
+        """Keep a message of the world (``kind`` one of ``KINDS``) for ``step``."""
+        if step < self.last - self.keep:
+            return
+        values = self.steps.setdefault(step, {k: [] for k in self.KINDS})[kind]
+        if value not in values:
+            values.append(value)
+            del values[:-self.CANDIDATES]
+        self.last = max(self.last, step)
+        for old in [s for s in self.steps if s < self.last - self.keep]:
+            del self.steps[old]
+
+    def verdict(self, record: dict) -> Optional[str]:
+        """
+        Return '' if ``record`` is made of its step's messages, else what is not; None: not yet.
+
+        Not yet: a kind of the step's messages is not heard yet, and none of a later step (they
+        would mean that the world went on: this step's were lost here, and cannot be checked).
+        """
+        step = record['step']
+        heard = self.steps.get(step, {k: [] for k in self.KINDS})
+        if not all(heard.values()):
+            return None if self.last <= step else ''
+        state = {'goal': record['goal'], 'light': record['light'], 'robots': record['robots']}
+        applied = {k: record[k] for k in APPLIED_FIELDS}
+        for kind, value in (('observation', record['observation']), ('state', state),
+                            ('applied', applied)):
+            if value not in heard[kind]:
+                return f'its {kind} is not one the world sent for step {step}'
+        return ''
+
+
 def disagreements(record: dict, previous: Optional[dict] = None) -> list:
     """
     Return what in a checked record does not agree (empty: all of it does).

@@ -53,13 +53,26 @@ class RmlgsNode(Node):
     """
     A node of the step loop, named ``kind`` by default, with the parameters of its kind.
 
-    It counts and warns (rate-limited) about what it drops.
+    It counts and warns (rate-limited) about what it drops. A callback that cannot write a file
+    (a full disk) ends it: the error is kept in ``failure``, no callback runs after it, and
+    ``run`` says it in one line (exit 74).
     """
 
     def __init__(self, kind: str, **kwargs):
         super().__init__(kwargs.pop('node_name', kind), **kwargs)
         self.dropped = 0
+        self.failure: Optional[OSError] = None
         self.parameters = Parameters(self, kind)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        """Create a subscription whose callback ends the node cleanly on an ``OSError``."""
+        def guarded(msg):
+            if self.failure is None:
+                try:
+                    callback(msg)
+                except OSError as e:
+                    self.failure = e
+        return super().create_subscription(msg_type, topic, guarded, qos_profile, **kwargs)
 
     @property
     def config(self) -> dict:
@@ -155,6 +168,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
             born = next_check = time.monotonic()
             while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
                 spin_for(executor)
+                if getattr(node, 'failure', None) is not None:
+                    raise node.failure
                 if not supervised and time.monotonic() >= next_check:
                     next_check = time.monotonic() + GRAPH_CHECK_PERIOD
                     if time.monotonic() - born < NEWCOMER_AGE:

@@ -2,8 +2,7 @@
 The flat architecture's one LCS as a node: it reads the world's observation and moves the robot.
 
 It reads the observation as LCS-C does and moves as LCS-1/2 do, the cells from its speed bit
-(``move_and_cells``). Its reward and the trainer's step_done go out together, so the reward may
-come after the world's next step: that input is held until its step is pending.
+(``move_and_cells``).
 """
 
 from typing import Optional
@@ -18,8 +17,6 @@ from rmlgs_ros.nodes.parameters import ConfigError
 
 class FlatNode(EveryStepNode):
     """The flat LCS: 5 bits -> 4 move flags and a speed bit."""
-
-    holds_next = True
 
     def __init__(self, **kwargs):
         super().__init__(FLAT, **kwargs)

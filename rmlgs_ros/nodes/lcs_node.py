@@ -5,7 +5,9 @@ It queues each input (the step and its bits) and serves one per cycle, once the 
 previous action has arrived: the reward for step k is applied before it acts on step k+1. Its
 action goes to ``~/action``; its role (``RouterNode``, ``MoverNode``, ``FlatNode``) says where its
 inputs come from, which it takes for which step, and what else an answer publishes. It learns
-the pending step from ``step_done``, one step at a time (``RecordedSteps``); a message for a step
+the pending step from ``step_done``, one step at a time (``RecordedSteps``), and takes a
+step_done only once the world has applied that step (its ``applied``, or its observation of the
+next step): a step_done forged ahead of the world changes nothing. A message for a step
 it does not take is dropped and counted, a repeated input for the step it answered gets the same
 answer again, anything malformed is dropped with a warning. Every ``population_period`` cycles,
 after the reward, it publishes a sample of its store on ``~/population``.
@@ -16,8 +18,8 @@ import math
 from typing import Optional
 
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (bits_from_ros, population_to_ros, reward_from_ros,
-                                   step_done_from_ros)
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, population_to_ros,
+                                   reward_from_ros, step_done_from_ros)
 from rmlgs_ros.core.classifier import check_bits, ClassifierSystem, Params
 from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.experiment import payment_of, population_row, Responder
@@ -26,7 +28,8 @@ from rmlgs_ros.core.roles import stream_seed
 from rmlgs_ros.nodes.base import RmlgsNode
 from rmlgs_ros.nodes.parameters import ConfigError, on_set
 
-CANDIDATES = 4  # different observations (and held inputs) kept per step
+CANDIDATES = 4  # different observations (and held inputs, held step_done) kept per step
+AHEAD = 16  # steps past the last it knew of that the world may be heard to have applied
 KEEP = 2  # recorded steps whose observations are kept (a forged step_done may come early)
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
 
@@ -35,19 +38,20 @@ class RecordedSteps:
     """
     The last step the trainer recorded, as a node of the step loop knows it (from step_done).
 
-    It moves one step at a time: a step_done for the step after the last one moves it, one for
-    an older step is a repeat (a resend, or the backlog a late subscriber gets), and one for any
-    later step is refused, so no message for a step far ahead can move it.
+    It moves only to a step the world has applied (``applied``: what the node heard of the
+    world), so a step_done forged ahead of the world moves nothing. One for an older step is a
+    repeat (a resend, or the backlog a late subscriber gets). It may skip steps: an LCS that
+    lost a step_done takes the next one the trainer sends.
     """
 
     def __init__(self, last: int = -1, adopt: bool = False):
         self.last = last
-        self._adopt = adopt  # the first one heard may be any later step: where the run is
+        self.adopting = adopt  # the first one heard may be any later step: where the run is
 
-    def note(self, step: int) -> Optional[bool]:
-        """Take a recorded step: True if it moved, None for a repeat, False if refused."""
-        adopt, self._adopt = self._adopt, False
-        if step == self.last + 1 or (adopt and step > self.last):
+    def note(self, step: int, applied: int) -> Optional[bool]:
+        """Take a recorded step: True if it moved, None for a repeat, False if not (yet)."""
+        adopt, self.adopting = self.adopting, False
+        if step > self.last and (adopt or step <= applied):
             self.last = step
             return True
         return None if step <= self.last else False
@@ -77,9 +81,10 @@ class LcsNode(RmlgsNode):
         self._outputs = []        # (publisher, message) of the last step, re-sent on a repeat
         self._answer = None       # (message, action, payment) of last_step: in the checkpoint
         self._queued = set()
-        self._held = {}           # step -> inputs waiting until the role takes them
         self._acted = False       # it acted since it started
         self._blocked = 0         # resends seen while waiting for a reward
+        self._applied = self.last_step  # the last step the world applied, as far as it heard
+        self._done_held = set()   # step_done for steps the world has not applied (as it heard)
         self._start_store()
         # Resumed, the first step_done it hears says where the run is; fresh, it starts at 0.
         self.recorded = RecordedSteps(self.last_step, adopt=self.last_step >= 0)
@@ -88,6 +93,7 @@ class LcsNode(RmlgsNode):
         self.population_pub = c.advertise(self, c.lcs_topic(role, 'population'),
                                           '~/population')
         c.subscribe(self, c.STEP_DONE, self.on_step_done)
+        c.subscribe(self, c.APPLIED, self.on_applied)
         self.add_on_set_parameters_callback(on_set(self.parameters, self._prepare, self._apply))
 
     def _check(self, own) -> None:
@@ -98,6 +104,9 @@ class LcsNode(RmlgsNode):
 
     def _take_early_done(self) -> None:
         """Take a step_done that came before its step's reward (nothing by default)."""
+
+    def _heard(self, step: int) -> None:
+        """Note an input of ``step`` before it is admitted (nothing by default)."""
 
     # --- the step loop -----------------------------------------------------------------------
 
@@ -111,6 +120,7 @@ class LcsNode(RmlgsNode):
             return self._repeat(bits)
         if step in self._queued:
             return self._blocked_resend()
+        self._heard(step)
         self._admit(step, bits, self.recorded.last + 1)
 
     def _repeat(self, bits: str) -> None:
@@ -144,15 +154,33 @@ class LcsNode(RmlgsNode):
             return self._drop(f'step_done dropped: {e}')
         self._on_done(step)
 
+    def on_applied(self, msg) -> None:
+        """Note that the world applied a step: its step_done may be taken."""
+        try:
+            step = applied_from_ros(msg)[0]
+        except ValueError as e:
+            return self._drop(f'applied dropped: {e}')
+        self._world_applied(step)
+
+    def _world_applied(self, step: int) -> None:
+        """Note that the world applied ``step`` (its ``applied``, or its next observation)."""
+        if not self._applied < step <= max(self._applied, self.recorded.last) + AHEAD:
+            return  # not news, or too far ahead to be the world's
+        self._applied = step
+        due = [s for s in self._done_held if s <= step]
+        if due:
+            self._done_held.difference_update(due)
+            self._note_done(max(due))
+
     def _on_done(self, step: int) -> None:
         self._note_done(step)
 
     def _note_done(self, step: int) -> None:
-        moved = self.recorded.note(step)
-        if moved is False:
-            return self._drop(f'step_done for step {step} dropped: the last recorded step is '
-                              f'{self.recorded.last}')
-        if moved:
+        moved = self.recorded.note(step, self._applied)
+        if moved is False:  # ahead of what it heard of the world: kept, the lowest ones
+            self._done_held = set(sorted(self._done_held | {step})[:CANDIDATES])
+        elif moved:
+            self._done_held = {s for s in self._done_held if s > step}
             self._moved()
 
     def _accept(self, step: int, bits: str) -> None:
@@ -330,43 +358,27 @@ class EveryStepNode(LcsNode):
     An LCS that reads the world's observation and answers every step: LCS-C, the flat LCS.
 
     A step is recorded only after its reward came here, so a step_done for its step before that
-    reward is taken once the reward is in. The world's next step may come before the trainer's
-    step_done (another publisher): ``_admit`` holds it, takes it or asks for a lost reward.
+    reward is taken once the reward is in. An observation of the next step changes nothing until
+    that step is pending: the world sends it again until it is answered (``_admit``).
     """
 
-    holds_next = False  # its reward may come after the world's next step: that input is held
     _done_early = None  # step_done for its step, before that step's reward
 
+    def _heard(self, step: int) -> None:
+        self._world_applied(step - 1)  # the world sends a step once it applied the one before
+
     def _admit(self, step: int, bits: str, pending: int) -> None:
-        """Take an input of a step up to the pending one; the next one by the rules below."""
-        if step == pending + 1 and self._next_is_held(pending):
-            return self._hold(step, bits)
-        if step == pending + 1 and self._only_step_done_due(pending):
-            return self._accept(step, bits)
+        """Take an input of a step up to the pending one; for the next, ask for a lost reward."""
         if step == pending + 1 and self._reward_lost(pending):
             return self._blocked_resend()
         if self.last_step <= step <= pending:  # a forged step_done may have moved it early
             return self._accept(step, bits)
         self._drop(f'input for step {step} dropped: the pending step is {pending}')
 
-    def _next_is_held(self, pending: int) -> bool:
-        """Whether the next step is held: it answered the pending one, its reward may be late."""
-        return self.holds_next and self.last_step == pending
-
-    def _only_step_done_due(self, pending: int) -> bool:
-        """Whether the next step is taken: the pending one is answered and rewarded."""
-        # Only the trainer's step_done is on its way; it may come after the world's next step.
-        return self.rewarded_step == self.last_step == pending
-
     def _reward_lost(self, pending: int) -> bool:
         """Whether the next step asks for the reward again: the pending one is recorded."""
         # A reward sent before the trainer matched this node is lost: the action is sent again.
         return self.pending_step == pending and self._done_early == pending
-
-    def _hold(self, step: int, bits: str) -> None:
-        held = self._held.setdefault(step, [])
-        if bits not in held and len(held) < CANDIDATES:
-            held.append(bits)
 
     def _on_done(self, step: int) -> None:
         if self._acted and step > self.rewarded_step:  # not rewarded here yet
@@ -380,12 +392,3 @@ class EveryStepNode(LcsNode):
         if self._done_early is not None and self._done_early <= self.rewarded_step:
             step, self._done_early = self._done_early, None
             self._note_done(step)
-
-    def _moved(self) -> None:
-        """Take the input held for the step that is pending now; forget older ones."""
-        pending = self.recorded.last + 1
-        held = self._held.pop(pending, None)
-        for old in [s for s in self._held if s < pending]:
-            del self._held[old]
-        if held:
-            self._accept(pending, held[0])

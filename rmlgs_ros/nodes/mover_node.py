@@ -25,6 +25,7 @@ class MoverNode(LcsNode):
     def __init__(self, role: str = 'lcs_1', **kwargs):
         super().__init__(role, **kwargs)
         self._observed = {}       # step -> the world's observations (direction bits)
+        self._held = {}           # step -> inputs whose observation (or step_done) is late
         self._reopened = None     # a recorded step the world sent again
 
     @property
@@ -46,6 +47,7 @@ class MoverNode(LcsNode):
             step, bits = bits_from_ros(msg, self.config[''].condition_bits + 1)
         except ValueError as e:
             return self._drop(f'observation dropped: {e}')
+        self._world_applied(step - 1)  # the world sends a step once it applied the one before
         pending = self.recorded.last + 1
         if step < pending - KEEP:
             return  # a resend of a recorded step

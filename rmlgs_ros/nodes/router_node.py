@@ -3,8 +3,7 @@ LCS-C as a node: it reads the world's observation and routes it to LCS-1 or LCS-
 
 It forwards the message without its first bit to the LCS that ``route()`` picks for its action
 (the rule the trainer judges by). With the bucket brigade its reward is the payment LCS-1 or
-LCS-2 sends on ``lcs_c/payment`` as it acts, which may come after the world's next step: that
-input is held until its step is pending. In the modular schedule it forwards the first
+LCS-2 sends on ``lcs_c/payment`` as it acts. In the modular schedule it forwards the first
 ``pretrain_steps`` steps by their emergency bit without responding.
 """
 
@@ -22,11 +21,6 @@ class RouterNode(EveryStepNode):
 
     def __init__(self, **kwargs):
         super().__init__('lcs_c', **kwargs)
-
-    @property
-    def holds_next(self) -> bool:
-        """Whether its reward (the bucket brigade's payment) may come after the next step."""
-        return self.brigade
 
     def _connect(self, role: str) -> None:
         self.route_pubs = {name: c.advertise(self, c.lcs_topic(name, 'input'))

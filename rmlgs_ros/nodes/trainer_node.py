@@ -21,6 +21,7 @@ the record carries), and the acting LCS is rewarded for the whole step (``reward
 from __future__ import annotations
 
 import json
+import time
 from typing import Optional, Tuple
 
 from rmlgs_ros import contract as c
@@ -42,6 +43,7 @@ WINDOW = 16  # recorded steps whose rewards are kept, to answer resends
 CANDIDATES = 4  # different states, observations, applied kept for the pending step (FIFO)
 # A payment larger than this is refused, as LCS-C refuses it (its max_abs_reward, by default).
 MAX_PAYMENT = LcsParams.for_role('lcs_c').max_abs_reward
+AGAIN = 0.1  # seconds between two step_done sent again (the world re-sends every 0.5 s)
 
 
 def _keep(candidates: list, value) -> bool:
@@ -70,6 +72,7 @@ class TrainerNode(RmlgsNode):
                                             FLAT_MEASURES if self.flat else MEASURES)
         self.recorded = -1        # the last step recorded
         self._performed = -1      # the last step whose performance went out
+        self._again_at = -AGAIN   # when a step_done was last sent again
         path = config['checkpoint'].path
         self.recent = []          # the last records, re-sent after a restart
         self.recent_steps = []    # and their steps (each one's step_done is re-sent too)
@@ -130,11 +133,29 @@ class TrainerNode(RmlgsNode):
         return value if self._pending(step, what) else None
 
     def on_observation(self, msg) -> None:
-        """Keep an observation of the pending step; judge the actions that came before it."""
-        bits = self._received(msg, lambda m: bits_from_ros(m, SPECS['lcs_c'].condition_bits),
-                              'observation')
-        if bits is not None and _keep(self.entry['observations'], bits):
-            self._judge_all()
+        """
+        Keep an observation of the pending step; judge the actions that came before it.
+
+        The world sends a step again when an answer is missing, so a step_done may be lost: one
+        for a recorded step (the world waits for it), or the same one again (an LCS waits for
+        the last step_done), has that step_done sent again.
+        """
+        try:
+            step, bits = bits_from_ros(msg, SPECS['lcs_c'].condition_bits)
+        except ValueError as e:
+            return self._drop(f'observation dropped: {e}')
+        if step == self.recorded + 1 and _keep(self.entry['observations'], bits):
+            return self._judge_all()
+        if self.recorded - WINDOW < step <= self.recorded + 1:
+            return self._done_again(min(step, self.recorded))
+        self._pending(step, 'observation')
+
+    def _done_again(self, step: int) -> None:
+        """Send ``step``'s step_done again, at most every ``AGAIN`` seconds."""
+        now = time.monotonic()
+        if step >= 0 and now - self._again_at >= AGAIN:
+            self._again_at = now
+            self.done_pub.publish(step_done_to_ros(step))
 
     def on_state(self, msg) -> None:
         """Keep the world state of the pending step."""

@@ -3,7 +3,9 @@ The supervisor's own node: it checks and records every step and episode, and mea
 
 Every step record is checked (``check_record``: its fields, types, ranges and consistency, and
 that it follows the previous record) and only the record of the next step is taken; any other is
-refused and counted, never written, and never stops the monitor. A record whose parts do not
+refused and counted, never written, and never stops the monitor. A record lost (a later one
+came, or none for two seconds) is asked for again: the monitor subscribes anew and gets the
+trainer's last records, which the topic keeps for a late subscriber. A record whose parts do not
 agree (``disagreements``: the world's move is not what the LCS's action means, the positions are
 not where the previous step left them) is counted and written as it is: it carries the world's
 truth beside the LCS's action. The episodes are the ones the records end (``record.Episodes``),
@@ -13,18 +15,34 @@ to ``population.csv`` in order of their cycles. The run's ``Options`` say what i
 and which LCS there are.
 """
 
+import copy
 import json
 import time
 
 from rclpy.node import Node
 from rclpy.task import Future
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import performance_from_ros, population_from_ros
-from rmlgs_ros.core.record import check_record, disagreements, Episodes
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, performance_from_ros,
+                                   population_from_ros, state_from_ros)
+from rmlgs_ros.core.record import check_record, disagreements, Episodes, WorldSteps
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES, ReinforcementProgram
 from rmlgs_ros.core.roles import Options
 from rmlgs_ros.nodes.base import WARN_PERIOD
 from rmlgs_ros.report.writer import RunReport
+
+ASK_AGAIN = 1.0  # seconds between two subscriptions to the records, when one is missing
+WORLD_DEPTH = 1000  # the world's messages its readers keep: the steps the world may run ahead
+
+
+def _state(msg) -> tuple:
+    step, state = state_from_ros(msg)
+    return step, {'goal': list(state['goal']), 'light': list(state['light']),
+                  'robots': [list(r) for r in state['robots']]}
+
+
+# The world's messages a record is made of: (topic, kind, parse).
+WORLD = ((c.OBSERVATION, 'observation', lambda msg: bits_from_ros(msg, 5)),
+         (c.WORLD_STATE, 'state', _state), (c.APPLIED, 'applied', applied_from_ros))
 
 
 class Monitor(Node):
@@ -40,6 +58,9 @@ class Monitor(Node):
         self.live = None
         self.refused = 0          # messages refused
         self.disagreements = 0    # records whose parts disagree (written as they are)
+        self.refused_records = 0   # records refused: not made of the world's messages of the step
+        self.world = WorldSteps(WORLD_DEPTH)
+        self._held = []           # records of the next step, until the world's messages come
         self.previous = None      # the last record taken
         self.episodes = Episodes()  # the episodes the records end
         self.last_record_at = time.monotonic()
@@ -48,7 +69,15 @@ class Monitor(Node):
         self.sampled = {}  # lcs -> the cycle of its last population sample taken
         self.cycles = dict.fromkeys(options.lcs_names, 0)  # each LCS's cycles, from the records
         self._news = Future()     # done once a message was taken (the supervisor looks again)
-        c.subscribe(self, c.STEP_RECORD, self.on_record)
+        self._records = c.subscribe(self, c.STEP_RECORD, self.on_record)
+        for topic, kind, parse in WORLD:
+            qos = copy.copy(c.TOPICS[topic][1])
+            qos.depth = WORLD_DEPTH
+            self.create_subscription(c.TOPICS[topic][0], topic, lambda msg, k=kind, p=parse:
+                                     self.on_world(k, p, msg), qos)
+        self._missing = False       # a later record came: the next one was lost
+        self._asked_at = time.monotonic()
+        self.create_timer(ASK_AGAIN / 2, self._ask_again)
         c.subscribe(self, c.PERFORMANCE_DATA, self.on_performance)
         for lcs in options.lcs_names:
             c.subscribe(self, c.lcs_topic(lcs, 'population'),
@@ -84,12 +113,55 @@ class Monitor(Node):
             if type(step) is int and 0 <= step < self.steps:
                 return  # a repeat (a restarted trainer sends its last records again)
             if type(step) is int and step > self.steps:
+                self._missing = True
                 return self._refuse(f'step record for step {step} refused: the next is '
                                     f'{self.steps}')
             check_record(record, self.previous, self.options)
         except (ValueError, TypeError, KeyError, RecursionError) as e:
             return self._refuse(f'step record refused: {e}'[:300])
-        self._log(record)
+        if record not in self._held and len(self._held) < WorldSteps.CANDIDATES:
+            self._held.append(record)
+        self._take_held()
+
+    def on_world(self, kind: str, parse, msg) -> None:
+        """Keep one of the world's messages: a record of its step must be made of them."""
+        try:
+            step, value = parse(msg)
+        except ValueError as e:
+            return self._refuse(f'{kind} refused: {e}')
+        self.world.add(step, kind, value)
+        self._take_held()
+
+    def _take_held(self) -> None:
+        """Take the held record that is the world's, once the world's messages are in."""
+        for record in list(self._held):
+            verdict = self.world.verdict(record)
+            if verdict:
+                self._held.remove(record)
+                self.refused_records += 1
+                self._refuse(f'step record for step {record["step"]} refused: {verdict}')
+            elif verdict is not None:
+                self._held = []
+                return self._log(record)
+
+    def _ask_again(self) -> None:
+        """
+        Subscribe again to the records when one is missing, or none came for a while.
+
+        The record topic keeps the trainer's last records for a late subscriber: a new
+        subscription gets them again, the one lost (a flood, the middleware) among them.
+        """
+        now = time.monotonic()
+        quiet = self.steps and now - self.last_record_at > 2 * ASK_AGAIN
+        if (self._missing or quiet) and now - self._asked_at >= ASK_AGAIN:
+            self._missing, self._asked_at = False, now
+            self.destroy_subscription(self._records)
+            self._records = c.subscribe(self, c.STEP_RECORD, self.on_record)
+        for topic, kind, parse in WORLD:
+            qos = copy.copy(c.TOPICS[topic][1])
+            qos.depth = WORLD_DEPTH
+            self.create_subscription(c.TOPICS[topic][0], topic, lambda msg, k=kind, p=parse:
+                                     self.on_world(k, p, msg), qos)
 
     def _log(self, record: dict) -> None:
         found = disagreements(record, self.previous)

@@ -313,6 +313,7 @@ def summary_of(run: Run, elapsed: float) -> dict:
         'restarts': {n: p.retries for n, p in run.processes.items() if p.retries},
         'trainer_performance': monitor.trainer_performance if monitor else None,
         'refused_messages': monitor.refused if monitor else 0,
+        'refused_records': monitor.refused_records if monitor else 0,
         'disagreements': monitor.disagreements if monitor else 0,
         **(monitor.program if monitor else ReinforcementProgram()).summary()}
     if run.recorder is not None:

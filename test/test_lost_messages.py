@@ -1,0 +1,340 @@
+"""The step loop against next-step forgeries, floods and lost messages (env type 4, seed 1)."""
+
+import csv
+import json
+import os
+from pathlib import Path
+import threading
+from types import SimpleNamespace
+
+from helpers import core_records, core_rows, spin_until, System, timeout
+import pytest
+import rclpy
+from rmlgs_ros import contract as c
+from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, MAX_STEP,
+                                   move_to_ros, reward_from_ros, step_done_from_ros,
+                                   step_done_to_ros)
+from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.nodes.config import LcsParams
+from rmlgs_ros.nodes.factory import make_node
+from rmlgs_ros.nodes.lcs_node import _read_store
+from rmlgs_ros.report.writer import new_folder, RunReport
+from rmlgs_ros.supervisor.grants import Grant
+from rmlgs_ros.supervisor.monitor import Monitor
+from rmlgs_ros.supervisor.run import Run
+from std_msgs.msg import MultiArrayDimension, MultiArrayLayout, String
+
+STEPS = 300
+
+
+def attacked(ros_context, make, steps=STEPS):
+    """Return a System and its attacking node (``make(node)`` sets the attack up)."""
+    s = System(ros_context, 4, steps, seed=1)
+    node = rclpy.create_node('attacker', context=ros_context)
+    attack = make(node)
+    s.executor.add_node(node)
+    s.nodes.append(node)
+    return s, attack
+
+
+class DoneForger:
+    """
+    A step_done for the next step, before the world sent it, after each genuine step_done.
+
+    Or (``early``) as soon as the world applied a step: one for that step, then the next.
+    """
+
+    def __init__(self, node, early=False):
+        self.pub = c.advertise(node, c.STEP_DONE)
+        self.heard, self.forged = {}, set()
+        c.subscribe(node, c.STEP_DONE, self.on_done)
+        if early:
+            c.subscribe(node, c.APPLIED, self.on_applied)
+
+    def on_applied(self, msg):
+        step = applied_from_ros(msg)[0]
+        if step + 1 not in self.forged:
+            self.forged.add(step + 1)
+            for forged in (step, step + 1):
+                self.pub.publish(step_done_to_ros(forged))
+
+    def on_done(self, msg):
+        step = step_done_from_ros(msg)
+        count = self.heard[step] = self.heard.get(step, 0) + 1
+        genuine = count == (2 if step in self.forged else 1)  # its own forgery comes first
+        if genuine and step + 1 not in self.forged:
+            self.forged.add(step + 1)
+            self.pub.publish(step_done_to_ros(step + 1))
+
+
+@pytest.mark.parametrize('early', [False, True], ids=['after_step_done', 'after_applied'])
+def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early):
+    """
+    The run is the clean one: no node takes a step as recorded before the world sent it.
+
+    Sent as soon as the world applied a step, the forgery makes the world send the next step
+    before the trainer recorded this one: that step waits for the world's resend (so fewer steps).
+    """
+    steps = 60 if early else STEPS
+    s, forger = attacked(ros_context, lambda node: DoneForger(node, early), steps)
+    early = []  # (node, step) taken as recorded while the world had not sent that step
+    for name, lcs in s.lcs.items():
+        note = lcs.recorded.note
+
+        def noting(step, applied, name=name, note=note):
+            moved = note(step, applied)
+            if moved and step > s.world._sent_step:
+                early.append((name, step))
+            return moved
+        lcs.recorded.note = noting
+    try:
+        assert s.run(steps, timeout=120), f'{len(s.records)} of {steps} steps'
+        assert len(forger.forged) >= steps - 1
+        assert s.records == core_records(4, steps, 1)
+        assert early == []
+    finally:
+        s.close()
+
+
+class ObservationForger:
+    """Once LCS-C is rewarded for a step (every fifth), an observation of the next step."""
+
+    def __init__(self, node):
+        self.pub = c.advertise(node, c.OBSERVATION)
+        self.world, self.sent = {}, set()
+        c.subscribe(node, c.OBSERVATION, self.on_observation)
+        c.subscribe(node, c.lcs_topic('lcs_c', 'reward'), self.on_reward)
+
+    def on_observation(self, msg):
+        step, bits = bits_from_ros(msg, 5)
+        self.world.setdefault(step, bits)
+
+    def on_reward(self, msg):
+        step = reward_from_ros(msg, 1e6)[0]
+        if step % 5 or step in self.sent or step not in self.world:
+            return
+        self.sent.add(step)
+        inverted = ''.join('1' if b == '0' else '0' for b in self.world[step])
+        self.pub.publish(bits_to_ros(step + 1, inverted))
+
+
+def test_a_forged_observation_for_the_next_step_changes_nothing(ros_context):
+    """LCS-C answered and was rewarded: a forged next step is held, and the world's one taken."""
+    s, forger = attacked(ros_context, ObservationForger)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(forger.sent) >= STEPS // 5 - 1
+        assert s.records == core_records(4, STEPS, 1)
+    finally:
+        s.close()
+
+
+class RecordForger:
+    """After each genuine record, a whole one of the next step: another run's (seed 2)."""
+
+    def __init__(self, node):
+        self.pub = c.advertise(node, c.STEP_RECORD)
+        self.other = core_records(4, STEPS + 1, 2)
+        self.seen, self.sent = set(), 0
+        c.subscribe(node, c.STEP_RECORD, self.on_record)
+
+    def on_record(self, msg):
+        if msg.data in self.seen:
+            return  # its own, or a repeat
+        self.seen.add(msg.data)
+        step = json.loads(msg.data)['step'] + 1
+        forged = json.dumps({**self.other[step], 'step': step})
+        self.seen.add(forged)
+        self.sent += 1
+        self.pub.publish(String(data=forged))
+
+
+def test_a_forged_record_for_the_next_step_is_refused(ros_context, tmp_path):
+    """The monitor's report holds only what the world did: the forgeries are refused, counted."""
+    s, forger = attacked(ros_context, RecordForger)
+    report = RunReport(str(tmp_path / 'run'), {})
+    monitor = Monitor(report, context=ros_context)
+    s.executor.add_node(monitor)
+    s.nodes.append(monitor)
+    try:
+        assert spin_until(s.executor, lambda: monitor.steps >= STEPS, 120), monitor.steps
+        report.finish({})
+        with open(tmp_path / 'run' / 'steps.csv', newline='') as f:
+            rows = list(csv.reader(f))[1:]
+        assert rows == core_rows(4, STEPS, 1)
+        assert forger.sent >= STEPS and monitor.refused_records >= STEPS - 1
+        assert monitor.disagreements == 0
+    finally:
+        s.close()
+
+
+class Flooder:
+    """From the step_done of step ``AT`` on, 50,000 messages on one topic, as the run goes."""
+
+    AT, COUNT = 100, 50_000
+
+    def __init__(self, node, topic):
+        self.topic, self.sent, self.thread = topic, 0, None
+        self.pub = c.advertise(node, topic)
+        c.subscribe(node, c.STEP_DONE, self.on_done)
+
+    def on_done(self, msg):
+        if step_done_from_ros(msg) == self.AT and self.thread is None:
+            self.thread = threading.Thread(target=self.flood, daemon=True)
+            self.thread.start()
+
+    def flood(self):
+        """Publish every message, from its own thread, while the executor runs the step loop."""
+        steps = (0, self.AT, self.AT + 1, self.AT + 1000, MAX_STEP)  # past, next, far, maximal
+        for i in range(self.COUNT):
+            step = steps[i % len(steps)]
+            self.pub.publish(step_done_to_ros(step) if self.topic == c.STEP_DONE
+                             else String(data=json.dumps({'step': step})))
+            self.sent += 1
+
+
+@pytest.mark.parametrize('topic', [c.STEP_DONE, c.STEP_RECORD])
+def test_a_flood_leaves_the_run_as_clean(ros_context, tmp_path, topic):
+    """
+    A flood pushes genuine messages out of the readers' queues: they are sent again.
+
+    The monitor lets the world run 30 steps past its records (its grant): a record it lost
+    holds the world there, and the world's resend has the trainer send its last records again.
+    """
+    s, flooder = attacked(ros_context, lambda node: Flooder(node, topic))
+    report = RunReport(str(tmp_path / 'run'), {})
+    monitor = Monitor(report, context=ros_context)
+    grant = Grant(monitor, 0, window=30, every=5)
+    monitor.create_timer(0.01, lambda: grant.update(monitor.steps))
+    s.executor.add_node(monitor)
+    s.nodes.append(monitor)
+    try:
+        assert spin_until(s.executor, lambda: monitor.steps >= STEPS, 240), monitor.steps
+        assert s.run(STEPS, timeout=60), f'{len(s.records)} of {STEPS} steps'
+        flooder.thread.join(timeout(60))
+        assert flooder.sent == Flooder.COUNT
+        assert s.records == core_records(4, STEPS, 1)
+        report.finish({})
+        with open(tmp_path / 'run' / 'steps.csv', newline='') as f:
+            assert list(csv.reader(f))[1:] == core_rows(4, STEPS, 1)
+    finally:
+        s.close()
+
+
+def lose_once(node, topic, at, lost):
+    """Make ``node`` lose the first message of step ``at`` on ``topic`` (as a flood would)."""
+    (sub,) = [x for x in node.subscriptions if x.topic_name.endswith('/' + topic)]
+    callback = sub.callback
+
+    def losing(msg):
+        if msg.data[0] == at and (node.get_name(), topic) not in lost:
+            lost.add((node.get_name(), topic))
+            return None
+        return callback(msg)
+    sub.callback = losing
+
+
+@pytest.mark.parametrize('who', ['world', 'lcs_c', 'lcs_1', 'lcs_2', 'all'])
+def test_a_lost_step_done_is_sent_again(ros_context, who):
+    """Whoever loses a step_done, the step loop sends it again: the run is the clean one."""
+    s = System(ros_context, 4, STEPS, seed=1)
+    nodes = {'world': s.world, **s.lcs}
+    lost = set()
+    for i, name in enumerate(nodes if who == 'all' else [who]):
+        lose_once(nodes[name], c.STEP_DONE, 50 + 30 * i, lost)
+    try:
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(lost) == (len(nodes) if who == 'all' else 1)
+        assert s.records == core_records(4, STEPS, 1)
+    finally:
+        s.close()
+
+
+def test_a_record_the_monitor_lost_is_sent_again(ros_context, tmp_path):
+    """The monitor loses record 100: its grant holds the world, whose resend brings it again."""
+    s = System(ros_context, 4, STEPS, seed=1)
+    report = RunReport(str(tmp_path / 'run'), {})
+    monitor = Monitor(report, context=ros_context)
+    grant = Grant(monitor, 0, window=30, every=5)
+    monitor.create_timer(0.01, lambda: grant.update(monitor.steps))
+    (sub,) = [x for x in monitor.subscriptions if x.topic_name.endswith('/' + c.STEP_RECORD)]
+    callback, lost = sub.callback, []
+
+    def losing(msg):
+        if json.loads(msg.data)['step'] == 100 and not lost:
+            return lost.append(msg)
+        return callback(msg)
+    sub.callback = losing
+    s.executor.add_node(monitor)
+    s.nodes.append(monitor)
+    try:
+        assert spin_until(s.executor, lambda: monitor.steps >= STEPS, 120), monitor.steps
+        assert len(lost) == 1
+        report.finish({})
+        with open(tmp_path / 'run' / 'steps.csv', newline='') as f:
+            assert list(csv.reader(f))[1:] == core_rows(4, STEPS, 1)
+    finally:
+        s.close()
+
+
+def test_a_nested_rules_file_is_one_line(tmp_path):
+    """A rule store nested too deep for the JSON reader is refused with a ValueError."""
+    path = Path(tmp_path / 'deep.json')
+    path.write_text('[' * 200000 + ']' * 200000)
+    own = LcsParams.for_role('lcs_1')
+    with pytest.raises(ValueError, match='nested too deep'):
+        _read_store(str(path), own, Params())
+
+
+def test_the_layout_message_names_the_size():
+    """A layout of the right label and the wrong size is refused, naming both sizes."""
+    msg = step_done_to_ros(3)
+    msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label='step', size=2, stride=2)])
+    with pytest.raises(ValueError, match=r"\('step', 2\).*\('step', 1\)"):
+        step_done_from_ros(msg)
+
+
+def test_a_report_folder_is_never_shared(tmp_path):
+    """Two runs with the same folder name get two folders, each created by the run itself."""
+    base = str(tmp_path / 'reports' / '20260101-000000_env4_seed1')
+    first, second = new_folder(base), new_folder(base)
+    assert first == base and second == base + '_2'
+    assert sorted(os.listdir(tmp_path / 'reports')) == [os.path.basename(first),
+                                                        os.path.basename(second)]
+
+
+class FullDisk:
+    """A journal on a full disk."""
+
+    def append(self, data):
+        raise OSError(28, 'No space left on device')
+
+    def close(self):
+        pass
+
+
+def test_a_full_disk_ends_the_node_between_two_spins(ros_context):
+    """A callback that cannot write its checkpoint raises nothing (no FATAL line), notes it."""
+    node = make_node('world', context=ros_context)
+    try:
+        node.journal, node.started = FullDisk(), True
+        (sub, *_) = [s for s in node.subscriptions if s.topic_name.endswith('/cmd_move')]
+        sub.callback(move_to_ros(0, (1, 0), 1))
+        assert isinstance(node.failure, OSError) and node.failure.errno == 28
+        step = node.world.step
+        sub.callback(move_to_ros(step, (1, 0), 1))  # no callback after it
+        assert node.world.step == step
+    finally:
+        node.destroy_node()
+
+
+def test_a_stopped_node_is_not_responding_not_gone():
+    """At the stall timeout, a node off the graph whose process is alive is named so."""
+    run = Run.__new__(Run)
+    run.args = SimpleNamespace(stall_timeout=1.0)
+    run.monitor = SimpleNamespace(last_record_at=0.0, steps=5)
+    run._gone = lambda: ['world', 'trainer']
+    run.processes = {'world': SimpleNamespace(popen=object(), returncode=None),
+                     'trainer': SimpleNamespace(popen=object(), returncode=-9)}
+    expected = 'no step for 1 s at step 5; not responding: world; gone: trainer'
+    assert run._on_stall(100.0) == expected
