@@ -10,6 +10,7 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, grant_to_ros,
                                    MAX_STEP, move_to_ros, state_to_ros)
 from rmlgs_ros.core.experiment import Experiment
+from rmlgs_ros.core.record import APPLIED_FIELDS
 from rmlgs_ros.core.roles import move_and_cells
 from rmlgs_ros.core.world import move_of, sense, WorldConfig
 from rmlgs_ros.report.writer import RunReport, step_row
@@ -90,9 +91,22 @@ def monitor(ros_context, tmp_path):
     node.destroy_node()
 
 
-def feed(monitor, record):
-    """Hand the monitor one step_record message."""
+def feed(monitor, record, world=True):
+    """Hand the monitor one step_record message (``world``: and its step's world messages)."""
+    if world and isinstance(record, dict) and {'step', 'observation', 'applied'} <= set(record):
+        step = record['step']
+        monitor.world.add(step, 'observation', record['observation'])
+        monitor.world.add(step, 'state', {k: record.get(k) for k in ('goal', 'light', 'robots')})
+        monitor.world.add(step, 'applied', {k: record.get(k) for k in APPLIED_FIELDS})
     monitor.on_record(String(data=record if isinstance(record, str) else json.dumps(record)))
+
+
+def test_monitor_refuses_a_record_not_made_of_the_worlds_messages(monitor):
+    """A whole, consistent record whose step the world made otherwise is refused, counted."""
+    feed(monitor, {**GOOD, 'light': [3, 5]}, world=False)  # nothing of the world yet: held
+    assert monitor.steps == 0 and monitor.refused == 0
+    feed(monitor, GOOD)  # the world's messages come, and the genuine record
+    assert monitor.steps == 1 and monitor.refused == monitor.refused_records == 1
 
 
 def test_monitor_refuses_bad_records_and_never_crashes(monitor):

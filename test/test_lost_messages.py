@@ -18,6 +18,7 @@ from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.nodes.config import LcsParams
 from rmlgs_ros.nodes.factory import make_node
 from rmlgs_ros.nodes.lcs_node import _read_store
+from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import new_folder, RunReport
 from rmlgs_ros.supervisor.grants import Grant
 from rmlgs_ros.supervisor.monitor import Monitor
@@ -338,3 +339,31 @@ def test_a_stopped_node_is_not_responding_not_gone():
                      'trainer': SimpleNamespace(popen=object(), returncode=-9)}
     expected = 'no step for 1 s at step 5; not responding: world; gone: trainer'
     assert run._on_stall(100.0) == expected
+
+
+@pytest.mark.parametrize('name', ['world', 'trainer'])
+def test_a_journal_behind_the_run_stops_it_in_one_line(ros_context, tmp_path, name):
+    """
+    Restarted by the supervisor, which says how far the run's records are (run_step), a node
+    whose journal resumes far behind them refuses to go on, naming both steps.
+    """
+    path = tmp_path / f'{name}.jsonl'
+    s = System(ros_context, 4, 40, seed=1, args=[
+        '-p', f'{name}:checkpoint.path:={path}'])
+    try:
+        assert s.run(40), f'{len(s.records)} of 40 steps'
+    finally:
+        s.close()
+    args = ['--ros-args', '-p', 'seed:=1', '-p', 'world.env_type:=4', '-p',
+            f'checkpoint.path:={path}', '-p', 'checkpoint.resume:=true']
+    for run_step, refused in ((41, False), (340, True)):
+        try:
+            node = make_node(name, context=ros_context,
+                             cli_args=[*args, '-p', f'checkpoint.run_step:={run_step}'])
+        except ConfigError as e:
+            assert refused and 'the run is at step 340' in str(e) and '\n' not in str(e), e
+            assert f'{name}: resumed at step 4' in str(e), e
+        else:
+            assert not refused
+            node.close()
+            node.destroy_node()

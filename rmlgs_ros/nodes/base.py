@@ -29,6 +29,7 @@ except ImportError:  # pragma: no cover - depends on the distribution
 
 SPIN_TIMEOUT = 0.1  # seconds; nothing spins without a timeout (rclpy 9.1.2's EventsExecutor)
 WARN_PERIOD = 5.0  # seconds between repeats of a warning about bad input
+BEHIND = 2  # steps a resumed journal may be behind the run's records (the step in flight)
 
 
 def make_executor(context=None):
@@ -90,6 +91,15 @@ class RmlgsNode(Node):
 
     def close(self) -> None:
         """Finish before the node is destroyed (nothing to do by default)."""
+
+
+def refuse_behind(node: Node, step: int) -> None:
+    """Refuse (``ConfigError``) to go on at ``step``, behind the run (``checkpoint.run_step``)."""
+    run_step = node.config['checkpoint'].run_step
+    if step + BEHIND < run_step:
+        raise ConfigError(f'{node.get_name()}: resumed at step {step}, the run is at step '
+                          f'{run_step}: parameter checkpoint.path: the journal lost '
+                          f'{run_step - step} steps, the run cannot go on')
 
 
 def resume_journal(node: Node, path: str, keep: int, restore: Callable[[dict], object]):

@@ -129,6 +129,8 @@ class JournalCheckpoint(_Checked):
 
     path: str = param('', 'journal the node is saved to after each step (empty: none)', True)
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
+    run_step: int = param(-1, "the run's records when it was restarted (-1: not known): a journal "
+                          'that resumes behind them is refused', True, Range(-1))
 
     _rules = LcsCheckpoint._rules  # the path is checked as the rule store's
 

@@ -34,7 +34,7 @@ from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, judge, MEASURES, perfor
                                           ReinforcementProgram)
 from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, rewards_of, route, SPECS
 from rmlgs_ros.core.world import active_robot, sense
-from rmlgs_ros.nodes.base import resume_journal, RmlgsNode, run
+from rmlgs_ros.nodes.base import refuse_behind, resume_journal, RmlgsNode, run
 from rmlgs_ros.nodes.config import LcsParams
 from rmlgs_ros.nodes.parameters import on_set
 from std_msgs.msg import String
@@ -313,6 +313,7 @@ class TrainerNode(RmlgsNode):
             self.program.restore(state['program'])
             self.recorded = int(state['recorded'])
         states, _ = resume_journal(self, path, WINDOW, restore)
+        refuse_behind(self, self.recorded + 1)
         self.recent = [str(s['record']) for s in states if s.get('record')]
         self.recent_steps = [_step_of(r) for r in self.recent]
         self.get_logger().info(f'resumed from {path} after step {self.recorded}')

@@ -30,7 +30,7 @@ from rmlgs_ros.core.files import has_checkpoint, Journal
 from rmlgs_ros.core.record import applied_fields
 from rmlgs_ros.core.roles import MOVERS, Options, stream_seed
 from rmlgs_ros.core.world import World
-from rmlgs_ros.nodes.base import resume_journal, RmlgsNode, run, WARN_PERIOD
+from rmlgs_ros.nodes.base import refuse_behind, resume_journal, RmlgsNode, run, WARN_PERIOD
 from rmlgs_ros.nodes.config import MAX_CELLS
 from rmlgs_ros.nodes.graph import names_in_namespace
 from std_msgs.msg import UInt32MultiArray
@@ -257,6 +257,7 @@ class WorldNode(RmlgsNode):
             self.world.restore(snapshot)
             return _sent_of(snapshot, self.world.step)
         states, sent = resume_journal(self, path, 2, restore)
+        refuse_behind(self, self.world.step)
         self._grants = _grants_of(states[-1], self.config[''].recorders)
         self.get_logger().info(f'resumed from {path} at step {self.world.step}' + (
             f', waiting for the record of step {self.world.step - 1}' if sent else '') + (

@@ -36,6 +36,7 @@ import yaml
 DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
 GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
 USER_STOP = StopTimeouts(sigint=1.5, sigterm=0.5, sigkill=0.5)  # Ctrl-C: all gone within 3 s
+JOURNALLED = ('world', 'trainer')  # the nodes that go on from a journal of every step
 
 
 class Interrupted(Exception):
@@ -171,11 +172,14 @@ class Run:
                           env=transports_after_crash(self.env, self.udp_profile))
         for name in args.nodes:
             self.processes[name] = Process(
-                name, [find_executable(PACKAGE, name),
-                       *node_arguments(name, self.params_file, self.namespace)],
-                env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn,
+                name, self.command(name), env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn,
                 pass_fds=self.lock_fds)
             self.processes[name].start()
+
+    def command(self, name: str) -> list:
+        """Return the command line of node ``name``."""
+        return [find_executable(PACKAGE, name),
+                *node_arguments(name, self.params_file, self.namespace)]
 
     # --- the run -----------------------------------------------------------------------------
 
@@ -327,6 +331,9 @@ def on_exited(run: Run, name: str, process: Process, event: Event) -> Optional[s
         run.report.event(run.monitor.steps, name, 'died', f'exit {event.code}')
         run.log(f'{name} died (exit {event.code}) at step {run.monitor.steps}: restart '
                 f'{process.retries + 1} of {run.args.max_restarts} in {event.delay:.1f} s')
+        if name in JOURNALLED:  # it resumes from its journal: refused if behind the records
+            process.argv = [*run.command(name), '-p',
+                            f'checkpoint.run_step:={run.monitor.steps}']
         return None
     if event.code in (EXIT_CONFIG, EXIT_IO):
         return f'{name} exited {event.code}: {process.last_line()}'
