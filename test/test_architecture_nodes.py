@@ -173,8 +173,8 @@ def test_bad_and_stale_payments_change_nothing(system_factory, ros_context):
     ('flat', {}, ('done', 'next', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('next', 'done', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('done', 'next', 'reward'))])
-def test_the_next_step_before_it_is_pending_waits_for_the_resend(make_node, ros_context, role,
-                                                                  options, order):
+def test_the_next_step_before_it_is_pending_waits_for_the_resend(
+        make_node, ros_context, role, options, order):
     """
     The world's step k+1 before step_done k or the reward (payment) k changes nothing.
 

@@ -14,7 +14,7 @@ from rmlgs_ros.core.record import APPLIED_FIELDS
 from rmlgs_ros.core.roles import move_and_cells
 from rmlgs_ros.core.world import move_of, sense, WorldConfig
 from rmlgs_ros.report.writer import RunReport, step_row
-from rmlgs_ros.supervisor.monitor import Monitor
+from rmlgs_ros.supervisor.monitor import AHEAD, Monitor
 from std_msgs.msg import String, UInt32MultiArray
 
 STEPS, ATTACK_AT = 400, 100
@@ -134,7 +134,8 @@ def test_monitor_takes_only_the_next_step(monitor):
     """Complete forged records for steps ahead never reach the report; repeats change nothing."""
     for step in range(5, 200):
         feed(monitor, {**GOOD, 'step': step})
-    assert monitor.steps == 0 and monitor.refused == 195
+    # Those of the next AHEAD steps wait for their turn (records can overtake the world's).
+    assert monitor.steps == 0 and monitor.refused == len(range(AHEAD + 1, 200))
     for step in range(3):
         feed(monitor, {**GOOD, 'step': step})
         feed(monitor, {**GOOD, 'step': step})

@@ -82,8 +82,8 @@ def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early
     for name, lcs in s.lcs.items():
         note = lcs.recorded.note
 
-        def noting(step, applied, name=name, note=note):
-            moved = note(step, applied)
+        def noting(step, name=name, note=note):
+            moved = note(step)
             if moved and step > s.world._sent_step:
                 early.append((name, step))
             return moved
@@ -344,8 +344,9 @@ def test_a_stopped_node_is_not_responding_not_gone():
 @pytest.mark.parametrize('name', ['world', 'trainer'])
 def test_a_journal_behind_the_run_stops_it_in_one_line(ros_context, tmp_path, name):
     """
-    Restarted by the supervisor, which says how far the run's records are (run_step), a node
-    whose journal resumes far behind them refuses to go on, naming both steps.
+    A journal far behind the run's records (checkpoint.run_step) is refused, naming both steps.
+
+    The supervisor says how far the records are when it restarts a world or a trainer.
     """
     path = tmp_path / f'{name}.jsonl'
     s = System(ros_context, 4, 40, seed=1, args=[

@@ -129,7 +129,8 @@ class WorldSteps:
     A record of a step is the world's when its observation, positions and applied move are
     among the ``observation``, ``state`` and ``applied`` messages heard for that step (at most
     ``CANDIDATES`` of each kind, a new one replacing the oldest), so a record forged for a step
-    the world has not made yet is found out. Steps older than ``keep`` steps are forgotten.
+    the world has not made yet is found out. Only steps within ``keep`` of the latest heard are
+    kept (one far ahead is no world's).
     """
 
     CANDIDATES = 4
@@ -142,15 +143,16 @@ class WorldSteps:
 
     def add(self, step: int, kind: str, value) -> None:
         """Keep a message of the world (``kind`` one of ``KINDS``) for ``step``."""
-        if step < self.last - self.keep:
-            return
+        if abs(step - self.last) > self.keep:
+            return  # long gone, or too far ahead to be the world's
         values = self.steps.setdefault(step, {k: [] for k in self.KINDS})[kind]
         if value not in values:
             values.append(value)
             del values[:-self.CANDIDATES]
         self.last = max(self.last, step)
-        for old in [s for s in self.steps if s < self.last - self.keep]:
-            del self.steps[old]
+        if len(self.steps) > 2 * self.keep:
+            for old in [s for s in self.steps if s < self.last - self.keep]:
+                del self.steps[old]
 
     def verdict(self, record: dict) -> Optional[str]:
         """

@@ -38,23 +38,38 @@ class RecordedSteps:
     """
     The last step the trainer recorded, as a node of the step loop knows it (from step_done).
 
-    It moves only to a step the world has applied (``applied``: what the node heard of the
-    world), so a step_done forged ahead of the world moves nothing. One for an older step is a
-    repeat (a resend, or the backlog a late subscriber gets). It may skip steps: an LCS that
-    lost a step_done takes the next one the trainer sends.
+    It moves only to a step the world has applied, as far as the node heard (``applied``: the
+    world's ``applied``, or its observation of the next step), so a step_done forged ahead of
+    the world moves nothing; one that comes first is held (the lowest ``CANDIDATES``) until the
+    world's message. One for an older step is a repeat (a resend, or the backlog a late
+    subscriber gets). It may skip steps: an LCS that lost a step_done takes the next one sent.
     """
 
     def __init__(self, last: int = -1, adopt: bool = False):
-        self.last = last
+        self.last = self.applied = last
         self.adopting = adopt  # the first one heard may be any later step: where the run is
+        self._held = set()
 
-    def note(self, step: int, applied: int) -> Optional[bool]:
-        """Take a recorded step: True if it moved, None for a repeat, False if not (yet)."""
+    def note(self, step: int) -> Optional[bool]:
+        """Take a recorded step: True if it moved, None for a repeat, False if held."""
         adopt, self.adopting = self.adopting, False
-        if step > self.last and (adopt or step <= applied):
+        if step > self.last and (adopt or step <= self.applied):
             self.last = step
+            self._held = {s for s in self._held if s > step}
             return True
-        return None if step <= self.last else False
+        if step <= self.last:
+            return None
+        self._held = set(sorted(self._held | {step})[:CANDIDATES])
+        return False
+
+    def world_applied(self, step: int) -> Optional[int]:
+        """Note that the world applied ``step``; return the held step_done now due, if one is."""
+        if not self.applied < step <= max(self.applied, self.last) + AHEAD:
+            return None  # not news, or too far ahead to be the world's
+        self.applied = step
+        due = [s for s in self._held if s <= step]
+        self._held.difference_update(due)
+        return max(due) if due else None
 
 
 class LcsNode(RmlgsNode):
@@ -83,10 +98,7 @@ class LcsNode(RmlgsNode):
         self._queued = set()
         self._acted = False       # it acted since it started
         self._blocked = 0         # resends seen while waiting for a reward
-        self._applied = self.last_step  # the last step the world applied, as far as it heard
-        self._done_held = set()   # step_done for steps the world has not applied (as it heard)
         self._start_store()
-        # Resumed, the first step_done it hears says where the run is; fresh, it starts at 0.
         self.recorded = RecordedSteps(self.last_step, adopt=self.last_step >= 0)
         self.action_pub = c.advertise(self, c.lcs_topic(role, 'action'), '~/action')
         self._connect(role)
@@ -105,9 +117,6 @@ class LcsNode(RmlgsNode):
     def _take_early_done(self) -> None:
         """Take a step_done that came before its step's reward (nothing by default)."""
 
-    def _heard(self, step: int) -> None:
-        """Note an input of ``step`` before it is admitted (nothing by default)."""
-
     # --- the step loop -----------------------------------------------------------------------
 
     def on_input(self, msg) -> None:
@@ -120,7 +129,7 @@ class LcsNode(RmlgsNode):
             return self._repeat(bits)
         if step in self._queued:
             return self._blocked_resend()
-        self._heard(step)
+        self._world_applied(step - 1)  # the step loop sends a step once the one before is done
         self._admit(step, bits, self.recorded.last + 1)
 
     def _repeat(self, bits: str) -> None:
@@ -164,24 +173,14 @@ class LcsNode(RmlgsNode):
 
     def _world_applied(self, step: int) -> None:
         """Note that the world applied ``step`` (its ``applied``, or its next observation)."""
-        if not self._applied < step <= max(self._applied, self.recorded.last) + AHEAD:
-            return  # not news, or too far ahead to be the world's
-        self._applied = step
-        due = [s for s in self._done_held if s <= step]
-        if due:
-            self._done_held.difference_update(due)
-            self._note_done(max(due))
-
-    def _on_done(self, step: int) -> None:
-        self._note_done(step)
+        if (due := self.recorded.world_applied(step)) is not None:
+            self._note_done(due)
 
     def _note_done(self, step: int) -> None:
-        moved = self.recorded.note(step, self._applied)
-        if moved is False:  # ahead of what it heard of the world: kept, the lowest ones
-            self._done_held = set(sorted(self._done_held | {step})[:CANDIDATES])
-        elif moved:
-            self._done_held = {s for s in self._done_held if s > step}
+        if self.recorded.note(step):
             self._moved()
+
+    _on_done = _note_done  # a role may hold a step_done (LCS-C: until its reward is in)
 
     def _accept(self, step: int, bits: str) -> None:
         try:
@@ -240,11 +239,6 @@ class LcsNode(RmlgsNode):
         self._answer = (message, action, payment)
         self._outputs = self._outputs_of(step, message, action, payment)
         self._publish_answer(self._outputs)
-
-    def _publish_answer(self, outputs: list) -> None:
-        """Publish an answer: first what the step's next hop waits for, the action last."""
-        for pub, out in outputs[::-1]:
-            pub.publish(out)
 
     # --- parameters and the rule store -------------------------------------------------------
 
@@ -364,8 +358,10 @@ class EveryStepNode(LcsNode):
 
     _done_early = None  # step_done for its step, before that step's reward
 
-    def _heard(self, step: int) -> None:
-        self._world_applied(step - 1)  # the world sends a step once it applied the one before
+    def _publish_answer(self, outputs: list) -> None:
+        """Publish an answer: first what the step's next hop waits for, the action last."""
+        for pub, out in outputs[::-1]:
+            pub.publish(out)
 
     def _admit(self, step: int, bits: str, pending: int) -> None:
         """Take an input of a step up to the pending one; for the next, ask for a lost reward."""

@@ -8,7 +8,10 @@ publishes each reward to the LCS that earned it, and once the step is complete p
 ``step_record`` (JSON, for reports), ``step_done`` (the world goes on), ``performance`` (a line for
 people) and ``performance_data`` (the same figures as labelled numbers). A message for any other
 step changes nothing: an action repeated for a recorded step gets its reward again (resends
-change nothing), anything else is dropped and counted. The episodes are the ones its records
+change nothing), anything else is dropped and counted. The world sends a step again when an
+answer is missing, so a step_done may be lost: an observation of a recorded step (the world
+waits for it), or the same one of the pending step again (an LCS waits for the last step_done),
+has that step_done sent again. The episodes are the ones its records
 end (``record.outcome_of``), counted as each step is recorded.
 
 The run's instruments (``experiment.*``): the flat architecture's one LCS is judged by
@@ -133,28 +136,21 @@ class TrainerNode(RmlgsNode):
         return value if self._pending(step, what) else None
 
     def on_observation(self, msg) -> None:
-        """
-        Keep an observation of the pending step; judge the actions that came before it.
-
-        The world sends a step again when an answer is missing, so a step_done may be lost: one
-        for a recorded step (the world waits for it), or the same one again (an LCS waits for
-        the last step_done), has that step_done sent again.
-        """
+        """Keep an observation of the pending step; answer a resend with its step_done again."""
         try:
             step, bits = bits_from_ros(msg, SPECS['lcs_c'].condition_bits)
         except ValueError as e:
             return self._drop(f'observation dropped: {e}')
         if step == self.recorded + 1 and _keep(self.entry['observations'], bits):
             return self._judge_all()
-        if self.recorded - WINDOW < step <= self.recorded + 1:
+        if self.recorded - WINDOW < step <= self.recorded + 1:  # a step_done may be lost
             return self._done_again(min(step, self.recorded))
         self._pending(step, 'observation')
 
     def _done_again(self, step: int) -> None:
-        """Send ``step``'s step_done again, at most every ``AGAIN`` seconds."""
-        now = time.monotonic()
-        if step >= 0 and now - self._again_at >= AGAIN:
-            self._again_at = now
+        """Send ``step``'s step_done again (at most every ``AGAIN`` seconds)."""
+        if step >= 0 and time.monotonic() - self._again_at >= AGAIN:
+            self._again_at = time.monotonic()
             self.done_pub.publish(step_done_to_ros(step))
 
     def on_state(self, msg) -> None:

@@ -184,12 +184,12 @@ class WorldNode(RmlgsNode):
             step = step_done_from_ros(msg)
         except ValueError as e:
             return self._drop(f'step_done dropped: {e}')
-        if step == self._sent_step:  # it may come before the move comes here
+        if step == self._sent_step and self._awaiting == 'record':
             self._done_step = step
             self._advance()
-        elif step > self._sent_step:  # not the pending step: a forgery or a stray, no effect
+        elif step >= self._sent_step:  # not a step it applied: a forgery or a stray, no effect
             self._drop(f'step_done for step {step} dropped: the pending step is '
-                       f'{self._sent_step}')
+                       f'{self._sent_step}, awaiting its {self._awaiting}')
 
     def _advance(self) -> None:
         """Go on to the next step once the pending one is applied, recorded and allowed."""

@@ -2,10 +2,12 @@
 The supervisor's own node: it checks and records every step and episode, and measures performance.
 
 Every step record is checked (``check_record``: its fields, types, ranges and consistency, and
-that it follows the previous record) and only the record of the next step is taken; any other is
-refused and counted, never written, and never stops the monitor. A record lost (a later one
-came, or none for two seconds) is asked for again: the monitor subscribes anew and gets the
-trainer's last records, which the topic keeps for a late subscriber. A record whose parts do not
+that it follows the previous record) and only the record of the next step is taken, once the
+world's own messages of that step are heard and it is made of them (``WorldSteps``); those of the
+next ``AHEAD`` steps wait for their turn, any other is refused and counted, never written, and
+never stops the monitor. A record lost (later ones came, or none for two seconds) is asked for
+again: the monitor subscribes anew and gets the trainer's last records, which the topic keeps
+for a late subscriber. A record whose parts do not
 agree (``disagreements``: the world's move is not what the LCS's action means, the positions are
 not where the previous step left them) is counted and written as it is: it carries the world's
 truth beside the LCS's action. The episodes are the ones the records end (``record.Episodes``),
@@ -32,6 +34,14 @@ from rmlgs_ros.report.writer import RunReport
 
 ASK_AGAIN = 1.0  # seconds between two subscriptions to the records, when one is missing
 WORLD_DEPTH = 1000  # the world's messages its readers keep: the steps the world may run ahead
+AHEAD = 100  # steps past the next whose records are kept until their turn (the others refused)
+
+
+def _keep(records: list, record) -> None:
+    """Keep ``record`` among a step's candidates: at most four, a new one replacing the oldest."""
+    if record not in records:
+        records.append(record)
+        del records[:-WorldSteps.CANDIDATES]
 
 
 def _state(msg) -> tuple:
@@ -61,6 +71,7 @@ class Monitor(Node):
         self.refused_records = 0   # records refused: not made of the world's messages of the step
         self.world = WorldSteps(WORLD_DEPTH)
         self._held = []           # records of the next step, until the world's messages come
+        self._ahead = {}          # step -> records of the steps after it, until their turn
         self.previous = None      # the last record taken
         self.episodes = Episodes()  # the episodes the records end
         self.last_record_at = time.monotonic()
@@ -75,7 +86,6 @@ class Monitor(Node):
             qos.depth = WORLD_DEPTH
             self.create_subscription(c.TOPICS[topic][0], topic, lambda msg, k=kind, p=parse:
                                      self.on_world(k, p, msg), qos)
-        self._missing = False       # a later record came: the next one was lost
         self._asked_at = time.monotonic()
         self.create_timer(ASK_AGAIN / 2, self._ask_again)
         c.subscribe(self, c.PERFORMANCE_DATA, self.on_performance)
@@ -112,15 +122,22 @@ class Monitor(Node):
             step = record['step'] if isinstance(record, dict) else None
             if type(step) is int and 0 <= step < self.steps:
                 return  # a repeat (a restarted trainer sends its last records again)
+            if type(step) is int and self.steps < step <= self.steps + AHEAD:
+                return _keep(self._ahead.setdefault(step, []), record)  # its turn comes
             if type(step) is int and step > self.steps:
-                self._missing = True
                 return self._refuse(f'step record for step {step} refused: the next is '
                                     f'{self.steps}')
+        except (ValueError, TypeError, KeyError, RecursionError) as e:
+            return self._refuse(f'step record refused: {e}'[:300])
+        self._consider(record)
+
+    def _consider(self, record) -> None:
+        """Hold a record of the next step if it is whole and consistent; refuse it if not."""
+        try:
             check_record(record, self.previous, self.options)
         except (ValueError, TypeError, KeyError, RecursionError) as e:
             return self._refuse(f'step record refused: {e}'[:300])
-        if record not in self._held and len(self._held) < WorldSteps.CANDIDATES:
-            self._held.append(record)
+        _keep(self._held, record)
         self._take_held()
 
     def on_world(self, kind: str, parse, msg) -> None:
@@ -142,26 +159,26 @@ class Monitor(Node):
                 self._refuse(f'step record for step {record["step"]} refused: {verdict}')
             elif verdict is not None:
                 self._held = []
-                return self._log(record)
+                self._log(record)
+                for later in self._ahead.pop(self.steps, []):
+                    self._consider(later)
+                return None
 
     def _ask_again(self) -> None:
         """
-        Subscribe again to the records when one is missing, or none came for a while.
+        Subscribe again to the records when one is missing (later ones came), or none came.
 
         The record topic keeps the trainer's last records for a late subscriber: a new
         subscription gets them again, the one lost (a flood, the middleware) among them.
         """
         now = time.monotonic()
-        quiet = self.steps and now - self.last_record_at > 2 * ASK_AGAIN
-        if (self._missing or quiet) and now - self._asked_at >= ASK_AGAIN:
-            self._missing, self._asked_at = False, now
+        waited = now - self.last_record_at
+        missing = waited > ASK_AGAIN and any(self._ahead.values())  # later ones came
+        if (missing or (self.steps and waited > 2 * ASK_AGAIN)) \
+                and now - self._asked_at >= ASK_AGAIN:
+            self._asked_at = now
             self.destroy_subscription(self._records)
             self._records = c.subscribe(self, c.STEP_RECORD, self.on_record)
-        for topic, kind, parse in WORLD:
-            qos = copy.copy(c.TOPICS[topic][1])
-            qos.depth = WORLD_DEPTH
-            self.create_subscription(c.TOPICS[topic][0], topic, lambda msg, k=kind, p=parse:
-                                     self.on_world(k, p, msg), qos)
 
     def _log(self, record: dict) -> None:
         found = disagreements(record, self.previous)

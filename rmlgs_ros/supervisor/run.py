@@ -15,7 +15,6 @@ import time
 from typing import Optional
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.world import WorldConfig
 from rmlgs_ros.lifecycle import EXIT_CONFIG, EXIT_IO, StopRequest
@@ -119,9 +118,7 @@ class Run:
         args, context = self.args, rclpy.Context()
         context.init(domain_id=self.domain)
         stack.callback(context.try_shutdown)
-        # Its own node alone is not on the step loop's path: the plain executor is enough for it.
-        self.executor = make_executor(context) if args.in_process \
-            else SingleThreadedExecutor(context=context)
+        self.executor = make_executor(context)  # the monitor hears every step's messages
         stack.callback(self.executor.shutdown)
         self.monitor = Monitor(self.report, args.options, context=context,
                                namespace=self.namespace)
@@ -172,7 +169,8 @@ class Run:
                           env=transports_after_crash(self.env, self.udp_profile))
         for name in args.nodes:
             self.processes[name] = Process(
-                name, self.command(name), env=self.env, log_path=self.report.path('logs', f'{name}.log'), respawn=respawn,
+                name, self.command(name), env=self.env,
+                log_path=self.report.path('logs', f'{name}.log'), respawn=respawn,
                 pass_fds=self.lock_fds)
             self.processes[name].start()
 
