@@ -2,7 +2,8 @@
 Results over seeds: ``sweep`` runs the pure core over environment types x seeds x variants.
 
 A variant is an architecture (``hierarchy`` / ``flat``), a training schedule (``holistic`` /
-``modular``), a credit (``immediate`` / ``bucket_brigade``) and a named parameter set. Every run
+``modular``), a credit (``immediate`` / ``bucket_brigade``), an engine preset (``PRESETS``) and a
+named parameter set on top of it. Every run
 is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``) or on a
 Dask cluster (``--scheduler ADDRESS``), and writes a report folder as the supervisor does
 (``figures`` reads it: ``config.json``, ``steps.csv``, ``episodes.csv``, ``population.csv``,
@@ -33,7 +34,7 @@ import tempfile
 import time
 from typing import Dict, List, NamedTuple, Optional
 
-from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.classifier import Params, PRESETS
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.record import Episodes
 from rmlgs_ros.core.reinforcement import Performance, TrainerConfig
@@ -44,7 +45,7 @@ from rmlgs_ros.report.writer import RunReport
 
 CHECKPOINTS = (1000, 5000, 20000)
 MEASURES = (*ALL_LCS, 'system')
-KEYS = ('env_type', 'seed', 'architecture', 'schedule', 'credit', 'params', 'steps')
+KEYS = ('env_type', 'seed', 'architecture', 'schedule', 'credit', 'preset', 'params', 'steps')
 
 
 class Job(NamedTuple):
@@ -57,20 +58,23 @@ class Job(NamedTuple):
     params_name: str = 'defaults'
     params: Optional[dict] = None  # lcs name -> Params fields (all given)
     folder: Optional[str] = None   # the report folder (None: no report, the measures only)
+    preset: str = 'default'        # the engine preset under the parameter set
 
     @property
     def variant(self) -> str:
-        """Return the variant's name: architecture, schedule, credit and parameter set."""
+        """Return the variant's name: architecture, schedule, credit, preset and parameter set."""
         o = self.options
+        sets = self.params_name if self.preset == 'default' else \
+            f'{self.preset}_{self.params_name}'
         if o.architecture == 'flat':
-            return f'flat_{self.params_name}'
-        return f'{o.architecture}_{o.schedule}_{o.credit}_{self.params_name}'
+            return f'flat_{sets}'
+        return f'{o.architecture}_{o.schedule}_{o.credit}_{sets}'
 
     def variant_keys(self) -> dict:
         """Return the variant as config.json and summary.json name it."""
         o = self.options
         return {'architecture': o.architecture, 'schedule': o.schedule, 'credit': o.credit,
-                'params': self.params_name,
+                'preset': self.preset, 'params': self.params_name,
                 'pretrain_steps': o.pretrain_steps if o.schedule == 'modular' else 0}
 
 
@@ -182,14 +186,14 @@ def write_table(path: str, summaries: List[dict]) -> None:
             writer.writerow({k: '' if v is None else v for k, v in table_row(summary).items()})
 
 
-def read_params_sets(path: Optional[str]) -> Dict[str, dict]:
+def read_params_sets(path: Optional[str], preset: str = 'default') -> Dict[str, dict]:
     """
-    Read named parameter sets; return name -> {lcs: every Params field}.
+    Read named parameter sets; return name -> {lcs: every Params field}, each over ``preset``.
 
     Raise ``ValueError`` naming the set and the parameter when one is invalid.
     """
     if not path:
-        return {'defaults': full_params({})}
+        return {'defaults': full_params({}, preset)}
     try:
         with open(path) as f:
             text = f.read()
@@ -207,21 +211,21 @@ def read_params_sets(path: Optional[str]) -> Dict[str, dict]:
         if not isinstance(values, dict) and values is not None:
             raise ValueError(f'{path}: set {name!r}: expected a mapping of parameters')
         try:
-            sets[str(name)] = full_params(values or {})
+            sets[str(name)] = full_params(values or {}, preset)
         except (ValueError, TypeError) as e:
             raise ValueError(f'{path}: set {name!r}: {e}') from None
     return sets
 
 
-def full_params(values: dict) -> dict:
-    """Return lcs -> every Params field, from common values and per-LCS sections."""
+def full_params(values: dict, preset: str = 'default') -> dict:
+    """Return lcs -> every Params field: ``preset``, then common values and per-LCS sections."""
     common = {k: v for k, v in values.items() if k not in ALL_LCS}
     result = {}
     for lcs in ALL_LCS:
         own = values.get(lcs) or {}
         if not isinstance(own, dict):
             raise ValueError(f'{lcs}: expected a mapping of parameters')
-        result[lcs] = Params.from_dict({**common, **own}).to_dict()
+        result[lcs] = Params.preset(preset, **common, **own).to_dict()
     return result
 
 
@@ -241,13 +245,13 @@ def variants(architectures, schedules, credits) -> List[tuple]:
 
 
 def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
-              pretrain_steps=1000) -> List[Job]:
+              pretrain_steps=1000, preset='default') -> List[Job]:
     """Return every job of a sweep (report folders under ``out``; None: no reports)."""
     jobs = []
     for (architecture, schedule, credit), (name, params), env_type, seed in itertools.product(
             combos, params_sets.items(), env_types, seeds):
         job = Job(env_type, seed, steps, Options(architecture, schedule, credit, pretrain_steps),
-                  name, params)
+                  name, params, preset=preset)
         folder = os.path.join(out, f'{job.variant}_env{env_type}_seed{seed}') if out else None
         jobs.append(job._replace(folder=folder))
     return jobs
@@ -339,6 +343,9 @@ def parse_args(argv):
                         'modular)')
     parser.add_argument('--pretrain-steps', type=int, default=1000,
                         help='modular: steps that LCS-1 and LCS-2 learn before LCS-C')
+    parser.add_argument('--preset', nargs='+', default=['default'], choices=list(PRESETS),
+                        help='engine presets, each under every parameter set: '
+                        f'{", ".join(PRESETS)} (default: default)')
     parser.add_argument('--params-sets', metavar='FILE',
                         help='named parameter sets, YAML or JSON (default: one set, defaults)')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
@@ -370,7 +377,7 @@ def main(argv=None) -> int:
               '(modular does not go with bucket_brigade)', file=sys.stderr)
         return 2
     try:
-        params_sets = read_params_sets(args.params_sets)
+        params_sets = {p: read_params_sets(args.params_sets, p) for p in args.preset}
         client = connect(args.scheduler) if args.scheduler else None
     except ValueError as e:
         print(f'sweep: error: {e}', file=sys.stderr)
@@ -378,12 +385,14 @@ def main(argv=None) -> int:
     out = args.out or os.path.join('runs', time.strftime('sweep_%Y%m%d-%H%M%S'))
     os.makedirs(out, exist_ok=True)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    jobs = make_jobs(out, args.env_types, seeds, args.steps, combos, params_sets,
-                     args.pretrain_steps)
+    jobs = [job for preset, sets in params_sets.items()
+            for job in make_jobs(out, args.env_types, seeds, args.steps, combos, sets,
+                                 args.pretrain_steps, preset)]
     where = f'the Dask scheduler {args.scheduler}' if client else f'{args.workers} workers'
-    print(f'sweep: {len(jobs)} runs ({len(combos)} variants x {len(params_sets)} parameter '
-          f'sets x {len(args.env_types)} env types x {args.seeds} seeds x {args.steps} steps), '
-          f'{where} -> {out}', flush=True)
+    sets = len(params_sets[args.preset[0]])
+    print(f'sweep: {len(jobs)} runs ({len(combos)} variants x {len(params_sets)} presets x '
+          f'{sets} parameter sets x {len(args.env_types)} env types x {args.seeds} seeds x '
+          f'{args.steps} steps), {where} -> {out}', flush=True)
     started = time.perf_counter()
     summaries = run_jobs(jobs, args.workers, not args.no_progress, client)
     table = os.path.join(out, 'sweep.csv')
@@ -408,7 +417,8 @@ def summary_lines(summaries: List[dict]) -> List[str]:
     import statistics
     groups: Dict[tuple, List[dict]] = {}
     for s in summaries:
-        key = (s['architecture'], s['schedule'], s['credit'], s['params'], s['env_type'])
+        key = (s['architecture'], s['schedule'], s['credit'], s['preset'], s['params'],
+               s['env_type'])
         groups.setdefault(key, []).append(s)
     lines = []
     for key, runs in groups.items():
@@ -418,6 +428,6 @@ def summary_lines(summaries: List[dict]) -> List[str]:
         p = median(r['performance']['system']['cumulative'] for r in runs)
         last = median(r['performance']['system']['last_block'] for r in runs)
         catch = median(r['catch_rate'] for r in runs)
-        lines.append(f'  {"/".join(key[:4])} env {key[4]}: {len(runs)} runs, median system '
+        lines.append(f'  {"/".join(key[:5])} env {key[5]}: {len(runs)} runs, median system '
                      f'P {p}, last50 {last}, catch rate {catch}')
     return lines

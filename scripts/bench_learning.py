@@ -23,8 +23,9 @@ mistake, after that LCS's first perfect block, on an input it had answered corre
 P (correct / responses) at 1k / 5k / 20k steps, the catch rate, and for the classifier
 systems the kind of rule that won each mistake (a general rule, a GA offspring or a specific
 one; tried or not; on a message new to that LCS or not). Tables give the median and
-interquartile range over seeds. ``--ablation`` runs the default against each mechanism switched
-off instead.
+interquartile range over seeds. ``--preset`` chooses the engine preset of ``rmlgs``
+(``PRESETS``). ``--ablation`` runs the default against each mechanism switched off instead; with
+``--preset P`` (not ``default``), P against P plus each of the default's additions alone.
 
 The prior-free expectation of a run (``prior_free``) is what a learner that knows nothing of
 which actions are right, and generalises nothing from one message to another, is expected to get
@@ -33,9 +34,9 @@ right, so its mistakes on a message with ``c`` right actions of ``K``, had ``m``
 ``sum(P(the first i tries all wrong), i = 1..m)``. Given the messages each LCS had in that run, a
 learner's mistakes minus this is the gain (below 0) that generalisation earned it.
 
-  scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
-                            [--learners rmlgs table xcs random optimal] [--json PATH]
-                            [--workers N]
+  scripts/bench_learning.py [--seeds 10] [--first-seed 0] [--steps 20000] [--envs 1 2 3 4]
+                            [--preset default] [--ablation] [--json PATH] [--workers N]
+                            [--learners rmlgs table xcs random optimal]
 
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
@@ -105,6 +106,32 @@ ABLATIONS = {
     'no life tax': {'tax_life': 0.0},
     'no bid tax': {'tax_bid': 0.0},
 }
+# --preset P --ablation: the default's additions to a preset, each alone on top of it.
+ADDITIONS = {
+    'covering of every action': ('covering', 'cover_all_actions'),
+    'specificity in the bid': ('bid2',),
+    'the action set': ('action_set',),
+    'punishment for the others': ('others_punishment',),
+    'protection of experienced rules': ('protect_experienced',),
+    'removal of punished general rules': ('remove_punished_general',),
+    'GA drops copies': ('ga_drop_copies',),
+    'removal of known-wrong general rules': ('remove_known_wrong',),
+}
+
+
+def additions(preset: str) -> dict:
+    """Return the rows of ``--preset P --ablation``: the preset, each addition alone, all."""
+    default, own = Params().to_dict(), PRESETS[preset]
+    rows = {f'the {preset} preset': {}}
+    for label, names in ADDITIONS.items():
+        if any(own.get(n, default[n]) != default[n] for n in names):
+            rows[f'+ {label}'] = {n: default[n] for n in names}
+    others = [n for n in own if own[n] != default[n]
+              and not any(n in names for names in ADDITIONS.values())]
+    if others:
+        rows["+ the default's " + ', '.join(others)] = {n: default[n] for n in others}
+    rows['+ all of them (the default)'] = {n: default[n] for n in own}
+    return rows
 
 
 class NoSystem:
@@ -448,16 +475,21 @@ def name_value(item: str) -> tuple:
 def add_arguments(parser):
     """Add the benchmark's options to ``parser``; return it."""
     parser.add_argument('--seeds', type=int, default=10, help='seeds per environment type')
+    parser.add_argument('--first-seed', type=int, default=0, help='the first seed (default 0)')
     parser.add_argument('--steps', type=int, default=20000, help='steps per run')
     parser.add_argument('--envs', type=int, nargs='+', default=sorted(ENV_TYPES),
                         help='environment types')
     parser.add_argument('--learners', nargs='+', default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument('--ablation', action='store_true',
                         help='the default against each mechanism switched off (and the table)')
-    parser.add_argument('--rows', nargs='+', metavar='LABEL', choices=list(ABLATIONS),
+    parser.add_argument('--rows', nargs='+', metavar='LABEL',
                         help='with --ablation: only these rows (and the table)')
+    parser.add_argument('--preset', default='default', choices=list(PRESETS),
+                        help=f'the engine preset of rmlgs: {", ".join(PRESETS)} (default: '
+                        'default); with --ablation, each row is the preset with one of '
+                        "the default's additions (ADDITIONS)")
     parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE', type=name_value,
-                        help='classifier-system parameters other than the defaults (YAML values)')
+                        help='classifier-system parameters over the preset (YAML values)')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                         help='runs at once (processes; default: the CPUs)')
     return parser
@@ -467,10 +499,15 @@ def main(argv=None):
     """Run the benchmark."""
     import benchlib  # next to this script (the tests import this module by its path)
     args = add_arguments(benchlib.Arguments(__doc__)).parse_args(argv)
-    seeds = list(range(args.seeds))
-    base = dict(args.set)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    base = {**PRESETS[args.preset], **dict(args.set)}
+    variants = ABLATIONS if args.preset == 'default' else additions(args.preset)
+    if set(args.rows or ()) - set(variants):
+        print(f'--rows: unknown {sorted(set(args.rows) - set(variants))}; '
+              f'the rows: {list(variants)}')
+        return 2
     if args.ablation:
-        jobs = [(label, 'rmlgs', {**base, **o}) for label, o in ABLATIONS.items()
+        jobs = [(label, 'rmlgs', {**base, **o}) for label, o in variants.items()
                 if not args.rows or label in args.rows] \
             + [('table', 'table', {})]
     else:
@@ -480,8 +517,8 @@ def main(argv=None):
               '(pip install -r requirements/bench.txt)')
         jobs = [j for j in jobs if j[1] != 'xcs']
     print(f'bench_learning: {len(args.envs)} env types x {len(seeds)} seeds x {args.steps} '
-          f'steps, pure core, {args.workers} worker(s) (python {platform.python_version()}, '
-          f'{os.cpu_count()} CPUs)', flush=True)
+          f'steps, preset {args.preset}, pure core, {args.workers} worker(s) '
+          f'(python {platform.python_version()}, {os.cpu_count()} CPUs)', flush=True)
     start = time.perf_counter()
     tasks = [(e, s, args.steps, learner, overrides)
              for _, learner, overrides in jobs for e in args.envs for s in seeds]
@@ -510,13 +547,13 @@ def main(argv=None):
           f'scripts/bench_learning.py), mean over the {per_job} runs of a row')
     print('\n'.join(prior_free_lines(runs, rows, args.envs)))
     print()
-    print('Targets (rmlgs, default parameters):' if not args.ablation else
-          'Targets (default row):')
-    print('\n'.join(targets(runs, args.envs, 'default' if args.ablation else 'rmlgs')))
+    target = next(iter(variants)) if args.ablation else 'rmlgs'
+    print(f'Targets ({target} row, preset {args.preset}):')
+    print('\n'.join(targets(runs, args.envs, target)))
     rate = median([r['steps_per_second'] for r in runs if r['learner'] == 'rmlgs'])
     rate = 'no' if rate is None else f'{rate:.0f}'
     print(f'\n{len(runs)} runs in {wall:.0f} s; rmlgs median {rate} steps/s per run')
-    benchlib.write_json(args.json, {'steps': args.steps, 'seeds': seeds,
+    benchlib.write_json(args.json, {'steps': args.steps, 'seeds': seeds, 'preset': args.preset,
                                     'env_types': args.envs, 'ablation': args.ablation,
                                     'xcs_params': XCS_PARAMS, 'wall_s': wall, 'runs': runs})
     return 0

@@ -1318,7 +1318,7 @@ def test_the_paper_preset_learns_by_its_ga_alone():
                 cs.reinforce(3.0 if action == m else -20.0)
         c = cs.counters
         assert c['covered'] == 0 and (c['offspring'] > 0) == (period > 0)
-        assert cs.size == 50 + c['offspring'] - c['removed']
+        assert cs.size == cs.params.initial_size + c['offspring'] - c['removed']
 
 
 def multiplexer_accuracy(ga_period, seed, steps=6000, last=1000):

@@ -268,11 +268,12 @@ MOVES = DIRECTIONS[1:]  # the 8 directions the detectors report while the light 
 
 
 @functools.lru_cache(maxsize=None)
-def general_runs():
+def general_runs(**params):
     """Env 1 (fixed start: several messages never come), seeds 0-9, 3,000 steps each."""
     runs = []
     for seed in GENERAL_SEEDS:
-        experiment = Experiment(world_config(1), TRAINER, seed=seed)
+        experiment = Experiment(world_config(1), TRAINER, seed=seed,
+                                params=dict.fromkeys(SPECS, Params(**params)))
         right = {name: set() for name in SPECS}
         first_perfect, forgetting = {}, 0
         for step in range(GENERAL_STEPS):
@@ -296,11 +297,24 @@ def test_no_forgetting_after_the_first_perfect_block():
     An LCS hardly ever errs, after its first perfect block, on an input it had answered right.
 
     The target is at most 20 such mistakes in 40 runs of 20,000 steps (scripts/bench_learning.py
-    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 1; with the learning
-    mechanisms off, about 20 per run).
+    measures it); here, 10 runs of 3,000 steps may have at most 2 (measured: 0).
     """
     forgetting = [forgetting for _, forgetting, _ in general_runs()]
     assert sum(forgetting) <= 2, forgetting
+
+
+def test_removing_known_wrong_rules_stops_the_forgetting():
+    """
+    Forgetting is a proven rule outbid by an overgeneral GA child; remove_known_wrong removes it.
+
+    With the GA ten times as often (``ga_period`` 10), so that it breeds such children within
+    3,000 steps: with ``remove_known_wrong``, at most 2 in the 10 runs (measured: 0); without it,
+    at least 10 (measured: 23).
+    """
+    kept = [forgetting for _, forgetting, _ in general_runs(ga_period=10)]
+    lost = [forgetting for _, forgetting, _ in general_runs(ga_period=10,
+                                                            remove_known_wrong=False)]
+    assert sum(kept) <= 2 and sum(lost) >= 10, (kept, lost)
 
 
 def test_lcs_c_generalises_to_messages_it_never_saw():
@@ -324,6 +338,18 @@ def test_lcs_c_generalises_to_messages_it_never_saw():
                 good += ok
     assert lost <= 2 and known >= len(GENERAL_SEEDS) * 10, (lost, known)
     assert unseen >= len(GENERAL_SEEDS) * 2 and 3 * good >= 2 * unseen, (good, unseen)
+
+
+def test_the_paper_preset_discovers_by_its_ga_alone_in_the_hierarchy():
+    """The paper preset: random initial rules, then only the GA's children; the stores grow."""
+    experiment = Experiment(world_config(4), TRAINER, seed=3, preset='paper')
+    experiment.run(1000)
+    for name, lcs in experiment.lcs.items():
+        system, c = lcs.system, lcs.system.counters
+        assert system.params == Params.preset('paper'), name
+        assert c['covered'] == 0 and c['offspring'] > 0, (name, c)
+        assert system.size == system.params.initial_size + c['offspring'] - c['removed']
+        assert system.params.initial_size < system.size <= system.params.max_size
 
 
 def bench_learning():

@@ -1,5 +1,6 @@
 """The supervisor as a user runs it: nodes as processes, the summary, the report, clean stops."""
 
+import json
 import os
 import signal
 import subprocess
@@ -7,8 +8,13 @@ import subprocess
 from helpers import (BIN, core_rows, finish, leftovers, report_rows, started, supervisor,
                      timeout, wait_rows)
 import pytest
+from rmlgs_ros.core.classifier import PRESETS
+from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import MEASURES
 from rmlgs_ros.core.roles import LCS_NAMES
+from rmlgs_ros.core.world import WorldConfig
+from rmlgs_ros.report.writer import step_row
+import yaml
 
 
 @pytest.mark.parametrize('mode', [(), ('--in-process',)])
@@ -27,6 +33,39 @@ def test_run_summary_report_and_no_child_left(tmp_path, mode):
                  *(f'rules/{n}.json' for n in LCS_NAMES)):
         assert (folder / name).is_file(), name
     assert leftovers(tag) == []
+
+
+def test_the_paper_preset_runs_in_the_nodes(tmp_path):
+    """--preset paper: the nodes run the paper's engine, step for step the core's; it is named."""
+    proc, tag = supervisor(tmp_path, '--steps', '300', '--seed', '2', '--preset', 'paper',
+                           '--in-process', '--no-figures')
+    out = finish(proc, tmp_path, 120)
+    assert proc.returncode == 0, out
+    assert 'RMLGS run: env type 1, 300/300 steps, seed 2, preset paper' in out
+    folder, rows = report_rows(tmp_path)
+    experiment = Experiment(WorldConfig(env_type=1), seed=2, preset='paper')
+    assert rows == [[str(v) for v in step_row(experiment.step())] for _ in range(300)]
+    for name in ('config.json', 'summary.json'):
+        assert json.loads((folder / name).read_text())['preset'] == 'paper'
+    ran = yaml.safe_load((folder / 'parameters.yaml').read_text())['/**']['ros__parameters']
+    assert {k: ran[f'lcs.{k}'] for k in PRESETS['paper']} == PRESETS['paper']
+    assert leftovers(tag) == []
+
+
+def test_the_preset_wins_over_the_files_and_set_over_it(tmp_path):
+    """A file's lcs.* value gives way to the preset's, a --set value wins over both."""
+    from rmlgs_ros.supervisor.cli import make_parser, parse_args
+    path = tmp_path / 'mine.yaml'
+    path.write_text(yaml.safe_dump({'/**/lcs_1': {'ros__parameters': {
+        'lcs.covering': True, 'lcs.c_bid': 0.3}}}))
+    args = parse_args(['--params-file', str(path), '--preset', 'paper',
+                       '--set', 'lcs_2:lcs.action_set=true'])
+    params = args.user_params
+    assert params['/**/lcs_1']['ros__parameters'] == {'lcs.covering': False, 'lcs.c_bid': 0.3}
+    assert params['/**/lcs_2']['ros__parameters'] == {'lcs.action_set': True}
+    assert params['/**']['ros__parameters'] == {f'lcs.{k}': v for k, v in PRESETS['paper'].items()}
+    assert parse_args([]).user_params['/**']['ros__parameters'] == {}  # default: no values
+    assert ', '.join(PRESETS) in ' '.join(make_parser().format_help().split())
 
 
 def test_ctrl_c_stops_every_node(tmp_path):

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 from rmlgs_ros import sweep
-from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.classifier import Params, PRESETS
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES
 from rmlgs_ros.core.roles import Options
@@ -128,6 +128,39 @@ def test_params_sets(tmp_path):
     jobs = sweep.make_jobs(None, [1], [0], 200, [('hierarchy', 'holistic', 'immediate')], sets)
     summary = sweep.run_one(jobs[0])
     assert summary['params'] == 'no_ga'
+
+
+def test_presets_are_a_sweep_variable(tmp_path, capsys):
+    """--preset default paper: each parameter set over each preset, named in every report."""
+    path = tmp_path / 'sets.yaml'
+    path.write_text('defaults: {}\nfast_ga: {ga_period: 25}\n')
+    out = tmp_path / 'out'
+    assert sweep.main(['--env-types', '2', '--seeds', '1', '--steps', '100', '--workers', '1',
+                       '--preset', 'default', 'paper', '--params-sets', str(path),
+                       '--no-progress', '--no-figures', '--out', str(out)]) == 0
+    rows = read_table(out / 'sweep.csv')
+    assert [(r['preset'], r['params']) for r in rows] == [
+        ('default', 'defaults'), ('default', 'fast_ga'), ('paper', 'defaults'),
+        ('paper', 'fast_ga')]
+    for row in rows:
+        config = json.loads(open(os.path.join(row['report'], 'config.json')).read())
+        assert config['preset'] == row['preset']
+        expected = Params.preset(row['preset'], **({'ga_period': 25} if row['params'] ==
+                                                   'fast_ga' else {}))
+        assert all(Params(**p) == expected for p in config['lcs_params'].values())
+        assert figures.variant_label(config).endswith(
+            {'default': 'hierarchy', 'paper': 'hierarchy, preset paper'}[row['preset']]
+            + (', fast_ga' if row['params'] == 'fast_ga' else ''))
+    paper = next(r for r in rows if r['preset'] == 'paper' and r['params'] == 'defaults')
+    summary = sweep.run_one(sweep.Job(2, 0, 100, params=sweep.full_params({}, 'paper')))
+    own = Experiment(WorldConfig(env_type=2), seed=0, preset='paper').run(100)
+    assert summary['performance'] == own['performance']
+    assert paper['system_P'] == cell(own['performance']['system']['cumulative'])
+    assert ', seed 0, preset paper, 100 steps' in figures._run_title(
+        figures.load_report(paper['report']))
+    with pytest.raises(SystemExit):
+        sweep.parse_args(['--help'])
+    assert ', '.join(PRESETS) in ' '.join(capsys.readouterr().out.split())
 
 
 @pytest.mark.parametrize('text, words', [

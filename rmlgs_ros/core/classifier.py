@@ -286,13 +286,15 @@ PRESETS = {
     # noise on equation 1's bid (B = c_bid * S), the winner alone pays and is reinforced (reward
     # and punishment), life and bid tax, a random initial population, and the panmictic GA
     # (roulette selection, crossover, mutation; SCS crowding replacement) as the only discovery,
-    # into a store that grows to max_size. No covering and none of the additions.
+    # into a store that grows to max_size. No covering and none of the additions. The GA and
+    # store values are the best of a small sweep (docs/results.md, the presets).
     'paper': {
         'bid2': 0.0, 'covering': False, 'cover_all_actions': False, 'action_set': False,
         'others_punishment': 0.0, 'punish_removes': False, 'protect_experienced': False,
         'remove_punished_general': False, 'pay_specificity': False, 'ga_drop_copies': False,
-        'remove_known_wrong': False, 'ga_niche': False, 'ga_period': 100, 'subsume_after': 0,
-        'offspring_strength': 0.5},
+        'remove_known_wrong': False, 'ga_niche': False, 'ga_period': 25, 'subsume_after': 0,
+        'offspring_strength': 0.5, 'initial_size': 400, 'max_size': 800, 'p_hash': 0.33,
+        'p_mutation': 0.1},
     # The niche GA (in the reinforced action set, every cycle) with subsumption: the GA that
     # discovers general rules where generalisation pays (the multiplexer).
     'niche': {'ga_niche': True, 'ga_period': 1, 'offspring_strength': 1.0, 'subsume_after': 20},

@@ -84,13 +84,17 @@ class Responder:
 
 
 class Experiment:
-    """World, LCS-C, LCS-1, LCS-2 and the trainer in one loop (what the nodes do, minus ROS)."""
+    """
+    World, LCS-C, LCS-1, LCS-2 and the trainer in one loop (what the nodes do, minus ROS).
+
+    Each LCS has its ``params`` entry, else the engine preset ``preset`` (``PRESETS``).
+    """
 
     def __init__(self, world: WorldConfig = WorldConfig(),
                  trainer: TrainerConfig = TrainerConfig(),
                  params: Optional[Dict[str, Params]] = None, seed: int = 0,
-                 options: Options = Options()):
-        params = params or {}
+                 options: Options = Options(), preset: str = 'default'):
+        params, engine = params or {}, Params.preset(preset)  # of each LCS params does not name
         self.options = options
         self.population: list = []
         self._sampled: Dict[str, int] = {}
@@ -99,7 +103,7 @@ class Experiment:
         self.program = ReinforcementProgram(trainer, FLAT_MEASURES if flat else MEASURES)
         specs = FLAT_SPECS if flat else SPECS
         self.lcs = {name: Responder(ClassifierSystem(spec.condition_bits, spec.action_bits,
-                                                     params.get(name, Params()),
+                                                     params.get(name, engine),
                                                      stream_seed(seed, name)))
                     for name, spec in specs.items()}
 

@@ -171,7 +171,7 @@ def band(series: List[np.ndarray]) -> Band:
 
 
 def variant_label(config: dict) -> str:
-    """Return a run's variant: its architecture, schedule, credit and parameter set."""
+    """Return a run's variant: its architecture, schedule, credit, preset and parameter set."""
     if config.get('architecture', 'hierarchy') == 'flat':
         label = 'flat (one LCS)'
     else:
@@ -181,9 +181,16 @@ def variant_label(config: dict) -> str:
                       f'{config.get("pretrain_steps", "?")} steps)')
         if config.get('credit', 'immediate') != 'immediate':
             label += ', ' + str(config['credit']).replace('_', ' ')
+    if preset_of(config) != 'default':
+        label += f', preset {preset_of(config)}'
     if config.get('params') not in (None, 'defaults'):
         label += f', {config["params"]}'
     return label
+
+
+def preset_of(config: dict) -> str:
+    """Return the engine preset a run started from (a report that names none: ``default``)."""
+    return config.get('preset', 'default')
 
 
 def over_seeds_bands(reports: List[Report]) -> Dict[int, Dict[str, Dict[str, Dict[str, Band]]]]:

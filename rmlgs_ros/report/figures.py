@@ -37,8 +37,8 @@ from rmlgs_ros.core.roles import ALL_LCS, FLAT, SPECS
 from rmlgs_ros.core.world import ENV_NAMES, ENV_TYPES
 from rmlgs_ros.report.curves import (Band, Curve, CURVE_NAMES, episode_path, episode_spans,
                                      over_seeds_bands, Path, performance_curves,
-                                     population_values, rule_meaning, strongest_rules,
-                                     TOP_RULES, variant_label)
+                                     population_values, preset_of, rule_meaning,
+                                     strongest_rules, TOP_RULES, variant_label)
 from rmlgs_ros.report.reader import (load_report, read_population, Report, report_folders,
                                      ReportError)
 
@@ -74,8 +74,8 @@ def _run_title(report: Report) -> str:
         text += f' - but steps.csv has {robots} robot{"s" * (robots > 1)}'
     if c.get('architecture'):  # the run's variant: a flat LCS, the schedule, the credit
         text = f'{variant_label(c)}, {text}'
-    return (f'{text}, seed {c.get("seed", "?")}, {len(report.steps["step"])} steps'
-            f'{", " + c["mode"] if c.get("mode") else ""}')
+    return (f'{text}, seed {c.get("seed", "?")}, preset {preset_of(c)}, '
+            f'{len(report.steps["step"])} steps{", " + c["mode"] if c.get("mode") else ""}')
 
 
 ZOOM = 2000  # steps of the zoomed panel of a long run's Figure 6
@@ -304,7 +304,7 @@ VARIANT_COLOURS = ('#1f77b4', '#9467bd', '#2ca02c', '#d62728', '#ff7f0e', '#8c56
 
 
 def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: str,
-                    out: str, block: int = 50) -> str:
+                    out: str, block: int = 50, presets=('default',)) -> str:
     """Figure 6 or 7 over seeds for one env type: one panel per LCS, one line per variant."""
     names = [n for n in CURVE_NAMES if any(n in v[kind] for v in variants.values())]
     cols = min(3, len(names))
@@ -338,7 +338,7 @@ def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: 
     steps = max(len(b.step) for v in variants.values() for b in v[kind].values())
     fig.suptitle(f'Figure {6 if kind == "fig6" else 7} over seeds: {what}, median (line) and '
                  f'interquartile range (band)\nenv type {env} ({ENV_NAMES.get(env, "?")}), '
-                 f'{steps} steps', fontsize=11)
+                 f'{steps} steps, preset {", ".join(presets)}', fontsize=11)
     fig.tight_layout()
     return _save(fig, out, f'over_seeds_env{env}_{kind}.png')
 
@@ -354,10 +354,10 @@ def make_over_seeds(folders: List[str], out: str) -> List[str]:
     if not reports:
         raise ReportError('no report folders')
     os.makedirs(out, exist_ok=True)
-    paths = []
+    paths, presets = [], sorted({preset_of(r.config) for r in reports})
     for env, variants in sorted(over_seeds_bands(reports).items(), key=lambda kv: str(kv[0])):
         for kind in ('fig6', 'fig7'):
-            paths.append(draw_over_seeds(env, variants, kind, out, reports[0].block))
+            paths.append(draw_over_seeds(env, variants, kind, out, reports[0].block, presets))
     return paths
 
 

@@ -10,6 +10,7 @@ import dataclasses
 import os
 import sys
 
+from rmlgs_ros.core.classifier import PRESETS
 from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.roles import CHOICES, Options
 from rmlgs_ros.core.world import ENV_TYPES
@@ -48,6 +49,10 @@ def make_parser() -> argparse.ArgumentParser:
     add('--in-process', action='store_true',
         help='run every node in this process, on one executor')
     add('--params-file', help='parameter file (default: the installed config/rmlgs.yaml)')
+    add('--preset', default='default', choices=list(PRESETS),
+        help="the LCS nodes' engine parameters (lcs.*) a run starts from: "
+        f'{", ".join(PRESETS)} (docs/classifier.md); they win over the parameter files, '
+        '--set and -p over them (default: default)')
     add('--set', action='append', default=[], metavar='[NODE:]NAME=VALUE',
         help='set a parameter of every node that has it, or of NODE alone (e.g. '
         'world.env_type=3, lcs_1:lcs.c_bid=0.2); repeatable; VALUE is YAML')
@@ -116,11 +121,16 @@ def ros_arguments(argv: list) -> tuple:
     return rest, namespace, files, values
 
 
-def user_parameters(files: list, sets: list) -> dict:
-    """Return the user's parameters: the files merged in order, then ``--set`` (checked)."""
+def user_parameters(files: list, sets: list, preset: str = 'default') -> dict:
+    """Return the user's parameters: the files merged in order, the preset, ``--set`` (checked)."""
     params = {}
     for path in files:
         merge(params, load_params(path))
+    values = {f'lcs.{k}': v for k, v in PRESETS[preset].items()}
+    for body in params.values():  # the preset's values win over every section of the files
+        body['ros__parameters'].update((k, v) for k, v in values.items()
+                                       if k in body['ros__parameters'])
+    section(params, SHARED).update(values)
     for item in sets:
         name, equals, text = item.partition('=')
         node, _, name = name.rpartition(':')
@@ -165,7 +175,7 @@ def parse_args(argv):
             raise SetupError(f'--namespace {args.namespace} and --ros-args -r __ns:={namespace}')
         args.namespace = args.namespace or namespace
         args.user_params = user_parameters(
-            [args.params_file] * bool(args.params_file) + files, args.set + values)
+            [args.params_file] * bool(args.params_file) + files, args.set + values, args.preset)
         args.params_file = args.params_file or (files[0] if files else None)
     except SetupError as e:
         parser.error(str(e))
@@ -191,7 +201,8 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
     done = (f'interrupted at step {summary["steps_done"]} of {summary["steps"]}'
             if summary.get('interrupted') else f'{summary["steps_done"]}/{summary["steps"]} steps')
     print(f'RMLGS run: env type {summary["env_type"]}, {done}, seed {summary["seed"]}, '
-          f'{summary["mode"]}, {summary["steps_per_second"]:.0f} steps/s', file=out)
+          f'preset {summary.get("preset", "default")}, {summary["mode"]}, '
+          f'{summary["steps_per_second"]:.0f} steps/s', file=out)
     print(f'  {"":7} {"all":>7} {"last50":>7} {"responses":>10} {"first perfect block":>20}',
           file=out)
     for name in summary['performance']:

@@ -99,7 +99,7 @@ class Run:
                 'env_type': args.env_type, 'steps': args.steps, 'seed': args.seed,
                 'mode': self.mode, 'domain_id': self.domain, 'namespace': self.namespace,
                 'isolated': args.isolated, 'params_file': params_file,
-                **instruments(args.options)})
+                **instruments(args)})
         except OSError as e:
             raise SetupError(f'cannot write the report folder {self.folder}: '
                              f'{e.strerror or e}') from None
@@ -304,7 +304,7 @@ def summary_of(run: Run, elapsed: float) -> dict:
     steps = monitor.steps if monitor else 0
     summary = {
         'env_type': args.env_type, 'steps': args.steps, 'steps_done': steps,
-        'seed': args.seed, 'mode': run.mode, **instruments(args.options),
+        'seed': args.seed, 'mode': run.mode, **instruments(args),
         'domain_id': run.domain, 'namespace': run.namespace,
         'report': run.folder, 'elapsed_s': elapsed,
         'steps_per_second': steps / max(elapsed, 1e-9),

@@ -47,9 +47,10 @@ def share_file(*parts) -> str:
     raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
 
 
-def instruments(options: Options) -> dict:
-    """Return the run's instruments as config.json and summary.json name them."""
-    values = {f.name: getattr(options, f.name) for f in INSTRUMENTS}
+def instruments(args) -> dict:
+    """Return the run's preset and instruments as config.json and summary.json name them."""
+    options = args.options
+    values = {'preset': args.preset, **{f.name: getattr(options, f.name) for f in INSTRUMENTS}}
     if options.schedule != 'modular':
         values['pretrain_steps'] = 0  # no pretraining
     return values
