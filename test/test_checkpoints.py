@@ -158,6 +158,61 @@ def test_a_truncated_rule_store_goes_on_from_the_previous_one(make_node, tmp_pat
     assert restarted.last_step == 100 and restarted.lcs.system.rules() == rules
 
 
+def test_the_periodic_checkpoint_is_binary_and_resumes_exactly(make_node, tmp_path):
+    """
+    Every ``checkpoint.period`` cycles the store is saved as arrays (its cost a copy of them).
+
+    A restarted node has the store exactly as saved; a torn one falls back to the previous
+    checkpoint; at shutdown the store is saved as JSON, readable.
+    """
+    path = tmp_path / 'lcs_c.json'
+    args = ['--ros-args', '-p', f'checkpoint.path:={path}', '-p', 'checkpoint.period:=1']
+    node = make_node(factory.make_node, 'lcs_c', cli_args=args)
+    states = []
+    for step in range(2):
+        node.on_input(bits_to_ros(step, '01000'))
+        node.on_reward(reward_to_ros(step, 3.0))  # rewarded: the checkpoint of the step
+        assert path.read_bytes()[:4] == b'PK\x03\x04'
+        states.append(node.lcs.system.state())
+    restarted = make_node(factory.make_node, 'lcs_c', cli_args=resume_args(path))
+    assert restarted.last_step == 1 and restarted.lcs.system.state() == states[1]
+    path.write_bytes(path.read_bytes()[:-100])  # cut short
+    restarted = make_node(factory.make_node, 'lcs_c', cli_args=resume_args(path))
+    assert restarted.last_step == 0 and restarted.lcs.system.state() == states[0]
+    node.close()
+    assert json.loads(path.read_text())['rules'] == states[1]['rules']
+
+
+def test_a_store_nested_too_deeply_is_one_line_and_changes_nothing(make_node, tmp_path):
+    """
+    ``'[' * 200000``: as rules_file, a refusal naming the file; as a checkpoint, the previous one.
+
+    At start the node stops with one line (exit 2); at run time the parameter is refused and the
+    store stays; a checkpoint so damaged falls back to its previous file.
+    """
+    deep = tmp_path / 'deep.json'
+    deep.write_text('[' * 200000)
+    with pytest.raises(ConfigError, match=f'rules_file: {deep}: cannot read a rule store'):
+        make_node(factory.make_node, 'lcs_1', cli_args=['--ros-args', '-p', f'rules_file:={deep}'])
+    proc = subprocess.run([os.path.join(BIN, 'lcs_1'), '--ros-args', '-p', f'rules_file:={deep}'],
+                          capture_output=True, text=True, timeout=timeout(60))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and str(deep) in lines[0], lines
+    node = make_node(factory.make_node, 'lcs_1')
+    state = node.lcs.system.state()
+    result = node.set_parameters([rclpy.parameter.Parameter('rules_file', value=str(deep))])[0]
+    assert not result.successful and str(deep) in result.reason
+    assert node.lcs.system.state() == state
+    path = tmp_path / 'lcs_1.json'
+    node.lcs.system.add_rule('1111', '0001', 99.0)
+    node.last_step = node.rewarded_step = 100
+    node.save(str(path))
+    os.replace(path, previous(path))
+    path.write_text('[' * 200000)
+    restarted = make_node(factory.make_node, 'lcs_1', cli_args=resume_args(path))
+    assert restarted.last_step == 100 and restarted.lcs.system.rules() == node.lcs.system.rules()
+
+
 @pytest.mark.parametrize('name, message', [('lcs_c', '01000'), ('lcs_1', '1000')])
 def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp_path, name,
                                                      message):

@@ -835,6 +835,79 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == ['bare.json', 'store.json']
 
 
+def test_a_binary_save_loads_exactly_and_runs_the_same(tmp_path):
+    """save(binary=True): an .npz archive that load and from_file restore as a JSON save does."""
+    a = trained()
+    path = tmp_path / 'store.json'
+    a.save(path, {'node': 7}, binary=True)
+    assert path.read_bytes()[:4] == b'PK\x03\x04'
+    b = ClassifierSystem(4, 4, a.params, seed=999)
+    assert b.load(path) == {'node': 7}
+    assert b.state() == a.state()
+    c = ClassifierSystem.from_file(path)
+    assert c.params == a.params and c.state() == a.state()
+    assert drive(a, 200, 1) == drive(b, 200, 1) == drive(c, 200, 1)
+    assert a.state() == b.state() == c.state()
+    empty = ClassifierSystem(4, 4, Params(initial_size=0), seed=1)
+    empty.save(path, binary=True)
+    assert ClassifierSystem.from_file(path).state() == empty.state()
+
+
+def rewrite_archive(path, **changes):
+    """Rewrite the binary store at ``path`` with its arrays changed (None: left out)."""
+    with np.load(path) as archive:
+        arrays = {name: archive[name] for name in archive.files}
+    arrays.update(changes)
+    np.savez(path, **{k: v for k, v in arrays.items() if v is not None})
+
+
+def test_a_damaged_binary_store_is_refused_and_changes_nothing(tmp_path):
+    """Cut, garbled or holding arrays that are no store: ValueError naming the file."""
+    path = tmp_path / 'store.npz'
+    good = trained(seed=4, cycles=50)
+    good.save(path, binary=True)
+    raw = path.read_bytes()
+    n = good.size
+    cs = trained(seed=6, cycles=50)
+    before = cs.state()
+    damages = [raw[:cut] for cut in (4, len(raw) // 3, len(raw) // 2, len(raw) - 2)]
+    damages.append(raw[:len(raw) // 2] + bytes(64) + raw[len(raw) // 2 + 64:])
+    for damaged in damages:
+        path.write_bytes(damaged)
+        with pytest.raises(ValueError, match=re.escape(str(path)) + '.*cannot read'):
+            cs.load(path)
+        assert cs.state() == before
+    for changes, what in (({'json': None}, 'json'), ({'care': None}, 'columns'),
+                          ({'action': np.full(n, 16, np.uint64)}, 'action_bits'),
+                          ({'care': np.full(n, 16, np.uint64)}, 'condition_bits'),
+                          ({'strength': np.full(n, np.nan)}, 'finite'),
+                          ({'punished': np.full(n, -1)}, 'negative'),
+                          ({'rewarded': np.zeros(n + 1, np.int64)}, 'lengths'),
+                          ({'strength': np.zeros((n, 1))}, 'lengths'),
+                          ({'strength': np.array(['x'] * n)}, 'columns')):
+        good.save(path, binary=True)
+        rewrite_archive(path, **changes)
+        with pytest.raises(ValueError, match=re.escape(str(path)) + '.*' + what):
+            cs.load(path)
+        assert cs.state() == before
+        with pytest.raises(ValueError, match=re.escape(str(path))):
+            ClassifierSystem.from_file(path)
+
+
+def test_json_nested_too_deeply_is_one_line_and_changes_nothing(tmp_path):
+    """A store of '[' * 200000 is a ValueError of one line naming the file, not a RecursionError."""
+    path = tmp_path / 'deep.json'
+    path.write_text('[' * 200000)
+    cs = trained(seed=3, cycles=50)
+    before = cs.state()
+    for read in (cs.load, ClassifierSystem.from_file):
+        with pytest.raises(ValueError) as error:
+            read(path)
+        assert str(error.value) == f'{path}: cannot read a rule store: JSON nested too deeply ' \
+            'to read'
+    assert cs.state() == before
+
+
 # --- determinism and learning ----------------------------------------------------------------
 
 def run_seeded(seed, cycles=500):

@@ -3,8 +3,10 @@
 import json
 import os
 
+import numpy as np
 import pytest
-from rmlgs_ros.core.files import check_writable, Journal, previous, read_journal, write_json
+from rmlgs_ros.core.files import (check_writable, Journal, previous, read_data, read_journal,
+                                  write_arrays, write_json)
 from rmlgs_ros.report.writer import new_folder
 
 
@@ -81,6 +83,41 @@ def test_a_torn_line_in_the_middle_is_skipped(tmp_path):
     path = tmp_path / 'j.jsonl'
     path.write_bytes(b'{"i": 1}\n{"i": 2, "ha\xff\n[1, 2]\n{"i": 3}\n{"i": 4')
     assert read_journal(path, 5) == [{'i': 1}, {'i': 3}]
+
+
+def test_a_line_nested_too_deeply_is_skipped(tmp_path):
+    """A line of '[' * 200000 is garbage like any other, not a RecursionError."""
+    path = tmp_path / 'j.jsonl'
+    path.write_text('{"i": 1}\n' + '[' * 200000 + '\n')
+    assert read_journal(path) == [{'i': 1}]
+
+
+def test_an_archive_keeps_its_data_and_arrays_and_the_previous_file(tmp_path):
+    """write_arrays: read_data gives the JSON data and the arrays back exactly, as the JSON's."""
+    path = tmp_path / 'a.npz'
+    arrays = {'u': np.array([2 ** 64 - 1, 0], np.uint64), 'f': np.array([0.1, -2.5e300])}
+    write_arrays(path, {'x': [1, None]}, arrays, keep_previous=True)
+    write_arrays(path, {'x': 2}, {'u': arrays['u'][:1]}, keep_previous=True)
+    data, got = read_data(path)
+    assert data == {'x': 2} and list(got) == ['u'] and got['u'].tolist() == [2 ** 64 - 1]
+    data, got = read_data(previous(path))
+    assert data == {'x': [1, None]} and set(got) == set(arrays)
+    assert all(got[k].dtype == arrays[k].dtype and (got[k] == arrays[k]).all() for k in arrays)
+    write_json(path, {'y': 3})
+    assert read_data(path) == ({'y': 3}, None)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a.npz', 'a.npz.prev']
+
+
+@pytest.mark.parametrize('content', [b'[' * 200000, b'{"cut', b'PK\x03\x04garbage', b''])
+def test_read_data_says_what_is_wrong_in_one_line(tmp_path, content):
+    """Torn, garbled or nested too deeply: one ValueError line; a missing file: OSError."""
+    path = tmp_path / 'a.json'
+    path.write_bytes(content)
+    with pytest.raises(ValueError) as error:
+        read_data(path)
+    assert str(error.value) and '\n' not in str(error.value)
+    with pytest.raises(OSError):
+        read_data(tmp_path / 'missing')
 
 
 def test_a_journal_goes_on_with_its_history(tmp_path):

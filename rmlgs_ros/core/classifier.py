@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import json
 import math
 import re
 from typing import Iterable, NamedTuple, Optional
@@ -46,7 +45,7 @@ from typing import Iterable, NamedTuple, Optional
 import numpy as np
 
 from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
-from rmlgs_ros.core.files import write_json
+from rmlgs_ros.core.files import read_data, write_arrays, write_json
 
 FORMAT = 'rmlgs_ros.classifier_system/1'
 MAX_BITS = 64
@@ -532,36 +531,31 @@ class ClassifierSystem:
 
     # --- save and load -----------------------------------------------------------------------
 
+    _COLUMNS = {'care': np.uint64, 'value': np.uint64, 'action': np.uint64,
+                'strength': np.float64, 'rewarded': np.int64, 'punished': np.int64}
+
     def state(self) -> dict:
         """Return the whole state as plain data: rules, counters, pending winner, messages, RNG."""
         columns = self._columns(np.arange(self._n))  # without the specificity: it follows
-        return {
-            'format': FORMAT,
-            'condition_bits': self.condition_bits,
-            'action_bits': self.action_bits,
-            'params': self.params.to_dict(),
-            'counters': dict(self.counters),
-            'pending': self._pending,
-            'pending_set': self._pending_set.tolist() if self._pending is not None else [],
-            'pending_others': self._pending_others.tolist() if self._pending is not None else [],
-            'pending_message': (format(self._pending_bits, f'0{self.condition_bits}b')
-                                if self._pending is not None else None),
-            'messages': [list(item) for item in self.messages],
-            'rng': self._rng.bit_generator.state,
-            'rules': [list(row) for row in zip(*columns[:3], *columns[4:])],
-        }
+        return {**self._header(), 'rules': [list(row) for row in zip(*columns[:3], *columns[4:])]}
 
     def save(self, path, extra: Optional[dict] = None, fsync: bool = True,
-             keep_previous: bool = False) -> None:
+             keep_previous: bool = False, binary: bool = False) -> None:
         """
         Write the state (and ``extra``, e.g. a node's own) to ``path`` as JSON, atomically.
 
+        ``binary``: an ``.npz`` archive of the store's arrays and the rest as JSON instead, whose
+        cost is a copy of the arrays (a JSON store's is a text per rule). ``load`` reads both.
         ``keep_previous`` keeps the file it replaces beside it (``files.previous(path)``).
         """
-        state = self.state()
+        state = self._header() if binary else self.state()
         if extra is not None:
             state['extra'] = extra
-        write_json(path, state, fsync=fsync, keep_previous=keep_previous)  # compact: fast
+        if binary:
+            arrays = {name: getattr(self, '_' + name)[:self._n] for name in self._COLUMNS}
+            write_arrays(path, state, arrays, fsync=fsync, keep_previous=keep_previous)
+        else:
+            write_json(path, state, fsync=fsync, keep_previous=keep_previous)  # compact: fast
 
     def load(self, path) -> Optional[dict]:
         """
@@ -570,19 +564,15 @@ class ClassifierSystem:
         A file that is unreadable, corrupt, truncated or for other bit lengths raises
         ``ValueError`` and leaves this system exactly as it was. Returns the file's ``extra``.
         """
+        data, columns = self._read_file(path)
         try:
-            with open(path) as f:
-                data = json.load(f)
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ValueError(f'{path}: cannot read a rule store: {e}') from None
-        try:
-            self.set_state(data)
+            self.set_state(data, columns)
         except ValueError as e:
             raise ValueError(f'{path}: {e}') from None
         return data.get('extra')
 
-    def _read_rules(self, rules) -> tuple:
-        """Return the store's arrays (care, value, action, strength, record) of ``rules``."""
+    def _read_rules(self, rules) -> dict:
+        """Return the store's columns (care, value, action, strength, rewarded, punished)."""
         care, value, action, strength, record = [], [], [], [], []
         for i, rule in enumerate(rules):
             _need(isinstance(rule, list) and len(rule) in (3, 5),
@@ -602,26 +592,35 @@ class ClassifierSystem:
             value.append(v)
             action.append(int(rule[1], 2))
             strength.append(float(rule[2]))
-        return care, value, action, strength, record
+        rewarded, punished = np.array(record, dtype=np.int64).reshape(-1, 2).T
+        return {'care': care, 'value': value, 'action': action, 'strength': strength,
+                'rewarded': rewarded, 'punished': punished}
 
-    def set_state(self, data: dict) -> None:
-        """Restore a ``state()``; validate all of it first, so a bad one changes nothing."""
+    def set_state(self, data: dict, columns: Optional[dict] = None) -> None:
+        """
+        Restore a ``state()``; validate all of it first, so a bad one changes nothing.
+
+        ``columns``: the store's arrays of a binary file (``data`` then has no ``rules``).
+        """
         _need(isinstance(data, dict) and data.get('format') == FORMAT, f'format is not {FORMAT}')
         for key in ('condition_bits', 'action_bits'):
             _need(data.get(key) == getattr(self, key),
                   f'{key} is {data.get(key)!r}, this system has {getattr(self, key)}')
-        rules = data.get('rules')
-        _need(isinstance(rules, list), 'rules missing')
-        _need(len(rules) <= self.params.max_size,
-              f'{len(rules)} rules exceed max_size {self.params.max_size}')
-        care, value, action, strength, record = self._read_rules(rules)
+        if columns is None:
+            rules = data.get('rules')
+            _need(isinstance(rules, list), 'rules missing')
+            _need(len(rules) <= self.params.max_size,
+                  f'{len(rules)} rules exceed max_size {self.params.max_size}')
+            columns = self._read_rules(rules)
+        columns = self._checked_columns(columns)
+        n = len(columns['strength'])
         counters = data.get('counters')
         _need(isinstance(counters, dict) and set(counters) == set(COUNTERS)
               and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
                       for v in counters.values()), 'counters')
         pending = data.get('pending')
         _need(pending is None or (isinstance(pending, int) and not isinstance(pending, bool)
-                                  and 0 <= pending < len(rules)),
+                                  and 0 <= pending < n),
               'pending')
         sets = []
         for key, default in (('pending_set', [] if pending is None else [pending]),
@@ -630,7 +629,7 @@ class ClassifierSystem:
             # after the reward, pointing past the store once rules were removed): not read.
             members = data.get(key, default) if pending is not None else []
             _need(isinstance(members, list) and all(
-                 isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(rules)
+                 isinstance(j, int) and not isinstance(j, bool) and 0 <= j < n
                  for j in members), key)
             sets.append(np.array(members, dtype=np.int64))
         bits = data.get('pending_message')
@@ -648,14 +647,9 @@ class ClassifierSystem:
             raise ValueError(f'invalid rule store: messages or rng: {e}') from None
         # Everything is valid: swap it in.
         self._allocate(self.params.max_size)
-        n = len(rules)
-        self._care[:n] = np.array(care, dtype=np.uint64)
-        self._value[:n] = np.array(value, dtype=np.uint64)
-        self._action[:n] = np.array(action, dtype=np.uint64)
-        self._strength[:n] = strength
+        for name, column in columns.items():
+            getattr(self, '_' + name)[:n] = column
         self._spec[:n] = _popcount(self._care[:n])
-        if n:
-            self._rewarded[:n], self._punished[:n] = np.array(record, dtype=np.int64).T
         self._n = n
         self.counters = dict(counters)
         self._pending, self._pending_bits = pending, bits
@@ -666,18 +660,66 @@ class ClassifierSystem:
     @classmethod
     def from_file(cls, path, params: Optional[Params] = None) -> 'ClassifierSystem':
         """Build a system from a saved file, with the file's params unless ``params`` is given."""
+        data, columns = cls._read_file(path)
         try:
-            with open(path) as f:
-                data = json.load(f)
             bits = int(data['condition_bits']), int(data['action_bits'])
             if params is None:
                 params = Params.from_dict(data['params'])
-        except (OSError, ValueError, KeyError, TypeError) as e:
+        except (ValueError, KeyError, TypeError) as e:
             raise ValueError(f'{path}: cannot read a rule store: {e}') from None
         system = cls(*bits, params.__class__(**{**params.to_dict(), 'initial_size': 0}))
         system.params = params
-        system.load(path)
+        try:
+            system.set_state(data, columns)
+        except ValueError as e:
+            raise ValueError(f'{path}: {e}') from None
         return system
+
+    def _header(self) -> dict:
+        """Return the state less its rules: bits, params, counters, pending, messages, RNG."""
+        return {
+            'format': FORMAT,
+            'condition_bits': self.condition_bits,
+            'action_bits': self.action_bits,
+            'params': self.params.to_dict(),
+            'counters': dict(self.counters),
+            'pending': self._pending,
+            'pending_set': self._pending_set.tolist() if self._pending is not None else [],
+            'pending_others': self._pending_others.tolist() if self._pending is not None else [],
+            'pending_message': (format(self._pending_bits, f'0{self.condition_bits}b')
+                                if self._pending is not None else None),
+            'messages': [list(item) for item in self.messages],
+            'rng': self._rng.bit_generator.state,
+        }
+
+    @staticmethod
+    def _read_file(path) -> tuple:
+        """Return a saved file's data and, if it is binary, its columns; else ``ValueError``."""
+        try:
+            return read_data(path)
+        except (OSError, ValueError) as e:
+            raise ValueError(f'{path}: cannot read a rule store: {e}') from None
+
+    def _checked_columns(self, columns: dict) -> dict:
+        """Return the store's columns as arrays if they make a valid store; else ``ValueError``."""
+        _need(isinstance(columns, dict) and set(columns) == set(self._COLUMNS), 'columns')
+        try:
+            columns = {name: np.asarray(columns[name], dtype)
+                       for name, dtype in self._COLUMNS.items()}
+        except (TypeError, ValueError, OverflowError):
+            _need(False, 'columns')
+        n = columns['strength'].size
+        _need(all(c.shape == (n,) for c in columns.values()), 'columns of unequal lengths')
+        _need(n <= self.params.max_size, f'{n} rules exceed max_size {self.params.max_size}')
+        outside = ~np.uint64((1 << self.condition_bits) - 1)
+        _need(not (columns['care'] & outside).any(), 'conditions longer than condition_bits')
+        _need(not (columns['action'] & ~np.uint64((1 << self.action_bits) - 1)).any(),
+              'actions longer than action_bits')
+        _need(np.isfinite(columns['strength']).all(), 'strengths not finite')
+        _need((columns['rewarded'] >= 0).all() and (columns['punished'] >= 0).all(),
+              'negative rewarded / punished counts')
+        columns['value'] &= columns['care']  # a '#' position has no value (as in a JSON store)
+        return columns
 
     # --- internals ---------------------------------------------------------------------------
 

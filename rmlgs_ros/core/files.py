@@ -1,5 +1,5 @@
 """
-Checkpoint files: atomic JSON files, and journals of JSON lines written every step.
+Checkpoint files: atomic JSON files, binary ones (JSON and arrays), and journals of JSON lines.
 
 Each keeps the previous whole file beside it (``previous(path)``, ``<path>.prev``): a file that
 is torn or truncated anyway (a full disk, a machine crash before the data reached the disk) falls
@@ -7,10 +7,16 @@ back to it, never to nothing.
 """
 
 import collections
+import io
 import json
 import os
 import shutil
 import tempfile
+import zipfile
+
+import numpy as np
+
+_ZIP = b'PK\x03\x04'  # how an .npz archive starts (a JSON file starts with a JSON value)
 
 
 def previous(path) -> str:
@@ -31,6 +37,43 @@ def write_json(path, data, fsync: bool = True, indent=None, keep_previous: bool 
     ``keep_previous`` keeps the file it replaces as ``previous(path)``.
     """
     write_text(path, json.dumps(data, indent=indent), fsync, keep_previous)
+
+
+def write_arrays(path, data, arrays: dict, fsync: bool = True, keep_previous: bool = False):
+    """
+    Write JSON-able ``data`` and numpy ``arrays`` to ``path`` as one ``.npz`` archive, atomically.
+
+    Uncompressed: the arrays' bytes as they are, so it costs little more than copying them.
+    ``data`` is the archive's member ``json`` (bytes); ``read_data`` gives both back.
+    """
+    buffer = io.BytesIO()
+    np.savez(buffer, json=np.frombuffer(json.dumps(data).encode(), np.uint8), **arrays)
+    write_bytes(path, buffer.getvalue(), fsync, keep_previous)
+
+
+def read_data(path) -> tuple:
+    """
+    Return ``(data, arrays)`` of a file ``write_json`` (arrays None) or ``write_arrays`` wrote.
+
+    ``OSError`` if it cannot be opened; ``ValueError`` in one line if it is torn, corrupt, or
+    JSON nested too deeply to decode.
+    """
+    with open(path, 'rb') as f:
+        raw = f.read()
+    try:
+        if not raw.startswith(_ZIP):
+            return json.loads(raw), None
+        with np.load(io.BytesIO(raw), allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+        if 'json' not in arrays:
+            raise ValueError('an .npz archive without its json member')
+        return json.loads(arrays.pop('json').tobytes()), arrays
+    except RecursionError:
+        raise ValueError('JSON nested too deeply to read') from None
+    # What a damaged archive raises: its directory, an entry's flags or sizes, or its data.
+    except (ValueError, EOFError, MemoryError, NotImplementedError, RuntimeError,
+            zipfile.BadZipFile) as e:
+        raise ValueError(str(e) or type(e).__name__) from None
 
 
 def check_writable(path) -> None:
@@ -101,7 +144,7 @@ def _whole_states(path, last: int) -> list:
     for line in reversed(lines):
         try:
             state = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
             continue  # a line cut short by a kill, or garbage from a torn write
         if isinstance(state, dict):
             states.append(state)
@@ -125,8 +168,13 @@ def read_journal(path, last: int = 1) -> list:
 
 
 def write_text(path, text: str, fsync: bool = False, keep_previous: bool = False) -> None:
+    """Write ``text`` to ``path`` atomically, as ``write_bytes`` (UTF-8)."""
+    write_bytes(path, text.encode(), fsync, keep_previous)
+
+
+def write_bytes(path, data: bytes, fsync: bool = False, keep_previous: bool = False) -> None:
     """
-    Write ``text`` to ``path`` atomically: a temporary file beside it, then a rename.
+    Write ``data`` to ``path`` atomically: a temporary file beside it, then a rename.
 
     With ``keep_previous`` the file it replaces stays as ``previous(path)`` (a hard link, so
     ``path`` itself is never missing).
@@ -139,8 +187,8 @@ def write_text(path, text: str, fsync: bool = False, keep_previous: bool = False
     os.umask(mask)
     try:
         os.fchmod(fd, 0o666 & ~mask)
-        with os.fdopen(fd, 'w') as f:
-            f.write(text)
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())

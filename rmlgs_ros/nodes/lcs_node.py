@@ -181,7 +181,7 @@ class LcsNode(RmlgsNode):
         self._sample(step)
         period = self.config['checkpoint'].period
         if period and self.lcs.system.counters['cycles'] % period == 0:
-            self.save(fsync=False)  # before a held next input is taken (the flat LCS)
+            self.save(fsync=False, binary=True)  # before a held next input is taken (flat LCS)
         self._take_early_done()
         self._serve()
 
@@ -282,8 +282,13 @@ class LcsNode(RmlgsNode):
         self.get_logger().error(f'checkpoint refused, starting with a fresh store: {errors[0]}')
         return False
 
-    def save(self, path: Optional[str] = None, fsync: bool = True) -> Optional[str]:
-        """Save the rule store and where the node is (atomically) to ``path`` or the checkpoint."""
+    def save(self, path: Optional[str] = None, fsync: bool = True,
+             binary: bool = False) -> Optional[str]:
+        """
+        Save the rule store and where the node is (atomically) to ``path`` or the checkpoint.
+
+        ``binary``: as arrays (a periodic checkpoint); else as JSON, readable (at shutdown).
+        """
         checkpoint = self.config['checkpoint'].path
         path = path or checkpoint
         if path:
@@ -291,7 +296,7 @@ class LcsNode(RmlgsNode):
                                         'rewarded_step': self.rewarded_step,
                                         'answer': self._answer,
                                         'offspring_winners': self.lcs.offspring_winners},
-                                 fsync=fsync, keep_previous=path == checkpoint)
+                                 fsync=fsync, keep_previous=path == checkpoint, binary=binary)
         return path or None
 
     def close(self) -> None:

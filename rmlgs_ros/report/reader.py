@@ -9,11 +9,12 @@ the steps are kept in order, each once, as far as they follow each other without
 """
 
 import csv
-import json
 import os
 from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
+from rmlgs_ros.core.classifier import ClassifierSystem
+from rmlgs_ros.core.files import read_data
 from rmlgs_ros.core.roles import ALL_LCS, POPULATION_FIELDS
 from rmlgs_ros.report.writer import APPLIED_COLUMNS, EPISODE_COLUMNS, STEP_COLUMNS
 import yaml
@@ -83,14 +84,15 @@ class Report(NamedTuple):
 
 
 def _read_json(path: str, required: bool):
+    """Return a JSON file's data; a rule store's binary checkpoint (a killed run's): its state."""
     try:
-        with open(path) as f:
-            return json.load(f)
+        data, arrays = read_data(path)
+        return data if arrays is None else ClassifierSystem.from_file(path).state()
     except FileNotFoundError:
         if required:
             raise ReportError(f'no {os.path.basename(path)}') from None
         return None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (OSError, ValueError) as e:
         raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
 
 
