@@ -5,8 +5,10 @@ Scale benchmark: steps per second and peak memory as the stores grow and as runs
 Rules per LCS: every LCS starts full (``initial_size = max_size = n`` random rules, n from 100 to
 100,000; the other engine parameters the defaults). For each n, environment type 1 (one robot)
 and 3 (three robots) run ``--steps`` steps (above 10,000 rules fewer, at least 1,000) in the pure
-core (``Experiment``, in a process of its own; the median of ``--repeats`` runs) and, once, with
-the five nodes in one process (the supervisor ``--in-process``). Concurrent runs: 1, 2 and 4
+core (``Experiment``, in a process of its own) and with the five nodes in one process (the
+supervisor ``--in-process``; the rule stores checkpointed every 50 cycles, as the supervisor
+does), the two in turn ``--repeats`` times: the median steps/s of each, and the median of the
+turns' ratios in-process / pure. Concurrent runs: 1, 2 and 4
 supervised runs at once (``--runs``; node processes, the default stores, env 1, ``--steps``
 steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
 
@@ -135,22 +137,35 @@ def concurrent(count: int, steps: int, seed: int, extra):
 
 
 def by_rules(args, extra) -> list:
-    """Measure the pure core and the nodes in one process at each store size; print each."""
+    """
+    Measure the pure core and the nodes in one process at each store size; print each.
+
+    The two take turns (``--repeats`` times), so a change of the machine's load between them
+    moves both; the ratio is the median of each turn's in-process / pure.
+    """
     rows = []
     for n in args.sizes:
         for env_type in ENV_TYPES:
-            steps = steps_for(n, args.steps)
-            pure, peak = pure_point(n, env_type, steps, args.seed, args.repeats)
-            rates = [r[0] for r in pure]
-            lcs = {'initial_size': n, 'max_size': n}
-            rate, mb = supervised(steps, env_type, args.seed, ['--in-process', *extra], lcs)
-            rows.append({'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
-                         'steps': steps, 'pure': statistics.median(rates), 'pure_runs': rates,
-                         'pure_mb': peak, 'system_P': pure[0][1],
-                         'store_sizes_at_end': pure[0][2],
-                         'in_process': rate, 'in_process_mb': mb})
-            print(f'  n={n} env {env_type}: pure {rows[-1]["pure"]:.0f} steps/s, {peak:.0f} MB; '
-                  f'in-process {rate:.0f} steps/s, {mb:.0f} MB', flush=True)
+            steps, lcs = steps_for(n, args.steps), {'initial_size': n, 'max_size': n}
+            pure, nodes = [], []
+            for _ in range(args.repeats):
+                pure.append(pure_point(n, env_type, steps, args.seed, 1))
+                nodes.append(supervised(steps, env_type, args.seed, ['--in-process', *extra],
+                                        lcs))
+            rates = [p[0][0][0] for p in pure]
+            row = {'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
+                   'steps': steps, 'pure': statistics.median(rates), 'pure_runs': rates,
+                   'pure_mb': max(p[1] for p in pure), 'system_P': pure[0][0][0][1],
+                   'store_sizes_at_end': pure[0][0][0][2],
+                   'in_process': statistics.median(r for r, _ in nodes),
+                   'in_process_runs': [r for r, _ in nodes],
+                   'in_process_mb': max(mb for _, mb in nodes),
+                   'ratio': statistics.median(r / p for (r, _), p in zip(nodes, rates))}
+            rows.append(row)
+            print(f'  n={n} env {env_type}: pure {row["pure"]:.0f} steps/s, '
+                  f'{row["pure_mb"]:.0f} MB; in-process {row["in_process"]:.0f} steps/s, '
+                  f'{row["in_process_mb"]:.0f} MB; in-process / pure {row["ratio"]:.2f}',
+                  flush=True)
     return rows
 
 
@@ -158,13 +173,14 @@ def print_tables(rules: list, runs: list) -> None:
     """Print the tables (those with rows): against the rules per LCS, against concurrent runs."""
     if rules:
         print('\nrules per LCS | robots | steps | pure steps/s | pure peak MB | in-process '
-              'steps/s | in-process peak MB')
+              'steps/s | in-process peak MB | in-process / pure')
     for r in rules:
         print(f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
-              f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | {r["in_process_mb"]:>18.0f}')
+              f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | {r["in_process_mb"]:>18.0f} | '
+              f'{r["ratio"]:>17.2f}')
     if rules:
-        print('(pure: the median steps/s of the repeats, the peak of their process; in-process: '
-              'one run; the stores stay full: covering and GA offspring replace rules)')
+        print('(the medians of the repeats, pure and in-process in turn; the peaks of their '
+              'processes; the stores stay full: covering and GA offspring replace rules)')
     if runs:
         print('\nconcurrent runs | ended | steps | steps/s per run (median) | steps/s, all runs '
               '| peak MB per run (median) | peak MB, all runs')
@@ -193,7 +209,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     info, extra = benchlib.machine(), args.supervisor_args
     benchlib.announce('bench_scale', info, f'; initial_size = max_size = n for every LCS; '
-                      f'pure core: median of {args.repeats} runs'
+                      f'pure core and in-process: median of {args.repeats} runs in turn'
                       + (f'; supervisor {" ".join(extra)}' if extra else ''))
     started = time.monotonic()
     rules = by_rules(args, extra)

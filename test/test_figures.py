@@ -7,6 +7,7 @@ import struct
 
 import numpy as np
 import pytest
+from rmlgs_ros.core.classifier import ClassifierSystem
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.reinforcement import Performance
 from rmlgs_ros.core.roles import LCS_NAMES
@@ -208,6 +209,24 @@ def test_a_report_that_starts_late_with_extra_columns(run, tmp_path):
     path = figures.episode_path(report, *spans[-1])
     assert path.light[0] == tuple(records[spans[-1][0]]['light'])
     assert len(figures.make_figures(str(copy))) == len(NAMES)
+
+
+def test_a_killed_runs_binary_rule_stores_are_read_and_a_deep_one_is_one_line(run, tmp_path):
+    """
+    A run killed after a periodic checkpoint leaves rules/<lcs>.json as arrays: read as JSON.
+
+    A rules file of '[' * 200000 makes the folder unreadable in one line, not a RecursionError.
+    """
+    folder, _ = run
+    copy = tmp_path / 'copy'
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns('figures'))
+    for name in LCS_NAMES:
+        path = str(copy / 'rules' / f'{name}.json')
+        ClassifierSystem.from_file(path).save(path, binary=True)
+    assert figures.load_report(str(copy)).rules == figures.load_report(str(folder)).rules
+    (copy / 'rules' / 'lcs_1.json').write_text('[' * 200000)
+    with pytest.raises(figures.ReportError, match='lcs_1.json is unreadable: .*nested too deep'):
+        figures.load_report(str(copy))
 
 
 SMALL_WORLD = """/**:

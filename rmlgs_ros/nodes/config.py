@@ -115,7 +115,8 @@ class LcsCheckpoint(_Checked):
     """Where and how often an LCS node saves its rule store (``checkpoint.*``)."""
 
     path: str = param('', 'file the rule store is saved to (empty: not saved)')
-    period: int = param(0, 'cycles between checkpoints (0: only at shutdown)', within=Range(0))
+    period: int = param(0, 'cycles between checkpoints, as .npz arrays (at shutdown: JSON; 0: '
+                        'only then)', within=Range(0))
     resume: bool = param(False, 'start from the checkpoint if there is one (after a crash)', True)
 
     def _rules(self):
