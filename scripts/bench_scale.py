@@ -180,7 +180,7 @@ def print_tables(rules: list, runs: list) -> None:
               f'{r["ratio"]:>17.2f}')
     if rules:
         print('(the medians of the repeats, pure and in-process in turn; the peaks of their '
-              'processes; the stores stay full: covering and GA offspring replace rules)')
+              'processes; the stores start full, removals shrink them: --json has their sizes)')
     if runs:
         print('\nconcurrent runs | ended | steps | steps/s per run (median) | steps/s, all runs '
               '| peak MB per run (median) | peak MB, all runs')

@@ -895,7 +895,7 @@ def test_a_damaged_binary_store_is_refused_and_changes_nothing(tmp_path):
 
 
 def test_json_nested_too_deeply_is_one_line_and_changes_nothing(tmp_path):
-    """A store of '[' * 200000 is a ValueError of one line naming the file, not a RecursionError."""
+    """A store of '[' * 200000 is one ValueError line naming the file, not a RecursionError."""
     path = tmp_path / 'deep.json'
     path.write_text('[' * 200000)
     cs = trained(seed=3, cycles=50)

@@ -660,7 +660,7 @@ class ClassifierSystem:
     @classmethod
     def from_file(cls, path, params: Optional[Params] = None) -> 'ClassifierSystem':
         """Build a system from a saved file, with the file's params unless ``params`` is given."""
-        data, columns = cls._read_file(path)
+        data, _ = cls._read_file(path)
         try:
             bits = int(data['condition_bits']), int(data['action_bits'])
             if params is None:
@@ -669,10 +669,7 @@ class ClassifierSystem:
             raise ValueError(f'{path}: cannot read a rule store: {e}') from None
         system = cls(*bits, params.__class__(**{**params.to_dict(), 'initial_size': 0}))
         system.params = params
-        try:
-            system.set_state(data, columns)
-        except ValueError as e:
-            raise ValueError(f'{path}: {e}') from None
+        system.load(path)
         return system
 
     def _header(self) -> dict:

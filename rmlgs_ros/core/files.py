@@ -48,7 +48,7 @@ def write_arrays(path, data, arrays: dict, fsync: bool = True, keep_previous: bo
     """
     buffer = io.BytesIO()
     np.savez(buffer, json=np.frombuffer(json.dumps(data).encode(), np.uint8), **arrays)
-    write_bytes(path, buffer.getvalue(), fsync, keep_previous)
+    write_text(path, buffer.getvalue(), fsync, keep_previous)
 
 
 def read_data(path) -> tuple:
@@ -167,14 +167,9 @@ def read_journal(path, last: int = 1) -> list:
     raise ValueError(f'{path}: no whole state in it or in {previous(path)}')
 
 
-def write_text(path, text: str, fsync: bool = False, keep_previous: bool = False) -> None:
-    """Write ``text`` to ``path`` atomically, as ``write_bytes`` (UTF-8)."""
-    write_bytes(path, text.encode(), fsync, keep_previous)
-
-
-def write_bytes(path, data: bytes, fsync: bool = False, keep_previous: bool = False) -> None:
+def write_text(path, text, fsync: bool = False, keep_previous: bool = False) -> None:
     """
-    Write ``data`` to ``path`` atomically: a temporary file beside it, then a rename.
+    Write ``text`` (a str, as UTF-8, or bytes) to ``path`` atomically: a temporary file, a rename.
 
     With ``keep_previous`` the file it replaces stays as ``previous(path)`` (a hard link, so
     ``path`` itself is never missing).
@@ -188,7 +183,7 @@ def write_bytes(path, data: bytes, fsync: bool = False, keep_previous: bool = Fa
     try:
         os.fchmod(fd, 0o666 & ~mask)
         with os.fdopen(fd, 'wb') as f:
-            f.write(data)
+            f.write(text.encode() if isinstance(text, str) else text)
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())

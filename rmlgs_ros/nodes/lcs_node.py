@@ -284,11 +284,7 @@ class LcsNode(RmlgsNode):
 
     def save(self, path: Optional[str] = None, fsync: bool = True,
              binary: bool = False) -> Optional[str]:
-        """
-        Save the rule store and where the node is (atomically) to ``path`` or the checkpoint.
-
-        ``binary``: as arrays (a periodic checkpoint); else as JSON, readable (at shutdown).
-        """
+        """Save the store and where the node is, atomically, to ``path`` or the checkpoint."""
         checkpoint = self.config['checkpoint'].path
         path = path or checkpoint
         if path:
