@@ -8,9 +8,10 @@ and 3 (three robots) run ``--steps`` steps (above 10,000 rules fewer, at least 1
 core (``Experiment``, in a process of its own) and with the five nodes in one process (the
 supervisor ``--in-process``; the rule stores checkpointed every 50 cycles, as the supervisor
 does), the two in turn ``--repeats`` times: the median steps/s of each, and the median of the
-turns' ratios in-process / pure. Concurrent runs: 1, 2 and 4
-supervised runs at once (``--runs``; node processes, the default stores, env 1, ``--steps``
-steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
+turns' ratios in-process / pure; and one rule-store checkpoint of a full store (16-bit
+conditions, to the page cache), JSON and arrays in turn (the median of 7). Concurrent runs: 1,
+2 and 4 supervised runs at once (``--runs``; node processes, the default stores, env 1,
+``--steps`` steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
 
 Peak memory is the peak resident set: the pure core's process (``ru_maxrss``), or the sum over a
 supervised run's processes of each one's ``VmHWM`` (read from /proc every 0.1 s).
@@ -26,11 +27,12 @@ import os
 import resource
 import statistics
 import sys
+import tempfile
 import threading
 import time
 
 import benchlib
-from rmlgs_ros.core.classifier import Params
+from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.experiment import Experiment
 from rmlgs_ros.core.roles import SPECS
 from rmlgs_ros.core.world import WorldConfig
@@ -169,6 +171,26 @@ def by_rules(args, extra) -> list:
     return rows
 
 
+def checkpoint_costs(sizes) -> list:
+    """Time one checkpoint of a full store of each size, as JSON and as arrays in turn."""
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for n in sizes:
+            system = ClassifierSystem(16, 4, Params(initial_size=n, max_size=n), seed=0)
+            ms = {False: [], True: []}
+            for _ in range(7):
+                for binary, times in ms.items():
+                    start = time.perf_counter()
+                    system.save(os.path.join(folder, 'lcs.json'), {'last_step': 0}, fsync=False,
+                                keep_previous=True, binary=binary)
+                    times.append((time.perf_counter() - start) * 1e3)
+            rows.append({'rules': n, 'json_ms': statistics.median(ms[False]),
+                         'npz_ms': statistics.median(ms[True])})
+            print(f'  n={n} one checkpoint: JSON {rows[-1]["json_ms"]:.1f} ms, .npz '
+                  f'{rows[-1]["npz_ms"]:.1f} ms', flush=True)
+    return rows
+
+
 def print_tables(rules: list, runs: list) -> None:
     """Print the tables (those with rows): against the rules per LCS, against concurrent runs."""
     if rules:
@@ -212,7 +234,7 @@ def main(argv=None):
                       f'pure core and in-process: median of {args.repeats} runs in turn'
                       + (f'; supervisor {" ".join(extra)}' if extra else ''))
     started = time.monotonic()
-    rules = by_rules(args, extra)
+    rules, checkpoints = by_rules(args, extra), checkpoint_costs(args.sizes)
     runs = []
     for count in args.runs:
         ended = concurrent(count, args.steps, args.seed, extra)
@@ -227,7 +249,8 @@ def main(argv=None):
     print_tables(rules, runs)
     print(f'({time.monotonic() - started:.0f} s)')
     benchlib.write_json(args.json, {'machine': info, 'supervisor_args': extra,
-                                    'rules': rules, 'concurrent': runs})
+                                    'rules': rules, 'checkpoints': checkpoints,
+                                    'concurrent': runs})
     return 0
 
 
