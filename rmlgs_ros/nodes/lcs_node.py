@@ -208,7 +208,7 @@ class LcsNode(RmlgsNode):
         self._sample(step)
         period = self.config['checkpoint'].period
         if period and self.lcs.system.counters['cycles'] % period == 0:
-            self.save(fsync=False, binary=True)  # before a held next input is taken (flat LCS)
+            self.save(fsync=False, binary=True)  # an archive: cheap at any store size
         self._take_early_done()
         self._serve()
 
@@ -310,11 +310,10 @@ class LcsNode(RmlgsNode):
         checkpoint = self.config['checkpoint'].path
         path = path or checkpoint
         if path:
-            self.lcs.system.save(path, {'last_step': self.last_step,
-                                        'rewarded_step': self.rewarded_step,
-                                        'answer': self._answer,
-                                        'offspring_winners': self.lcs.offspring_winners},
-                                 fsync=fsync, keep_previous=path == checkpoint, binary=binary)
+            extra = {'last_step': self.last_step, 'rewarded_step': self.rewarded_step,
+                     'answer': self._answer, 'offspring_winners': self.lcs.offspring_winners}
+            self.lcs.system.save(path, extra, fsync=fsync, keep_previous=path == checkpoint,
+                                 binary=binary)
         return path or None
 
     def close(self) -> None:
