@@ -36,6 +36,13 @@ learner's mistakes minus this is the gain (below 0) that generalisation earned i
   scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
                             [--learners rmlgs table xcs random optimal] [--json PATH]
                             [--workers N]
+  scripts/bench_learning.py --speed --steps 5000 --envs 1 4 [--pairs 5]
+
+``--speed`` measures the classifier systems' cost against the table's in the same loop: it runs
+``Experiment.step`` alone (no figures kept) ``--steps`` times with each learner on seed 1, the two
+alternating in this process, ``--pairs`` times per env type, in CPU time, and prints each
+learner's steps/s (median of the pairs) and their ratio rmlgs / table (median of the pairs'
+ratios).
 
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
@@ -295,6 +302,28 @@ def one_run(env_type, seed, steps, learner, overrides=None):
             'steps_per_second': steps / elapsed}
 
 
+def speed_lines(envs, steps, pairs, seed=1):
+    """Return the lines of ``--speed``: steps/s of rmlgs and the table, alternating, CPU time."""
+    lines = [f'speed: {steps} steps, seed {seed}, {pairs} pairs per env type, CPU time; '
+             'steps/s median [min-max] of the pairs']
+    for env in envs:
+        rates = {'rmlgs': [], 'table': []}
+        for _ in range(pairs):
+            for learner, got in rates.items():
+                experiment = make_experiment(env, seed, learner, {})
+                began = time.process_time()
+                for _ in range(steps):
+                    experiment.step()
+                got.append(steps / (time.process_time() - began))
+        ratios = [a / b for a, b in zip(rates['rmlgs'], rates['table'])]
+        lines.append(f'env {env}: ' + '; '.join(
+            f'{k} {statistics.median(v):.0f} [{min(v):.0f}-{max(v):.0f}]'
+            for k, v in rates.items())
+            + f'; rmlgs / table {statistics.median(ratios):.2f} '
+              f'[{min(ratios):.2f}-{max(ratios):.2f}]')
+    return lines
+
+
 def _one_run(task):
     return one_run(*task)
 
@@ -458,6 +487,9 @@ def add_arguments(parser):
                         help='with --ablation: only these rows (and the table)')
     parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE', type=name_value,
                         help='classifier-system parameters other than the defaults (YAML values)')
+    parser.add_argument('--speed', action='store_true',
+                        help='only the steps/s of rmlgs against the table (see the top)')
+    parser.add_argument('--pairs', type=int, default=5, help='with --speed: runs of each')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                         help='runs at once (processes; default: the CPUs)')
     return parser
@@ -467,6 +499,9 @@ def main(argv=None):
     """Run the benchmark."""
     import benchlib  # next to this script (the tests import this module by its path)
     args = add_arguments(benchlib.Arguments(__doc__)).parse_args(argv)
+    if args.speed:
+        print('\n'.join(speed_lines(args.envs, args.steps, args.pairs)))
+        return 0
     seeds = list(range(args.seeds))
     base = dict(args.set)
     if args.ablation:
