@@ -87,7 +87,8 @@ _MATCHES_KEPT = 4096  # messages whose match sets are kept while the store does 
 class _Match:
     """The rules that match one message, as the store is now (``ClassifierSystem._matching``)."""
 
-    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked')
+    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked',
+                 'factor', 'sets')
 
     def __init__(self, system: 'ClassifierSystem', bits: int):
         n = system._n
@@ -100,6 +101,31 @@ class _Match:
         self.general = self.rules[~is_specific]
         self.full = False  # the specific rules advocate every action (covering has nothing to do)
         self.checked = -1  # ClassifierSystem._tried when no general rule was known wrong here
+        self.factor = (None, None)  # (params, c_bid * (bid1 + bid2 * specificity) of the rules)
+        self.sets = {}  # the winner classifiers of each winner (``split``)
+
+    def bid_factor(self, p: 'Params') -> np.ndarray:
+        """Return ``c_bid * (bid1 + bid2 * specificity)`` of the rules under the params ``p``."""
+        if self.factor[0] is not p:
+            self.factor = p, p.c_bid * (p.bid1 + p.bid2 * self.specificity)
+        return self.factor[1]
+
+    def split(self, system: 'ClassifierSystem', k: int, action_set: bool) -> tuple:
+        """
+        Return what the winner ``k`` (a position in ``rules``) makes of the rules.
+
+        The positions of the winner classifiers (``action_set``: every rule with its action;
+        else ``k`` alone), their store indices, the indices of the rules with another action
+        and the winner's action as a string.
+        """
+        key = int(self.actions[k]) if action_set else -1 - k
+        found = self.sets.get(key)
+        if found is None:
+            same = self.actions == self.actions[k]
+            positions = np.flatnonzero(same) if action_set else np.array([k])
+            found = self.sets[key] = (positions, self.rules[positions], self.rules[~same],
+                                      system._action_string(self.actions[k]))
+        return found
 
 
 def _need(ok, what: str) -> None:
@@ -453,29 +479,26 @@ class ClassifierSystem:
                 self._strength[:n] -= p.tax_life * self._strength[:n]
             return None
         strength = self._strength[matched]
-        bid = p.c_bid * (p.bid1 + p.bid2 * found.specificity) * strength
+        bid = found.bid_factor(p) * strength
         effective = bid
         if p.learning and p.sigma_bid > 0:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
         k = int(effective.argmax())
-        winner = int(matched[k])
-        same = found.actions == found.actions[k]
-        others = matched[~same]
-        if not p.action_set:
-            same = np.zeros(matched.size, bool)
-            same[k] = True
+        same, winners, others, action = found.split(self, k, p.action_set)
         if p.learning:
             if p.tax_life:
-                self._strength[:n] -= p.tax_life * self._strength[:n]
-            self._strength[matched] -= p.tax_bid * strength
-            pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
-            self._strength[matched[same]] -= pay
-        self._pending, self._pending_bits = winner, bits
-        self._pending_set = matched[same]
-        self._pending_others = others
+                store = self._strength[:n]
+                store -= p.tax_life * store
+            paid = self._strength[matched]
+            paid -= p.tax_bid * strength
+            paid[same] -= bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
+            self._strength[matched] = paid
+        self._pending, self._pending_bits = int(matched[k]), bits
+        self._pending_set, self._pending_others = winners, others
         # What the winner was charged (the bucket brigade passes it on).
-        self._last_bid = float(bid[k] if p.pay_specificity else p.c_bid * p.bid1 * strength[k])
-        return self._action_string(found.actions[k])
+        self._last_bid = float(bid[k]) if p.pay_specificity \
+            else p.c_bid * p.bid1 * float(strength[k])
+        return action
 
     def reinforce(self, reward: float) -> None:
         """Pay ``reward`` (> 0 reward, < 0 punishment) to the winner of the last cycle."""
@@ -510,7 +533,9 @@ class ClassifierSystem:
             doomed.append(punished[self._spec[punished] < self.condition_bits])
         if p.subsume_after and reward > 0:
             doomed.append(self._subsumed(winners))
-        doomed = np.unique(np.concatenate(doomed)) if doomed else winners[:0]
+        doomed = [d for d in doomed if d.size]
+        doomed = winners[:0] if not doomed else doomed[0] if len(doomed) == 1 \
+            and doomed[0].size == 1 else np.unique(np.concatenate(doomed))
         children = None
         if p.ga_niche and p.ga_period and self.counters['cycles'] % p.ga_period == 0:
             parents = winners[~np.isin(winners, doomed)] if doomed.size else winners
@@ -812,9 +837,10 @@ class ClassifierSystem:
 
     def _count(self, counts: np.ndarray, rules: np.ndarray) -> None:
         """Add one to ``counts`` of ``rules``; note a rule's first (``_remove_known_wrong``)."""
-        before = counts[rules]
-        counts[rules] = before + 1
-        if not before.all():
+        after = counts[rules]
+        after += 1
+        counts[rules] = after
+        if 1 in after.tolist():  # a few rules: quicker than a numpy reduction
             self._tried += 1
 
     def _remove_known_wrong(self, found: _Match) -> int:
@@ -959,13 +985,13 @@ class ClassifierSystem:
         """Add offspring while the store has room, then replace (``replacement``)."""
         p, n, count = self.params, self._n, len(care)
         if p.ga_drop_copies:
-            fresh = np.ones(count, bool)
-            for j in range(count):  # a few offspring: one comparison with the store each
-                same = (self._care[:n] == care[j]) & (self._value[:n] == value[j]) \
-                    & (self._action[:n] == action[j])
-                fresh[j] = not same.any() and not any(
-                    care[i] == care[j] and value[i] == value[j] and action[i] == action[j]
-                    for i in range(j) if fresh[i])
+            # A child is fresh when neither the store nor an earlier child holds its rule.
+            seen = set(zip(self._care[:n].tolist(), self._value[:n].tolist(),
+                           self._action[:n].tolist()))
+            fresh = np.zeros(count, bool)
+            for j, rule in enumerate(zip(care.tolist(), value.tolist(), action.tolist())):
+                fresh[j] = rule not in seen
+                seen.add(rule)
             care, value, action = care[fresh], value[fresh], action[fresh]
             strength = strength[fresh]
             count = int(fresh.sum())
