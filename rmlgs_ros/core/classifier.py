@@ -81,7 +81,8 @@ class Rule(NamedTuple):
 
 
 _SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
-_MATCHES_KEPT = 4096  # messages whose match sets are kept while the store does not change
+_MATCHES_KEPT = 4096  # messages whose match sets are kept while their rules do not change
+_FORGET_ONE_BY_ONE = 64  # at most this many kept sets and changed rules are checked one by one
 
 
 class _Match:
@@ -99,8 +100,8 @@ class _Match:
         is_specific = self.specificity == system.condition_bits
         self.specific = self.rules[is_specific]
         self.general = self.rules[~is_specific]
-        self.full = False  # the specific rules advocate every action (covering has nothing to do)
-        self.checked = -1  # ClassifierSystem._tried when no general rule was known wrong here
+        self.full = -1  # ClassifierSystem._changes when covering had nothing to do here
+        self.checked = False  # no general rule is known wrong here (``_remove_known_wrong``)
         self.factor = (None, None)  # (params, c_bid * (bid1 + bid2 * specificity) of the rules)
         self.sets = {}  # the winner classifiers of each winner (``split``)
 
@@ -518,9 +519,10 @@ class ClassifierSystem:
         if reward > 0:
             self._count(self._rewarded, winners)
             if p.others_punishment > 0 and others.size:
-                pay = self.bids(others) if p.pay_specificity \
-                    else p.c_bid * p.bid1 * self._strength[others]
-                self._strength[others] -= pay + p.others_punishment
+                punished = self._strength[others]
+                pay = self.bids(others) if p.pay_specificity else p.c_bid * p.bid1 * punished
+                punished -= pay + p.others_punishment
+                self._strength[others] = punished
                 self._count(self._punished, others)
         elif reward < 0:
             self._count(self._punished, winners)
@@ -719,7 +721,7 @@ class ClassifierSystem:
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
         self._matches = {}
-        self._tried = 0  # counts the rules that became rewarded or punished for the first time
+        self._changes = 0  # counts the changes of the store (``_forget``)
 
     def _rules(self, indices: np.ndarray) -> list:
         """Return the rules at ``indices``."""
@@ -780,9 +782,10 @@ class ClassifierSystem:
         self._punished[n:n + k] = 0
         self._offspring[n:n + k] = False
         self._n = n + k
-        self._matches = {}
+        self._forget(care, value)
 
     def _put(self, i, care, value, action, strength) -> None:
+        self._forget(np.append(self._care[i], care), np.append(self._value[i], value))
         self._care[i] = care
         self._value[i] = value
         self._action[i] = action
@@ -791,7 +794,6 @@ class ClassifierSystem:
         self._rewarded[i] = 0
         self._punished[i] = 0
         self._offspring[i] = False
-        self._matches = {}
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -806,10 +808,10 @@ class ClassifierSystem:
     def _remove(self, i: int) -> None:
         """Remove rule ``i``: the last rule takes its place."""
         last = self._n - 1
+        self._forget(self._care[[i, last]], self._value[[i, last]])
         for array in self._arrays():
             array[i] = array[last]
         self._n = last
-        self._matches = {}
         self.counters['removed'] += 1
 
     def _arrays(self):
@@ -826,8 +828,26 @@ class ClassifierSystem:
             key[spared] = np.inf
         return key
 
+    def _forget(self, care=None, value=None) -> None:
+        """
+        Drop the kept match sets of the messages that the rules ``care``, ``value`` match.
+
+        Called for the rules that come, go or move in the store (None: every set goes); the
+        other sets stay as they are. Many sets or rules: every set goes.
+        """
+        self._changes += 1
+        if care is None or len(care) > _FORGET_ONE_BY_ONE \
+                or len(self._matches) > _FORGET_ONE_BY_ONE:
+            self._matches = {}
+        elif self._matches:
+            kept = np.fromiter(self._matches, np.uint64, len(self._matches))
+            care, value = np.asarray(care, np.uint64), np.asarray(value, np.uint64)
+            hit = ((((kept[:, None] ^ value) & care) == 0).any(axis=1))
+            for bits in kept[hit].tolist():
+                del self._matches[bits]
+
     def _matching(self, bits: int) -> _Match:
-        """Return the rules that match the message ``bits`` (kept until the store changes)."""
+        """Return the rules that match the message ``bits`` (kept until they change)."""
         found = self._matches.get(bits)
         if found is None:
             if len(self._matches) >= _MATCHES_KEPT:
@@ -836,27 +856,36 @@ class ClassifierSystem:
         return found
 
     def _count(self, counts: np.ndarray, rules: np.ndarray) -> None:
-        """Add one to ``counts`` of ``rules``; note a rule's first (``_remove_known_wrong``)."""
+        """Add one to ``counts`` of ``rules``; a first count dates a known-wrong check."""
         after = counts[rules]
         after += 1
         counts[rules] = after
         if 1 in after.tolist():  # a few rules: quicker than a numpy reduction
-            self._tried += 1
+            # A specific rule matches one message (its value): the check there is out of date.
+            first = rules[after == 1]
+            for bits in self._value[first[self._spec[first] == self.condition_bits]].tolist():
+                found = self._matches.get(bits)
+                if found is not None:
+                    found.checked = False
 
     def _remove_known_wrong(self, found: _Match) -> int:
         """Remove the general matching rules whose action the specific ones show wrong."""
         rules, general = found.specific, found.general
-        if rules.size == 0 or general.size == 0 or found.checked == self._tried:
+        if rules.size == 0 or general.size == 0 or found.checked:
             return 0
-        rewarded, punished = self._rewarded[rules] > 0, self._punished[rules] > 0
-        actions = self._action[rules]
-        wrong = set(actions[punished & ~rewarded].tolist())
-        right = set(actions[rewarded & ~punished].tolist())
         # A few rules: plain Python is quicker than numpy here.
+        wrong, right = set(), set()  # actions punished and never rewarded; the other way round
+        for a, rewarded, punished in zip(self._action[rules].tolist(),
+                                         self._rewarded[rules].tolist(),
+                                         self._punished[rules].tolist()):
+            if rewarded and not punished:
+                right.add(a)
+            elif punished and not rewarded:
+                wrong.add(a)
         doomed = [i for i, a in zip(general.tolist(), self._action[general].tolist())
                   if a in wrong or (right and a not in right)] if wrong or right else []
         if not doomed:
-            found.checked = self._tried  # nothing to remove until a rule here is first tried
+            found.checked = True  # nothing to remove until a specific rule here is first tried
         for i in sorted(doomed, reverse=True):
             self._remove(i)
         return len(doomed)
@@ -868,7 +897,7 @@ class ClassifierSystem:
                 return 0
             self._cover(message)
             return 1
-        if found.full:
+        if found.full == self._changes:
             return 0
         actions = 1 << self.action_bits
         if self.params.cover_p_hash > 0:  # general covering: what any matching rule advocates
@@ -877,7 +906,7 @@ class ClassifierSystem:
         else:  # specific covering: the message's own record
             have, proven = set(self._action[found.specific].tolist()), False
         if len(have) == actions or proven:
-            found.full = True
+            found.full = self._changes
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
         for a in self._rng.permutation(missing):
@@ -928,7 +957,7 @@ class ClassifierSystem:
                 array[:n] = array[:self._n][keep]
             self.counters['removed'] += self._n - n
             self._n = n
-            self._matches = {}
+            self._forget()
 
     def _breed(self, members: np.ndarray, bits: int):
         """Return two offspring of the action set ``members`` (message ``bits``), or None."""
