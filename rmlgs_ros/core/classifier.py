@@ -80,6 +80,7 @@ class Rule(NamedTuple):
     punished: int = 0   # times it was punished (in a punished action set, or as another action)
 
 
+_ONE = np.array(1, np.int64)  # a 0-d array: numpy adds it to an array quicker than a Python int
 _SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
 _MATCHES_KEPT = 4096  # messages whose match sets are kept while their rules do not change
 _FORGET_ONE_BY_ONE = 64  # at most this many kept sets and changed rules are checked one by one
@@ -116,17 +117,25 @@ class _Match:
         Return what the winner ``k`` (a position in ``rules``) makes of the rules.
 
         The positions of the winner classifiers (``action_set``: every rule with its action;
-        else ``k`` alone), their store indices, the indices of the rules with another action
-        and the winner's action as a string.
+        else ``k`` alone; ``_selector``), their store indices, the indices of the rules with
+        another action, the winner's action as a string and what a reward changes
+        (``ClassifierSystem._targets``).
         """
         key = int(self.actions[k]) if action_set else -1 - k
         found = self.sets.get(key)
         if found is None:
             same = self.actions == self.actions[k]
             positions = np.flatnonzero(same) if action_set else np.array([k])
-            found = self.sets[key] = (positions, self.rules[positions], self.rules[~same],
-                                      system._action_string(self.actions[k]))
+            winners, others = self.rules[positions], self.rules[~same]
+            found = self.sets[key] = (_selector(positions), winners, others,
+                                      system._action_string(self.actions[k]),
+                                      system._targets(winners, others))
         return found
+
+
+def _selector(indices: np.ndarray):
+    """Return ``indices``, or its one index as an int (numpy indexes by an int far quicker)."""
+    return int(indices[0]) if indices.size == 1 else indices
 
 
 def _need(ok, what: str) -> None:
@@ -485,14 +494,15 @@ class ClassifierSystem:
         if p.learning and p.sigma_bid > 0:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
         k = int(effective.argmax())
-        same, winners, others, action = found.split(self, k, p.action_set)
+        same, winners, others, action, self._pending_targets = found.split(self, k, p.action_set)
         if p.learning:
+            tax_life, tax_bid, pay_rate, _ = self._rates()
             if p.tax_life:
                 store = self._strength[:n]
-                store -= p.tax_life * store
+                store -= tax_life * store
             paid = self._strength[matched]
-            paid -= p.tax_bid * strength
-            paid[same] -= bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
+            paid -= tax_bid * strength
+            paid[same] -= bid[same] if p.pay_specificity else pay_rate * strength[same]
             self._strength[matched] = paid
         self._pending, self._pending_bits = int(matched[k]), bits
         self._pending_set, self._pending_others = winners, others
@@ -509,30 +519,32 @@ class ClassifierSystem:
             raise NoPendingActionError('reward refused: no action is waiting for a reward')
         p = self.params
         winners, others = self._pending_set, self._pending_others
+        chosen, other, general, general_others = self._pending_targets \
+            or self._targets(winners, others)
         # Nothing pending any more: the sets go too (a removal below would leave them pointing
         # past the store, and a store saved then would not load).
         self._pending, self._pending_set, self._pending_others = None, winners[:0], others[:0]
         self.counters['rewards' if reward > 0 else 'punishments'] += 1
         if not p.learning:
             return
-        self._strength[winners] += reward
+        self._strength[chosen] += reward
         if reward > 0:
-            self._count(self._rewarded, winners)
+            self._count(self._rewarded, winners, chosen)
             if p.others_punishment > 0 and others.size:
-                punished = self._strength[others]
-                pay = self.bids(others) if p.pay_specificity else p.c_bid * p.bid1 * punished
-                punished -= pay + p.others_punishment
-                self._strength[others] = punished
-                self._count(self._punished, others)
+                _, _, pay_rate, punishment = self._rates()
+                punished = self._strength[other]
+                pay = self.bids(other) if p.pay_specificity else pay_rate * punished
+                punished -= pay + punishment
+                self._strength[other] = punished
+                self._count(self._punished, others, other)
         elif reward < 0:
-            self._count(self._punished, winners)
+            self._count(self._punished, winners, chosen)
         doomed = []
         if p.punish_removes:
             doomed.append(winners[self._strength[winners] < p.strength_floor])
         if p.remove_punished_general:
-            punished = winners if reward < 0 else (others if p.others_punishment > 0
-                                                   and reward > 0 else winners[:0])
-            doomed.append(punished[self._spec[punished] < self.condition_bits])
+            doomed.append(general if reward < 0 else general_others
+                          if p.others_punishment > 0 and reward > 0 else winners[:0])
         if p.subsume_after and reward > 0:
             doomed.append(self._subsumed(winners))
         doomed = [d for d in doomed if d.size]
@@ -722,6 +734,8 @@ class ClassifierSystem:
         self._n = 0
         self._matches = {}
         self._changes = 0  # counts the changes of the store (``_forget``)
+        self._pending_targets = None  # what the pending reward changes (``_targets``)
+        self._rates_of = (None,)  # the params and their ``_rates``
 
     def _rules(self, indices: np.ndarray) -> list:
         """Return the rules at ``indices``."""
@@ -836,6 +850,7 @@ class ClassifierSystem:
         other sets stay as they are. Many sets or rules: every set goes.
         """
         self._changes += 1
+        self._pending_targets = None  # its general rules may be others now
         if care is None or len(care) > _FORGET_ONE_BY_ONE \
                 or len(self._matches) > _FORGET_ONE_BY_ONE:
             self._matches = {}
@@ -855,18 +870,38 @@ class ClassifierSystem:
             found = self._matches[bits] = _Match(self, bits)
         return found
 
-    def _count(self, counts: np.ndarray, rules: np.ndarray) -> None:
-        """Add one to ``counts`` of ``rules``; a first count dates a known-wrong check."""
-        after = counts[rules]
-        after += 1
-        counts[rules] = after
-        if 1 in after.tolist():  # a few rules: quicker than a numpy reduction
-            # A specific rule matches one message (its value): the check there is out of date.
-            first = rules[after == 1]
-            for bits in self._value[first[self._spec[first] == self.condition_bits]].tolist():
-                found = self._matches.get(bits)
-                if found is not None:
-                    found.checked = False
+    def _count(self, counts: np.ndarray, rules: np.ndarray, select) -> None:
+        """Add one to ``counts`` of ``rules`` (``select``: ``_selector(rules)``); a first count
+        dates a known-wrong check."""
+        after = counts[select] + _ONE
+        counts[select] = after
+        if select is rules:
+            if 1 not in after.tolist():  # a few rules: quicker than a numpy reduction
+                return
+            rules = rules[after == 1]
+        elif after != 1:
+            return
+        # A specific rule matches one message (its value): the check there is out of date.
+        for bits in self._value[rules[self._spec[rules] == self.condition_bits]].tolist():
+            found = self._matches.get(bits)
+            if found is not None:
+                found.checked = False
+
+    def _targets(self, winners: np.ndarray, others: np.ndarray) -> tuple:
+        """Return what a reward changes: the winners and the others (``_selector``), and the
+        general rules (with a #) of each."""
+        c = self.condition_bits
+        return (_selector(winners), _selector(others), winners[self._spec[winners] < c],
+                others[self._spec[others] < c])
+
+    def _rates(self) -> tuple:
+        """Return ``tax_life``, ``tax_bid``, ``c_bid * bid1``, ``others_punishment`` as 0-d
+        arrays (numpy multiplies an array by these quicker than by Python floats)."""
+        if self._rates_of[0] is not self.params:
+            p = self.params
+            self._rates_of = (p, *(np.array(v) for v in (
+                p.tax_life, p.tax_bid, p.c_bid * p.bid1, p.others_punishment)))
+        return self._rates_of[1:]
 
     def _remove_known_wrong(self, found: _Match) -> int:
         """Remove the general matching rules whose action the specific ones show wrong."""
