@@ -362,3 +362,14 @@ def test_the_chance_of_the_median_comparisons_of_interchangeable_learners():
     assert bench.exchangeable_chance(same, same, [1], ['lcs_1'], 1000) == 1.0
     chance = bench.exchangeable_chance(runs([50]), runs([40]), [1], ['lcs_1'], 4000)
     assert 0.45 < chance < 0.55
+
+
+def test_the_speed_mode_prints_the_ratio_to_the_table():
+    """``--speed``: each env type's steps/s of rmlgs and the table and their ratio, measured."""
+    lines = bench_learning().speed_lines([1], steps=30, pairs=2)
+    assert lines[0].startswith('speed: 30 steps, seed 1, 2 pairs') and len(lines) == 2
+    found = re.fullmatch(r'env 1: rmlgs (\d+) \[(\d+)-(\d+)\]; table (\d+) \[(\d+)-(\d+)\]; '
+                         r'rmlgs / table ([\d.]+) \[([\d.]+)-([\d.]+)\]', lines[1])
+    assert found, lines[1]
+    rmlgs, low, high, table, _, _, ratio, least, most = (float(v) for v in found.groups())
+    assert 0 < low <= rmlgs <= high and table > 0 and 0 < least <= ratio <= most

@@ -871,8 +871,7 @@ class ClassifierSystem:
         return found
 
     def _count(self, counts: np.ndarray, rules: np.ndarray, select) -> None:
-        """Add one to ``counts`` of ``rules`` (``select``: ``_selector(rules)``); a first count
-        dates a known-wrong check."""
+        """Add one to ``counts`` of ``rules`` (``select``: ``_selector(rules)``)."""
         after = counts[select] + _ONE
         counts[select] = after
         if select is rules:
@@ -888,15 +887,17 @@ class ClassifierSystem:
                 found.checked = False
 
     def _targets(self, winners: np.ndarray, others: np.ndarray) -> tuple:
-        """Return what a reward changes: the winners and the others (``_selector``), and the
-        general rules (with a #) of each."""
+        """Return what a reward changes: winners, others (``_selector``), the general of each."""
         c = self.condition_bits
         return (_selector(winners), _selector(others), winners[self._spec[winners] < c],
                 others[self._spec[others] < c])
 
     def _rates(self) -> tuple:
-        """Return ``tax_life``, ``tax_bid``, ``c_bid * bid1``, ``others_punishment`` as 0-d
-        arrays (numpy multiplies an array by these quicker than by Python floats)."""
+        """
+        Return ``tax_life``, ``tax_bid``, ``c_bid * bid1`` and ``others_punishment``.
+
+        As 0-d arrays: numpy multiplies an array by these quicker than by Python floats.
+        """
         if self._rates_of[0] is not self.params:
             p = self.params
             self._rates_of = (p, *(np.array(v) for v in (
