@@ -8,7 +8,7 @@ from helpers import BIN, core_records, spin_until, System, timeout
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import bits_to_ros, reward_to_ros
+from rmlgs_ros.conversions import bits_to_ros, reward_to_ros, step_done_to_ros
 from rmlgs_ros.core.files import Journal, previous
 from rmlgs_ros.core.reinforcement import ReinforcementProgram
 from rmlgs_ros.core.roles import MOVERS, stream_seed
@@ -172,6 +172,7 @@ def test_the_periodic_checkpoint_is_binary_and_resumes_exactly(make_node, tmp_pa
     for step in range(2):
         node.on_input(bits_to_ros(step, '01000'))
         node.on_reward(reward_to_ros(step, 3.0))  # rewarded: the checkpoint of the step
+        node.on_step_done(step_done_to_ros(step))  # the next step is pending once it comes
         assert path.read_bytes()[:4] == b'PK\x03\x04'
         states.append(node.lcs.system.state())
     restarted = make_node(factory.make_node, 'lcs_c', cli_args=resume_args(path))

@@ -79,14 +79,17 @@ class Rule(NamedTuple):
     punished: int = 0   # times it was punished (in a punished action set, or as another action)
 
 
+_ONE = np.array(1, np.int64)  # a 0-d array: numpy adds it to an array quicker than a Python int
 _SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
-_MATCHES_KEPT = 4096  # messages whose match sets are kept while the store does not change
+_MATCHES_KEPT = 4096  # messages whose match sets are kept while their rules do not change
+_FORGET_ONE_BY_ONE = 64  # at most this many kept sets and changed rules are checked one by one
 
 
 class _Match:
     """The rules that match one message, as the store is now (``ClassifierSystem._matching``)."""
 
-    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked')
+    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked',
+                 'factor', 'sets')
 
     def __init__(self, system: 'ClassifierSystem', bits: int):
         n = system._n
@@ -97,8 +100,41 @@ class _Match:
         is_specific = self.specificity == system.condition_bits
         self.specific = self.rules[is_specific]
         self.general = self.rules[~is_specific]
-        self.full = False  # the specific rules advocate every action (covering has nothing to do)
-        self.checked = -1  # ClassifierSystem._tried when no general rule was known wrong here
+        self.full = -1  # ClassifierSystem._changes when covering had nothing to do here
+        self.checked = False  # no general rule is known wrong here (``_remove_known_wrong``)
+        self.factor = (None, None)  # (params, c_bid * (bid1 + bid2 * specificity) of the rules)
+        self.sets = {}  # the winner classifiers of each winner (``split``)
+
+    def bid_factor(self, p: 'Params') -> np.ndarray:
+        """Return ``c_bid * (bid1 + bid2 * specificity)`` of the rules under the params ``p``."""
+        if self.factor[0] is not p:
+            self.factor = p, p.c_bid * (p.bid1 + p.bid2 * self.specificity)
+        return self.factor[1]
+
+    def split(self, system: 'ClassifierSystem', k: int, action_set: bool) -> tuple:
+        """
+        Return what the winner ``k`` (a position in ``rules``) makes of the rules.
+
+        The positions of the winner classifiers (``action_set``: every rule with its action;
+        else ``k`` alone; ``_selector``), their store indices, the indices of the rules with
+        another action, the winner's action as a string and what a reward changes
+        (``ClassifierSystem._targets``).
+        """
+        key = int(self.actions[k]) if action_set else -1 - k
+        found = self.sets.get(key)
+        if found is None:
+            same = self.actions == self.actions[k]
+            positions = np.flatnonzero(same) if action_set else np.array([k])
+            winners, others = self.rules[positions], self.rules[~same]
+            found = self.sets[key] = (_selector(positions), winners, others,
+                                      system._action_string(self.actions[k]),
+                                      system._targets(winners, others))
+        return found
+
+
+def _selector(indices: np.ndarray):
+    """Return ``indices``, or its one index as an int (numpy indexes by an int far quicker)."""
+    return int(indices[0]) if indices.size == 1 else indices
 
 
 def _need(ok, what: str) -> None:
@@ -454,29 +490,27 @@ class ClassifierSystem:
                 self._strength[:n] -= p.tax_life * self._strength[:n]
             return None
         strength = self._strength[matched]
-        bid = p.c_bid * (p.bid1 + p.bid2 * found.specificity) * strength
+        bid = found.bid_factor(p) * strength
         effective = bid
         if p.learning and p.sigma_bid > 0:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
         k = int(effective.argmax())
-        winner = int(matched[k])
-        same = found.actions == found.actions[k]
-        others = matched[~same]
-        if not p.action_set:
-            same = np.zeros(matched.size, bool)
-            same[k] = True
+        same, winners, others, action, self._pending_targets = found.split(self, k, p.action_set)
         if p.learning:
+            tax_life, tax_bid, pay_rate, _ = self._rates()
             if p.tax_life:
-                self._strength[:n] -= p.tax_life * self._strength[:n]
-            self._strength[matched] -= p.tax_bid * strength
-            pay = bid[same] if p.pay_specificity else p.c_bid * p.bid1 * strength[same]
-            self._strength[matched[same]] -= pay
-        self._pending, self._pending_bits = winner, bits
-        self._pending_set = matched[same]
-        self._pending_others = others
+                store = self._strength[:n]
+                store -= tax_life * store
+            paid = self._strength[matched]
+            paid -= tax_bid * strength
+            paid[same] -= bid[same] if p.pay_specificity else pay_rate * strength[same]
+            self._strength[matched] = paid
+        self._pending, self._pending_bits = int(matched[k]), bits
+        self._pending_set, self._pending_others = winners, others
         # What the winner was charged (the bucket brigade passes it on).
-        self._last_bid = float(bid[k] if p.pay_specificity else p.c_bid * p.bid1 * strength[k])
-        return self._action_string(found.actions[k])
+        self._last_bid = float(bid[k]) if p.pay_specificity \
+            else p.c_bid * p.bid1 * float(strength[k])
+        return action
 
     def reinforce(self, reward: float) -> None:
         """Pay ``reward`` (> 0 reward, < 0 punishment) to the winner of the last cycle."""
@@ -486,32 +520,37 @@ class ClassifierSystem:
             raise NoPendingActionError('reward refused: no action is waiting for a reward')
         p = self.params
         winners, others = self._pending_set, self._pending_others
+        chosen, other, general, general_others = self._pending_targets \
+            or self._targets(winners, others)
         # Nothing pending any more: the sets go too (a removal below would leave them pointing
         # past the store, and a store saved then would not load).
         self._pending, self._pending_set, self._pending_others = None, winners[:0], others[:0]
         self.counters['rewards' if reward > 0 else 'punishments'] += 1
         if not p.learning:
             return
-        self._strength[winners] += reward
+        self._strength[chosen] += reward
         if reward > 0:
-            self._count(self._rewarded, winners)
+            self._count(self._rewarded, winners, chosen)
             if p.others_punishment > 0 and others.size:
-                pay = self.bids(others) if p.pay_specificity \
-                    else p.c_bid * p.bid1 * self._strength[others]
-                self._strength[others] -= pay + p.others_punishment
-                self._count(self._punished, others)
+                _, _, pay_rate, punishment = self._rates()
+                punished = self._strength[other]
+                pay = self.bids(other) if p.pay_specificity else pay_rate * punished
+                punished -= pay + punishment
+                self._strength[other] = punished
+                self._count(self._punished, others, other)
         elif reward < 0:
-            self._count(self._punished, winners)
+            self._count(self._punished, winners, chosen)
         doomed = []
         if p.punish_removes:
             doomed.append(winners[self._strength[winners] < p.strength_floor])
         if p.remove_punished_general:
-            punished = winners if reward < 0 else (others if p.others_punishment > 0
-                                                   and reward > 0 else winners[:0])
-            doomed.append(punished[self._spec[punished] < self.condition_bits])
+            doomed.append(general if reward < 0 else general_others
+                          if p.others_punishment > 0 and reward > 0 else winners[:0])
         if p.subsume_after and reward > 0:
             doomed.append(self._subsumed(winners))
-        doomed = np.unique(np.concatenate(doomed)) if doomed else winners[:0]
+        doomed = [d for d in doomed if d.size]
+        doomed = winners[:0] if not doomed else doomed[0] if len(doomed) == 1 \
+            and doomed[0].size == 1 else np.unique(np.concatenate(doomed))
         children = None
         if p.ga_niche and p.ga_period and self.counters['cycles'] % p.ga_period == 0:
             parents = winners[~np.isin(winners, doomed)] if doomed.size else winners
@@ -735,7 +774,9 @@ class ClassifierSystem:
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
         self._matches = {}
-        self._tried = 0  # counts the rules that became rewarded or punished for the first time
+        self._changes = 0  # counts the changes of the store (``_forget``)
+        self._pending_targets = None  # what the pending reward changes (``_targets``)
+        self._rates_of = (None,)  # the params and their ``_rates``
 
     def _rules(self, indices: np.ndarray) -> list:
         """Return the rules at ``indices``."""
@@ -796,9 +837,10 @@ class ClassifierSystem:
         self._punished[n:n + k] = 0
         self._offspring[n:n + k] = False
         self._n = n + k
-        self._matches = {}
+        self._forget(care, value)
 
     def _put(self, i, care, value, action, strength) -> None:
+        self._forget(np.append(self._care[i], care), np.append(self._value[i], value))
         self._care[i] = care
         self._value[i] = value
         self._action[i] = action
@@ -807,7 +849,6 @@ class ClassifierSystem:
         self._rewarded[i] = 0
         self._punished[i] = 0
         self._offspring[i] = False
-        self._matches = {}
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -822,10 +863,10 @@ class ClassifierSystem:
     def _remove(self, i: int) -> None:
         """Remove rule ``i``: the last rule takes its place."""
         last = self._n - 1
+        self._forget(self._care[[i, last]], self._value[[i, last]])
         for array in self._arrays():
             array[i] = array[last]
         self._n = last
-        self._matches = {}
         self.counters['removed'] += 1
 
     def _arrays(self):
@@ -842,8 +883,27 @@ class ClassifierSystem:
             key[spared] = np.inf
         return key
 
+    def _forget(self, care=None, value=None) -> None:
+        """
+        Drop the kept match sets of the messages that the rules ``care``, ``value`` match.
+
+        Called for the rules that come, go or move in the store (None: every set goes); the
+        other sets stay as they are. Many sets or rules: every set goes.
+        """
+        self._changes += 1
+        self._pending_targets = None  # its general rules may be others now
+        if care is None or len(care) > _FORGET_ONE_BY_ONE \
+                or len(self._matches) > _FORGET_ONE_BY_ONE:
+            self._matches = {}
+        elif self._matches:
+            kept = np.fromiter(self._matches, np.uint64, len(self._matches))
+            care, value = np.asarray(care, np.uint64), np.asarray(value, np.uint64)
+            hit = ((((kept[:, None] ^ value) & care) == 0).any(axis=1))
+            for bits in kept[hit].tolist():
+                del self._matches[bits]
+
     def _matching(self, bits: int) -> _Match:
-        """Return the rules that match the message ``bits`` (kept until the store changes)."""
+        """Return the rules that match the message ``bits`` (kept until they change)."""
         found = self._matches.get(bits)
         if found is None:
             if len(self._matches) >= _MATCHES_KEPT:
@@ -851,27 +911,58 @@ class ClassifierSystem:
             found = self._matches[bits] = _Match(self, bits)
         return found
 
-    def _count(self, counts: np.ndarray, rules: np.ndarray) -> None:
-        """Add one to ``counts`` of ``rules``; note a rule's first (``_remove_known_wrong``)."""
-        before = counts[rules]
-        counts[rules] = before + 1
-        if not before.all():
-            self._tried += 1
+    def _count(self, counts: np.ndarray, rules: np.ndarray, select) -> None:
+        """Add one to ``counts`` of ``rules`` (``select``: ``_selector(rules)``)."""
+        after = counts[select] + _ONE
+        counts[select] = after
+        if select is rules:
+            if 1 not in after.tolist():  # a few rules: quicker than a numpy reduction
+                return
+            rules = rules[after == 1]
+        elif after != 1:
+            return
+        # A specific rule matches one message (its value): the check there is out of date.
+        for bits in self._value[rules[self._spec[rules] == self.condition_bits]].tolist():
+            found = self._matches.get(bits)
+            if found is not None:
+                found.checked = False
+
+    def _targets(self, winners: np.ndarray, others: np.ndarray) -> tuple:
+        """Return what a reward changes: winners, others (``_selector``), the general of each."""
+        c = self.condition_bits
+        return (_selector(winners), _selector(others), winners[self._spec[winners] < c],
+                others[self._spec[others] < c])
+
+    def _rates(self) -> tuple:
+        """
+        Return ``tax_life``, ``tax_bid``, ``c_bid * bid1`` and ``others_punishment``.
+
+        As 0-d arrays: numpy multiplies an array by these quicker than by Python floats.
+        """
+        if self._rates_of[0] is not self.params:
+            p = self.params
+            self._rates_of = (p, *(np.array(v) for v in (
+                p.tax_life, p.tax_bid, p.c_bid * p.bid1, p.others_punishment)))
+        return self._rates_of[1:]
 
     def _remove_known_wrong(self, found: _Match) -> int:
         """Remove the general matching rules whose action the specific ones show wrong."""
         rules, general = found.specific, found.general
-        if rules.size == 0 or general.size == 0 or found.checked == self._tried:
+        if rules.size == 0 or general.size == 0 or found.checked:
             return 0
-        rewarded, punished = self._rewarded[rules] > 0, self._punished[rules] > 0
-        actions = self._action[rules]
-        wrong = set(actions[punished & ~rewarded].tolist())
-        right = set(actions[rewarded & ~punished].tolist())
         # A few rules: plain Python is quicker than numpy here.
+        wrong, right = set(), set()  # actions punished and never rewarded; the other way round
+        for a, rewarded, punished in zip(self._action[rules].tolist(),
+                                         self._rewarded[rules].tolist(),
+                                         self._punished[rules].tolist()):
+            if rewarded and not punished:
+                right.add(a)
+            elif punished and not rewarded:
+                wrong.add(a)
         doomed = [i for i, a in zip(general.tolist(), self._action[general].tolist())
                   if a in wrong or (right and a not in right)] if wrong or right else []
         if not doomed:
-            found.checked = self._tried  # nothing to remove until a rule here is first tried
+            found.checked = True  # nothing to remove until a specific rule here is first tried
         for i in sorted(doomed, reverse=True):
             self._remove(i)
         return len(doomed)
@@ -883,7 +974,7 @@ class ClassifierSystem:
                 return 0
             self._cover(message)
             return 1
-        if found.full:
+        if found.full == self._changes:
             return 0
         actions = 1 << self.action_bits
         if self.params.cover_p_hash > 0:  # general covering: what any matching rule advocates
@@ -892,7 +983,7 @@ class ClassifierSystem:
         else:  # specific covering: the message's own record
             have, proven = set(self._action[found.specific].tolist()), False
         if len(have) == actions or proven:
-            found.full = True
+            found.full = self._changes
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
         for a in self._rng.permutation(missing):
@@ -943,7 +1034,7 @@ class ClassifierSystem:
                 array[:n] = array[:self._n][keep]
             self.counters['removed'] += self._n - n
             self._n = n
-            self._matches = {}
+            self._forget()
 
     def _breed(self, members: np.ndarray, bits: int):
         """Return two offspring of the action set ``members`` (message ``bits``), or None."""
@@ -1000,13 +1091,13 @@ class ClassifierSystem:
         """Add offspring while the store has room, then replace (``replacement``)."""
         p, n, count = self.params, self._n, len(care)
         if p.ga_drop_copies:
-            fresh = np.ones(count, bool)
-            for j in range(count):  # a few offspring: one comparison with the store each
-                same = (self._care[:n] == care[j]) & (self._value[:n] == value[j]) \
-                    & (self._action[:n] == action[j])
-                fresh[j] = not same.any() and not any(
-                    care[i] == care[j] and value[i] == value[j] and action[i] == action[j]
-                    for i in range(j) if fresh[i])
+            # A child is fresh when neither the store nor an earlier child holds its rule.
+            seen = set(zip(self._care[:n].tolist(), self._value[:n].tolist(),
+                           self._action[:n].tolist()))
+            fresh = np.zeros(count, bool)
+            for j, rule in enumerate(zip(care.tolist(), value.tolist(), action.tolist())):
+                fresh[j] = rule not in seen
+                seen.add(rule)
             care, value, action = care[fresh], value[fresh], action[fresh]
             strength = strength[fresh]
             count = int(fresh.sum())
