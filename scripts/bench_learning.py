@@ -34,14 +34,9 @@ right, so its mistakes on a message with ``c`` right actions of ``K``, had ``m``
 ``sum(P(the first i tries all wrong), i = 1..m)``. Given the messages each LCS had in that run, a
 learner's mistakes minus this is the gain (below 0) that generalisation earned it.
 
-<<<<<<< HEAD
   scripts/bench_learning.py [--seeds 10] [--first-seed 0] [--steps 20000] [--envs 1 2 3 4]
                             [--preset default] [--ablation] [--json PATH] [--workers N]
                             [--learners rmlgs table xcs random optimal]
-=======
-  scripts/bench_learning.py [--seeds 10] [--steps 20000] [--envs 1 2 3 4] [--ablation]
-                            [--learners rmlgs table xcs random optimal] [--json PATH]
-                            [--workers N]
   scripts/bench_learning.py --speed --steps 5000 --envs 1 4 [--pairs 5]
 
 ``--speed`` measures the classifier systems' cost against the table's in the same loop: it runs
@@ -49,7 +44,6 @@ learner's mistakes minus this is the gain (below 0) that generalisation earned i
 alternating in this process, ``--pairs`` times per env type, in CPU time, and prints each
 learner's steps/s (median of the pairs) and their ratio rmlgs / table (median of the pairs'
 ratios).
->>>>>>> engine
 
 Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_learning.py``.
 """
@@ -524,14 +518,10 @@ def add_arguments(parser):
                         'default); with --ablation, each row is the preset with one of '
                         "the default's additions (ADDITIONS)")
     parser.add_argument('--set', nargs='+', default=[], metavar='NAME=VALUE', type=name_value,
-<<<<<<< HEAD
                         help='classifier-system parameters over the preset (YAML values)')
-=======
-                        help='classifier-system parameters other than the defaults (YAML values)')
     parser.add_argument('--speed', action='store_true',
                         help='only the steps/s of rmlgs against the table (see the top)')
     parser.add_argument('--pairs', type=int, default=5, help='with --speed: runs of each')
->>>>>>> engine
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                         help='runs at once (processes; default: the CPUs)')
     return parser
@@ -541,7 +531,9 @@ def main(argv=None):
     """Run the benchmark."""
     import benchlib  # next to this script (the tests import this module by its path)
     args = add_arguments(benchlib.Arguments(__doc__)).parse_args(argv)
-<<<<<<< HEAD
+    if args.speed:
+        print('\n'.join(speed_lines(args.envs, args.steps, args.pairs)))
+        return 0
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     base = {**PRESETS[args.preset], **dict(args.set)}
     variants = ABLATIONS if args.preset == 'default' else additions(args.preset)
@@ -549,13 +541,6 @@ def main(argv=None):
         print(f'--rows: unknown {sorted(set(args.rows) - set(variants))}; '
               f'the rows: {list(variants)}')
         return 2
-=======
-    if args.speed:
-        print('\n'.join(speed_lines(args.envs, args.steps, args.pairs)))
-        return 0
-    seeds = list(range(args.seeds))
-    base = dict(args.set)
->>>>>>> engine
     if args.ablation:
         jobs = [(label, 'rmlgs', {**base, **o}) for label, o in variants.items()
                 if not args.rows or label in args.rows] \
