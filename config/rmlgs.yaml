@@ -60,6 +60,7 @@
     recorders: 0                  # step_record subscribers to wait for (the supervisor: 1)
     checkpoint.path: ''           # the world saved after each step (the supervisor: the report)
     checkpoint.resume: false
+    checkpoint.run_step: -1       # the run's records at a restart (the supervisor sets it)
     world.env_type: 1             # 1..4, see docs/architecture.md
     world.width: 20
     world.height: 20
@@ -76,6 +77,7 @@
     performance_period: 10        # steps between performance messages (and after the last)
     checkpoint.path: ''           # the counters saved after each step
     checkpoint.resume: false
+    checkpoint.run_step: -1       # the run's records at a restart (the supervisor sets it)
 
 /**/lcs_c:
   ros__parameters:
