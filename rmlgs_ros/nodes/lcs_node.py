@@ -29,7 +29,7 @@ from rmlgs_ros.nodes.base import RmlgsNode
 from rmlgs_ros.nodes.parameters import ConfigError, on_set
 
 CANDIDATES = 4  # different observations (and held inputs, held step_done) kept per step
-AHEAD = 16  # steps past the last it knew of that the world may be heard to have applied
+AHEAD = 1000  # steps past what it knew that the world may be heard to have applied (a restart)
 KEEP = 2  # recorded steps whose observations are kept (a forged step_done may come early)
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
 
