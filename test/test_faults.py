@@ -58,9 +58,11 @@ def lcs_responses(rows, name):
 @pytest.mark.parametrize('name', NODES)
 def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     """SIGKILL one node at a random step: it is restarted, every step is there, nothing lost."""
-    steps = 2000  # the kill at 900-1400, then 100 rows with the new process, then 50 answers
-    kill_at = int(np.random.default_rng(NODES.index(name)).integers(900, 1400))
-    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '3')
+    # The kill at 500-800 (each LCS is right on its last 100 answers by 500: the checkpoint has
+    # something to keep), then 100 rows with the new process, then 50 answers of each LCS.
+    steps = 1200
+    kill_at = int(np.random.default_rng(NODES.index(name)).integers(500, 800))
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '3', '--no-figures')
     folder = wait_rows(tmp_path, kill_at, proc)
     pid = child_pid(tag, name)
     try:
@@ -124,7 +126,7 @@ def test_the_world_and_the_trainer_killed_together(tmp_path):
     """
     kills = [('trainer', 'world', 0.3), ('world', 'trainer', 0.6), ('world', 'trainer', 0.0)]
     steps, seed = 1200, 3
-    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', str(seed))
+    proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', str(seed), '--no-figures')
     try:
         for i, (first, second, gap) in enumerate(kills):
             folder = wait_rows(tmp_path, 300 * (i + 1))
@@ -157,7 +159,7 @@ def test_every_other_pair_killed_together_in_one_run(tmp_path):
              if {a, b} != {'world', 'trainer'}]
     steps, every = 250 + 200 * len(pairs), 200
     proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '5', '--env-type', '3',
-                           '--max-restarts', '10', '--stall-timeout', '60')
+                           '--max-restarts', '10', '--stall-timeout', '60', '--no-figures')
     kills = dict.fromkeys(NODES, 0)
     try:
         for i, pair in enumerate(pairs):

@@ -57,6 +57,10 @@ class Probe:
         """Spin until ``done()`` or ``seconds`` (scaled) pass; return ``done()``."""
         return spin_until(self.executor, done, seconds)
 
+    def step(self):
+        """Return the step of the last performance line (-1 before the first)."""
+        return int(self.lines[-1].split(' | ')[0].removeprefix('step=')) if self.lines else -1
+
     def nodes(self):
         """Return the full names of the nodes on the graph."""
         return {ns.rstrip('/') + '/' + n for n, ns in self.node.get_node_names_and_namespaces()}
@@ -116,14 +120,14 @@ def test_ctrl_c_while_busy_is_clean(domain, name):
     probe = Probe(domain_id)
     outs = {}
     try:
-        # Busy: steps going round (the performance line every step).
-        busy = probe.spin_until(lambda: len(probe.lines) >= 200, 90)
+        # Busy: steps going round (a performance line every performance_period steps).
+        busy = probe.spin_until(lambda: probe.step() >= 200, 90)
         code, out = stop_group(procs.pop(name))
     finally:
         probe.close()
         for other, proc in procs.items():
             outs[other] = stop_group(proc)[1]
-    assert busy, f'{len(probe.lines)} steps; {name}: {out}; ' + \
+    assert busy, f'{probe.step()} steps; {name}: {out}; ' + \
         '; '.join(f'{n}: {o}' for n, o in outs.items())
     assert code == 0, out
     assert 'Traceback' not in out and 'FATAL' not in out, out
