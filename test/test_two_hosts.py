@@ -44,11 +44,16 @@ def hosts():
             ip('netns', 'del', ns, check=False)
 
 
-def test_run_across_two_hosts_gives_the_one_host_result(hosts, tmp_path):
+@pytest.fixture
+def domain():
+    """Yield a ROS domain held for the test: no other run on this machine takes it meanwhile."""
+    with DomainLock() as domain_id:
+        yield domain_id
+
+
+def test_run_across_two_hosts_gives_the_one_host_result(hosts, domain, tmp_path):
     """The run completes over the veth link, with the same steps as on one host."""
     tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
-    with DomainLock() as domain:
-        pass  # a free domain; the supervisor takes it for the run
     env = isolated_env(domain, localhost=False)
     env.update({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', tag.split('=')[0]: tag.split('=')[1]})
     namespace = f'/two_hosts_{domain}'
@@ -62,7 +67,7 @@ def test_run_across_two_hosts_gives_the_one_host_result(hosts, tmp_path):
             ['ip', 'netns', 'exec', hosts[1], os.path.join(BIN, 'supervisor'),
              '--nodes', 'world,trainer', '--namespace', namespace, '--domain-id',
              str(domain), '--discovery', 'subnet', '--env-type', '3', '--steps', '300',
-             '--seed', '4', '--report-dir', str(tmp_path), '--progress', '0'],
+             '--seed', '4', '--report-dir', str(tmp_path), '--progress', '0', '--no-figures'],
             env=env, capture_output=True, text=True, timeout=timeout(180))
     finally:
         for p in lcs:
