@@ -3,7 +3,7 @@ The tests' fixtures: a private rclpy context in a ROS domain of its own, nodes a
 
 The helpers are in helpers.py. Without rclpy a test module that needs ROS 2 is not collected
 (``helpers.needs_ros``, read from its imports), so such modules import it at the top like any
-other module.
+other module; with ``--ros-only`` only those are (what a second distribution runs).
 """
 
 import importlib.util
@@ -17,9 +17,20 @@ import pytest
 WITHOUT_ROS = importlib.util.find_spec('rclpy') is None
 
 
-def pytest_ignore_collect(collection_path):
-    """Without rclpy, leave out the test modules that need ROS 2 (``needs_ros``)."""
-    if WITHOUT_ROS and collection_path.match('test_*.py') and needs_ros(collection_path):
+def pytest_addoption(parser):
+    """Add --ros-only."""
+    parser.addoption('--ros-only', action='store_true',
+                     help='collect only the test modules that need ROS 2 (helpers.needs_ros): '
+                     'the others do not depend on the distribution')
+
+
+def pytest_ignore_collect(collection_path, config):
+    """Leave out the modules that need ROS 2 without rclpy, the others with --ros-only."""
+    if not collection_path.match('test_*.py'):
+        return None
+    if WITHOUT_ROS and needs_ros(collection_path):
+        return True
+    if config.getoption('ros_only') and not needs_ros(collection_path):
         return True
     return None
 

@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import select
 import subprocess
 import sys
@@ -30,6 +31,10 @@ BIN = os.path.dirname(sys.executable)  # the venv's console scripts: the install
 ROOT = Path(__file__).resolve().parents[1]
 SCALE = float(os.environ.get('RMLGS_TEST_TIMEOUT_SCALE', '1'))
 ROS_HELPERS = {'BIN', 'supervisor', 'System'}  # the installed executables, the nodes in process
+# The modules of a ROS 2 distribution (rclpy, the messages, the ament linters): its requirements'.
+DISTRO_MODULES = frozenset(re.findall(r'#\s*import:\s*(\S+)', '\n'.join(
+    f.read_text() for pattern in ('ros-*.txt', 'lint-*.txt')
+    for f in (ROOT / 'requirements').glob(pattern))))
 
 
 def timeout(seconds: float) -> float:
@@ -317,12 +322,13 @@ _UNAVAILABLE = {}
 
 
 def unavailable(name: str) -> bool:
-    """Whether importing ``name`` needs a module that is not installed (through ours, too)."""
+    """Whether importing ``name`` needs a module of the distribution or not installed (or ours)."""
     if name not in _UNAVAILABLE:
         _UNAVAILABLE[name] = False  # while it is read: an import circle adds nothing
         path, top = source_of(name), name.split('.')[0]
         _UNAVAILABLE[name] = any(map(unavailable, imported(ast.parse(path.read_text()).body))) \
-            if path else top != 'rmlgs_ros' and importlib.util.find_spec(top) is None
+            if path else top != 'rmlgs_ros' and (
+                top in DISTRO_MODULES or importlib.util.find_spec(top) is None)
     return _UNAVAILABLE[name]
 
 
@@ -330,12 +336,16 @@ def needs_ros(path) -> bool:
     """
     Whether the test module ``path`` needs what a Python without ROS 2 lacks, read with ``ast``.
 
-    It does if it imports, anywhere in it, a module that is not installed (rclpy, the messages,
-    the ament linters), itself or through the package's and the tests' modules (what those
-    import at their top); or a helper that runs ROS 2 (``ROS_HELPERS``).
+    It does if it imports, anywhere in it, a module of the distribution (``DISTRO_MODULES``) or
+    one that is not installed, itself or through the package's and the tests' modules (what those
+    import at their top); or a helper that runs ROS 2 (``ROS_HELPERS``); or it is marked colcon
+    (it builds the package and runs the built executables). The other modules' results do not
+    depend on the distribution.
     """
-    statements = [n for n in ast.walk(ast.parse(Path(path).read_text()))
-                  if isinstance(n, (ast.Import, ast.ImportFrom))]
+    tree = ast.parse(Path(path).read_text())
+    statements = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
     helpers = {a.name for n in statements if isinstance(n, ast.ImportFrom)
                and n.module == 'helpers' for a in n.names}
-    return bool(helpers & ROS_HELPERS) or any(map(unavailable, imported(statements)))
+    colcon = any(isinstance(n, ast.Attribute) and n.attr == 'colcon' and
+                 ast.unparse(n.value) == 'pytest.mark' for n in ast.walk(tree))
+    return colcon or bool(helpers & ROS_HELPERS) or any(map(unavailable, imported(statements)))
