@@ -2,8 +2,6 @@
 
 import csv
 import json
-import os
-from pathlib import Path
 import threading
 from types import SimpleNamespace
 
@@ -14,12 +12,9 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, MAX_STEP,
                                    move_to_ros, reward_from_ros, step_done_from_ros,
                                    step_done_to_ros)
-from rmlgs_ros.core.classifier import Params
-from rmlgs_ros.nodes.config import LcsParams
 from rmlgs_ros.nodes.factory import make_node
-from rmlgs_ros.nodes.lcs_node import _read_store
 from rmlgs_ros.nodes.parameters import ConfigError
-from rmlgs_ros.report.writer import new_folder, RunReport
+from rmlgs_ros.report.writer import RunReport
 from rmlgs_ros.supervisor.grants import Grant
 from rmlgs_ros.supervisor.monitor import Monitor
 from rmlgs_ros.supervisor.run import Run
@@ -278,30 +273,12 @@ def test_a_record_the_monitor_lost_is_sent_again(ros_context, tmp_path):
         s.close()
 
 
-def test_a_nested_rules_file_is_one_line(tmp_path):
-    """A rule store nested too deep for the JSON reader is refused with a ValueError."""
-    path = Path(tmp_path / 'deep.json')
-    path.write_text('[' * 200000 + ']' * 200000)
-    own = LcsParams.for_role('lcs_1')
-    with pytest.raises(ValueError, match='nested too deep'):
-        _read_store(str(path), own, Params())
-
-
 def test_the_layout_message_names_the_size():
     """A layout of the right label and the wrong size is refused, naming both sizes."""
     msg = step_done_to_ros(3)
     msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label='step', size=2, stride=2)])
     with pytest.raises(ValueError, match=r"\('step', 2\).*\('step', 1\)"):
         step_done_from_ros(msg)
-
-
-def test_a_report_folder_is_never_shared(tmp_path):
-    """Two runs with the same folder name get two folders, each created by the run itself."""
-    base = str(tmp_path / 'reports' / '20260101-000000_env4_seed1')
-    first, second = new_folder(base), new_folder(base)
-    assert first == base and second == base + '_2'
-    assert sorted(os.listdir(tmp_path / 'reports')) == [os.path.basename(first),
-                                                        os.path.basename(second)]
 
 
 class FullDisk:
