@@ -46,6 +46,8 @@
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
     lcs.subsume_after: 0
+    lcs.prove_generality: false
+    lcs.ga_drop_known_wrong: false
     lcs.remove_known_wrong: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)

@@ -1419,3 +1419,56 @@ def test_the_niche_ga_generalises_on_the_multiplexer():
     on = [multiplexer_accuracy(1, seed) for seed in range(2)]
     off = [multiplexer_accuracy(0, seed) for seed in range(2)]
     assert min(on) >= 0.95 and max(off) < min(on) - 0.03, (on, off)
+
+
+def test_an_untested_general_rule_wins_only_where_it_was_rewarded():
+    """
+    prove_generality: a general rule rewarded on one message does not win on another.
+
+    ``1##0 -> 1000`` is rewarded on 1000; on 1100 it outbids the specific rule there (bid 2.1
+    against 1.0) but does not win until it is also rewarded on 1010; alone on 1010 it bids as
+    usual. Without prove_generality it wins on 1100 at once.
+    """
+    for proven in (True, False):
+        cs = niche(ga_period=0, prove_generality=proven)
+        cs.add_rule('1##0', '1000', 20.0)
+        cs.add_rule('1100', '1100', 10.0)
+        assert cs.act('1000') == '1000'
+        cs.reinforce(3.0)
+        assert cs.act('1100') == ('1100' if proven else '1000'), proven
+        assert cs.act('1010') == '1000'   # nothing else matches
+        cs.reinforce(3.0)
+        assert cs.act('1100') == '1000'   # rewarded on two messages
+
+
+def test_the_evidence_of_generality_survives_save_and_load(tmp_path):
+    """A store saved with prove_generality loads with it; a file without it frees every rule."""
+    cs = niche(ga_period=0, prove_generality=True)
+    cs.add_rule('1##0', '1000', 20.0)
+    cs.add_rule('1100', '1100', 10.0)
+    cs.act('1000')
+    cs.reinforce(3.0)
+    cs.save(tmp_path / 'store.json')
+    cs.save(tmp_path / 'store.npz', binary=True)
+    for name in ('store.json', 'store.npz'):
+        loaded = ClassifierSystem.from_file(tmp_path / name)
+        assert loaded.act('1100') == '1100', name
+    data = json.loads((tmp_path / 'store.json').read_text())
+    assert data.pop('evidence') == [[8, 0], [0, 2 ** 64 - 1]]
+    (tmp_path / 'old.json').write_text(json.dumps(data))
+    assert ClassifierSystem.from_file(tmp_path / 'old.json').act('1100') == '1000'
+
+
+def test_the_niche_ga_drops_an_offspring_the_record_shows_wrong():
+    """ga_drop_known_wrong: ``#### -> 1000`` is not added once ``0100 -> 0100`` is proven."""
+    for drop in (True, False):
+        cs = niche(ga_period=0, p_mutation=1.0, p_crossover=0.0, ga_drop_known_wrong=drop)
+        cs.add_rule('1000', '1000', 10.0)
+        cs.add_rule('0100', '0100', 10.0)
+        cs.act('0100')
+        cs.reinforce(3.0)                  # the record: 0100's answer is 0100
+        cs.params = dataclasses.replace(cs.params, ga_period=1)
+        cs.act('1000')
+        cs.reinforce(3.0)                  # the GA: every position mutates, 1000 -> ####
+        children = [r.condition for r in cs.rules()[2:]]
+        assert children == ([] if drop else ['####']), drop

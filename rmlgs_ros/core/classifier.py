@@ -82,14 +82,15 @@ class Rule(NamedTuple):
 _ONE = np.array(1, np.int64)  # a 0-d array: numpy adds it to an array quicker than a Python int
 _SYMBOLS = np.frombuffer(b'01#', np.uint8)  # _decode's symbols 0, 1, 2 as characters
 _MATCHES_KEPT = 4096  # messages whose match sets are kept while their rules do not change
+_UNKNOWN = ~np.uint64(0)  # a rule's ``_varied`` when its first reward was not watched
 _FORGET_ONE_BY_ONE = 64  # at most this many kept sets and changed rules are checked one by one
 
 
 class _Match:
     """The rules that match one message, as the store is now (``ClassifierSystem._matching``)."""
 
-    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked',
-                 'factor', 'sets')
+    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'general_at', 'full',
+                 'checked', 'factor', 'sets')
 
     def __init__(self, system: 'ClassifierSystem', bits: int):
         n = system._n
@@ -99,7 +100,8 @@ class _Match:
         self.actions = system._action[self.rules]
         is_specific = self.specificity == system.condition_bits
         self.specific = self.rules[is_specific]
-        self.general = self.rules[~is_specific]
+        self.general_at = np.flatnonzero(~is_specific)
+        self.general = self.rules[self.general_at]
         self.full = -1  # ClassifierSystem._changes when covering had nothing to do here
         self.checked = False  # no general rule is known wrong here (``_remove_known_wrong``)
         self.factor = (None, None)  # (params, c_bid * (bid1 + bid2 * specificity) of the rules)
@@ -261,6 +263,13 @@ class Params:
         'GA subsumption: an offspring is dropped when a parent with its action, rewarded at '
         'least this many times and never punished, covers its condition (0: off)'),
         'range': Range(0)})
+    prove_generality: bool = dataclasses.field(default=False, metadata={'doc': (
+        'a rewarded general rule wins an auction on a message other than that of its first '
+        'reward only once it has been rewarded on two different messages: until then its '
+        'generality is untested (if nothing else matches, it bids as usual)')})
+    ga_drop_known_wrong: bool = dataclasses.field(default=False, metadata={'doc': (
+        'the niche GA drops an offspring that the specific rules of a message it matches show '
+        "wrong there (as remove_known_wrong would remove it before that message's auction)")})
     remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
         'before the auction, a general matching rule is removed when the specific rules of the '
         'message show its action wrong there (a punished, never rewarded one with that action, '
@@ -331,8 +340,11 @@ PRESETS = {
         'offspring_strength': 0.5, 'initial_size': 400, 'max_size': 800, 'p_hash': 0.33,
         'p_mutation': 0.1},
     # The niche GA (in the reinforced action set, every cycle) with subsumption: the GA that
-    # discovers general rules where generalisation pays (the multiplexer).
-    'niche': {'ga_niche': True, 'ga_period': 1, 'offspring_strength': 1.0, 'subsume_after': 20},
+    # discovers general rules where generalisation pays (the multiplexer). A child's generality
+    # is proven on two messages before it answers others, and a child the record shows wrong
+    # is not added: where generalisation does not pay (LCS-1, LCS-2), it costs no mistake.
+    'niche': {'ga_niche': True, 'ga_period': 1, 'offspring_strength': 1.0, 'subsume_after': 20,
+              'prove_generality': True, 'ga_drop_known_wrong': True},
 }
 
 
@@ -494,6 +506,8 @@ class ClassifierSystem:
         effective = bid
         if p.learning and p.sigma_bid > 0:
             effective = bid + self._rng.normal(0.0, p.sigma_bid, matched.size)
+        if p.prove_generality and found.general.size:
+            effective = self._untested_lose(found, bits, effective)
         k = int(effective.argmax())
         same, winners, others, action, self._pending_targets = found.split(self, k, p.action_set)
         if p.learning:
@@ -530,6 +544,8 @@ class ClassifierSystem:
             return
         self._strength[chosen] += reward
         if reward > 0:
+            if p.prove_generality:
+                self._witness(winners, self._pending_bits)
             self._count(self._rewarded, winners, chosen)
             if p.others_punishment > 0 and others.size:
                 _, _, pay_rate, punishment = self._rates()
@@ -574,11 +590,15 @@ class ClassifierSystem:
 
     _COLUMNS = {'care': np.uint64, 'value': np.uint64, 'action': np.uint64,
                 'strength': np.float64, 'rewarded': np.int64, 'punished': np.int64}
+    _EVIDENCE = {'home': np.uint64, 'varied': np.uint64}  # with prove_generality (``_witness``)
 
     def state(self) -> dict:
         """Return the whole state as plain data: rules, counters, pending winner, messages, RNG."""
         columns = self._columns(np.arange(self._n))  # without the specificity: it follows
-        return {**self._header(), 'rules': [list(row) for row in zip(*columns[:3], *columns[4:])]}
+        state = {**self._header(), 'rules': [list(row) for row in zip(*columns[:3], *columns[4:])]}
+        if self.params.prove_generality:
+            state['evidence'] = [self._home[:self._n].tolist(), self._varied[:self._n].tolist()]
+        return state
 
     def save(self, path, extra: Optional[dict] = None, fsync: bool = True,
              keep_previous: bool = False, binary: bool = False) -> None:
@@ -593,7 +613,8 @@ class ClassifierSystem:
         if extra is not None:
             state['extra'] = extra
         if binary:
-            arrays = {name: getattr(self, '_' + name)[:self._n] for name in self._COLUMNS}
+            names = (*self._COLUMNS, *(self._EVIDENCE if self.params.prove_generality else ()))
+            arrays = {name: getattr(self, '_' + name)[:self._n] for name in names}
             write_arrays(path, state, arrays, fsync=fsync, keep_previous=keep_previous)
         else:
             write_json(path, state, fsync=fsync, keep_previous=keep_previous)  # compact: fast
@@ -612,8 +633,8 @@ class ClassifierSystem:
             raise ValueError(f'{path}: {e}') from None
         return data.get('extra')
 
-    def _read_rules(self, rules) -> dict:
-        """Return the store's columns (care, value, action, strength, rewarded, punished)."""
+    def _read_rules(self, rules, evidence=None) -> dict:
+        """Return the store's columns (care, ..., punished; home and varied with ``evidence``)."""
         care, value, action, strength, record = [], [], [], [], []
         for i, rule in enumerate(rules):
             _need(isinstance(rule, list) and len(rule) in (3, 5),
@@ -634,8 +655,10 @@ class ClassifierSystem:
             action.append(int(rule[1], 2))
             strength.append(float(rule[2]))
         rewarded, punished = np.array(record, dtype=np.int64).reshape(-1, 2).T
+        _need(evidence is None or isinstance(evidence, list) and len(evidence) == 2, 'evidence')
         return {'care': care, 'value': value, 'action': action, 'strength': strength,
-                'rewarded': rewarded, 'punished': punished}
+                'rewarded': rewarded, 'punished': punished,
+                **dict(zip(self._EVIDENCE, evidence or ()))}
 
     def set_state(self, data: dict, columns: Optional[dict] = None) -> None:
         """
@@ -652,7 +675,7 @@ class ClassifierSystem:
             _need(isinstance(rules, list), 'rules missing')
             _need(len(rules) <= self.params.max_size,
                   f'{len(rules)} rules exceed max_size {self.params.max_size}')
-            columns = self._read_rules(rules)
+            columns = self._read_rules(rules, data.get('evidence'))
         columns = self._checked_columns(columns)
         n = len(columns['strength'])
         counters = data.get('counters')
@@ -740,13 +763,16 @@ class ClassifierSystem:
 
     def _checked_columns(self, columns: dict) -> dict:
         """Return the store's columns as arrays if they make a valid store; else ``ValueError``."""
-        _need(isinstance(columns, dict) and set(columns) == set(self._COLUMNS), 'columns')
+        kinds = {**self._COLUMNS, **self._EVIDENCE}
+        _need(isinstance(columns, dict) and set(columns) in (set(self._COLUMNS), set(kinds)),
+              'columns')
         try:
-            columns = {name: np.asarray(columns[name], dtype)
-                       for name, dtype in self._COLUMNS.items()}
+            columns = {name: np.asarray(columns[name], kinds[name]) for name in columns}
         except (TypeError, ValueError, OverflowError):
             _need(False, 'columns')
         n = columns['strength'].size
+        if 'home' not in columns:  # no evidence kept: every rule may win where it matches
+            columns.update(home=np.zeros(n, np.uint64), varied=np.full(n, _UNKNOWN))
         _need(all(c.shape == (n,) for c in columns.values()), 'columns of unequal lengths')
         _need(n <= self.params.max_size, f'{n} rules exceed max_size {self.params.max_size}')
         outside = ~np.uint64((1 << self.condition_bits) - 1)
@@ -770,6 +796,10 @@ class ClassifierSystem:
         self._rewarded = np.zeros(capacity, np.int64)
         self._punished = np.zeros(capacity, np.int64)
         self._offspring = np.zeros(capacity, bool)  # made by the GA (not saved: loaded = False)
+        # With prove_generality: the message of a rule's first reward, and the positions where
+        # its later rewarded messages differ from it (_UNKNOWN: not watched, the rule is free).
+        self._home = np.zeros(capacity, np.uint64)
+        self._varied = np.zeros(capacity, np.uint64)
         self._pending_set = np.zeros(0, np.int64)
         self._pending_others = np.zeros(0, np.int64)
         self._n = 0
@@ -836,6 +866,8 @@ class ClassifierSystem:
         self._rewarded[n:n + k] = 0
         self._punished[n:n + k] = 0
         self._offspring[n:n + k] = False
+        self._home[n:n + k] = 0
+        self._varied[n:n + k] = _UNKNOWN
         self._n = n + k
         self._forget(care, value)
 
@@ -849,6 +881,8 @@ class ClassifierSystem:
         self._rewarded[i] = 0
         self._punished[i] = 0
         self._offspring[i] = False
+        self._home[i] = 0
+        self._varied[i] = _UNKNOWN
 
     def _insert(self, care, value, action, strength) -> int:
         if self._n < len(self._care):
@@ -871,7 +905,7 @@ class ClassifierSystem:
 
     def _arrays(self):
         return (self._care, self._value, self._action, self._strength, self._spec,
-                self._rewarded, self._punished, self._offspring)
+                self._rewarded, self._punished, self._offspring, self._home, self._varied)
 
     def _replace_key(self, n: int) -> np.ndarray:
         """Strength of the first ``n`` rules for replacement; spared rules are inf."""
@@ -944,6 +978,42 @@ class ClassifierSystem:
             self._rates_of = (p, *(np.array(v) for v in (
                 p.tax_life, p.tax_bid, p.c_bid * p.bid1, p.others_punishment)))
         return self._rates_of[1:]
+
+    def _untested_lose(self, found: _Match, bits: int, effective: np.ndarray) -> np.ndarray:
+        """
+        Return the effective bids with those of the untested general rules at -inf.
+
+        Untested: rewarded, but on one message only, and that is not ``bits`` (``_witness``).
+        When every matching rule is untested, the bids stay as they are.
+        """
+        general = found.general
+        untested = (self._varied[general] == 0) & (self._home[general] != np.uint64(bits)) \
+            & (self._rewarded[general] > 0)
+        if not untested.any() or untested.all() and general.size == found.rules.size:
+            return effective
+        effective = np.array(effective, dtype=float)
+        effective[found.general_at[untested]] = -np.inf
+        return effective
+
+    def _witness(self, winners: np.ndarray, bits: int) -> None:
+        """Note a reward on ``bits``: a rule's first is its home, the others where it varies."""
+        bits = np.uint64(bits)
+        first = self._rewarded[winners] == 0
+        home = np.where(first, bits, self._home[winners])
+        self._home[winners] = home
+        self._varied[winners] = np.where(first, np.uint64(0),
+                                         self._varied[winners] | (home ^ bits))
+
+    def _shown_wrong(self, care: int, value: int, action: int) -> bool:
+        """Whether the specific rules a condition matches show ``action`` wrong on a message."""
+        n = self._n
+        mine = np.flatnonzero((self._spec[:n] == self.condition_bits)
+                              & (((self._value[:n] ^ np.uint64(value)) & np.uint64(care)) == 0))
+        if not mine.size:
+            return False
+        same = self._action[mine] == action
+        rewarded, punished = self._rewarded[mine] > 0, self._punished[mine] > 0
+        return bool((same & punished & ~rewarded).any() or (~same & rewarded & ~punished).any())
 
     def _remove_known_wrong(self, found: _Match) -> int:
         """Remove the general matching rules whose action the specific ones show wrong."""
@@ -1061,16 +1131,18 @@ class ClassifierSystem:
         proven = [i for i in parents if p.subsume_after and self._punished[i] == 0
                   and self._rewarded[i] >= p.subsume_after]
         kept = []
+        action = self._action[parents[0]]
         for k in range(2):
             m = int(flips[k])
             ck = care[k] ^ m
             vk = (value[k] & ~m) | (bits & m & ck)
+            if p.ga_drop_known_wrong and ck != (1 << c) - 1 and self._shown_wrong(ck, vk, action):
+                continue
             if not any((int(self._care[i]) & ~ck) == 0 and (vk ^ int(self._value[i]))
                        & int(self._care[i]) == 0 for i in proven):
                 kept.append((ck, vk))
         if not kept:
             return None
-        action = self._action[parents[0]]
         care, value = (np.array(column, np.uint64) for column in zip(*kept))
         return care, value, np.full(len(kept), action, np.uint64), np.full(len(kept), strength)
 
