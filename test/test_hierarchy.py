@@ -18,7 +18,7 @@ from rmlgs_ros.core.classifier import ClassifierSystem, Params
 from rmlgs_ros.core.experiment import Experiment, Responder
 from rmlgs_ros.core.record import applied_fields, check_record, disagreements, make_record
 from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
-from rmlgs_ros.core.roles import LCS_NAMES, route, SPECS, stream_seed
+from rmlgs_ros.core.roles import LCS_NAMES, MOVERS, route, SPECS, stream_seed
 from rmlgs_ros.core.world import move_of, walk, WorldConfig
 
 DIRECTIONS = ('0000', '1000', '1100', '0100', '0110', '0010', '0011', '0001', '1001')
@@ -193,11 +193,12 @@ MIN_LEARNED = {1: {'lcs_c': 5, 'lcs_1': 2, 'lcs_2': 3}, 2: {'lcs_c': 10, 'lcs_1'
 
 
 @functools.lru_cache(maxsize=None)
-def learned(env_type):
+def learned(env_type, preset='default', **params):
     """Run seeds 0-9 for 2,000 steps; per seed: first perfect block per LCS, messages, rules."""
     runs = []
+    engine = dict.fromkeys(SPECS, Params.preset(preset, **params))
     for seed in SEEDS:
-        experiment = Experiment(world_config(env_type), TRAINER, seed=seed)
+        experiment = Experiment(world_config(env_type), TRAINER, engine, seed=seed)
         seen = {name: collections.Counter() for name in SPECS}
         first = {}
         for step in range(1, STEPS + 1):
@@ -250,14 +251,33 @@ def test_strongest_rules_give_the_right_answers(env_type):
     stronger than initial_strength. In >= 9 of 10 seeds all of them are right, and at least
     MIN_LEARNED of them were judged.
     """
-    runs = learned(env_type)
     for name in SPECS:
-        good, report = 0, []
-        for seed, (_, seen, systems) in zip(SEEDS, runs):
-            judged, wrong = judge(name, systems[name], seen[name])
-            good += not wrong and len(judged) >= MIN_LEARNED[env_type][name]
-            report.append((seed, len(judged), wrong))
+        good, report = right_seeds(learned(env_type), env_type, name)
         assert good >= 9, (name, report)
+
+
+def right_seeds(runs, env_type, name):
+    """Return in how many runs every judged message of ``name`` is right, and the judgements."""
+    good, report = 0, []
+    for seed, (_, seen, systems) in zip(SEEDS, runs):
+        judged, wrong = judge(name, systems[name], seen[name])
+        good += not wrong and len(judged) >= MIN_LEARNED[env_type][name]
+        report.append((seed, len(judged), wrong))
+    return good, report
+
+
+def test_the_niche_gas_strongest_rules_give_the_right_answers():
+    """
+    The niche preset's strongest rules answer right too (env 1, as judged above).
+
+    Its GA breeds general children from the frequent directions; a child that the record of
+    another direction shows wrong is not added (``ga_drop_known_wrong``), else it can be the
+    strongest rule there (measured: LCS-1 right in 10 of 10 seeds with it, 8 without).
+    """
+    for drop in (True, False):
+        runs = learned(1, 'niche', ga_drop_known_wrong=drop)
+        good = {name: right_seeds(runs, 1, name)[0] for name in SPECS}
+        assert (min(good.values()) >= 9) == drop, (drop, good)
 
 
 # --- no forgetting, and LCS-C's generalisation ---------------------------------------------
@@ -350,6 +370,38 @@ def test_the_paper_preset_discovers_by_its_ga_alone_in_the_hierarchy():
         assert c['covered'] == 0 and c['offspring'] > 0, (name, c)
         assert system.size == system.params.initial_size + c['offspring'] - c['removed']
         assert system.params.initial_size < system.size <= system.params.max_size
+
+
+def general_mistakes(**params):
+    """Return the LCS-1 and LCS-2 mistakes a general rule won: preset niche, env 3, 5 seeds."""
+    count = 0
+    for seed in range(5):
+        engine = Params.preset('niche', **params)
+        experiment = Experiment(world_config(3), TRAINER, dict.fromkeys(SPECS, engine), seed)
+        general = {}  # LCS -> whether its last winner was a general rule
+        for name in MOVERS:
+            def respond(message, lcs=experiment.lcs[name], name=name):
+                action = Responder.respond(lcs, message)
+                winner = lcs.system.pending_winner
+                general[name] = winner is not None and winner.specificity < 4
+                return action
+            experiment.lcs[name].respond = respond
+        for _ in range(2000):
+            record = experiment.step()
+            count += not record['lcs_correct'] and general[record['lcs']]
+    return count
+
+
+def test_untested_generality_costs_the_movers_no_mistake():
+    """
+    The niche GA's general children win no LCS-1 or LCS-2 mistake with ``prove_generality``.
+
+    Each direction has its own answer: a child generalised from one direction is wrong on the
+    others. Its generality untested, it does not win there (measured: 0); without that, such
+    children win mistakes (measured: 36 in the 5 runs).
+    """
+    assert general_mistakes() == 0
+    assert general_mistakes(prove_generality=False) >= 10
 
 
 def bench_learning():
