@@ -17,7 +17,7 @@ action no specific matching rule advocates, so an untried action outbids a punis
 general covering a rule for every action no matching rule advocates, none once a matching rule is
 proven right (rewarded, never punished).
 
-Discovery is a genetic algorithm. By default (``ga_niche``) it runs in the reinforced action set
+Discovery is a genetic algorithm. With ``ga_niche`` it runs in the reinforced action set
 every ``ga_period`` cycles, as in XCS: two parents by roulette on strength, single-point
 crossover, mutation of a position to ``#`` or to the message's bit (the offspring match the
 message and advocate the set's action). A rule that is right in many messages is in many action
@@ -25,10 +25,12 @@ sets, so it breeds more: that is the pressure towards general rules. Offspring s
 rules (``offspring_strength`` x the lower of their parents' mean strength and
 ``initial_strength``); a child an experienced right parent covers is dropped, and the most general
 experienced right rule of a rewarded action set removes the general rules it covers
-(``subsume_after``). Without ``ga_niche`` the paper's GA breeds ``ga_fraction`` of the whole
-store. Copies are dropped and replacement spares experienced rules (``protect_experienced``).
-Each rule counts the times it was rewarded and punished. ``PRESETS`` names parameter sets:
-``default``, ``paper`` (the paper's mechanisms only) and ``niche`` (the niche GA).
+(``subsume_after``); a child the record shows wrong is dropped (``ga_drop_known_wrong``), and
+a general rule rewarded on one message wins on no other (``prove_generality``). Without
+``ga_niche`` the paper's GA breeds ``ga_fraction`` of the whole store. Copies are dropped and
+replacement spares experienced rules (``protect_experienced``). Each rule counts the times it
+was rewarded and punished. ``PRESETS`` names parameter sets: ``default``, ``paper`` (the
+paper's mechanisms only) and ``niche`` (the niche GA).
 
 The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
 their values), so matching and taxation are vectorised over the whole store.
@@ -89,8 +91,8 @@ _FORGET_ONE_BY_ONE = 64  # at most this many kept sets and changed rules are che
 class _Match:
     """The rules that match one message, as the store is now (``ClassifierSystem._matching``)."""
 
-    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'general_at', 'full',
-                 'checked', 'factor', 'sets')
+    __slots__ = ('rules', 'specificity', 'actions', 'specific', 'general', 'full', 'checked',
+                 'factor', 'sets')
 
     def __init__(self, system: 'ClassifierSystem', bits: int):
         n = system._n
@@ -100,8 +102,7 @@ class _Match:
         self.actions = system._action[self.rules]
         is_specific = self.specificity == system.condition_bits
         self.specific = self.rules[is_specific]
-        self.general_at = np.flatnonzero(~is_specific)
-        self.general = self.rules[self.general_at]
+        self.general = self.rules[~is_specific]
         self.full = -1  # ClassifierSystem._changes when covering had nothing to do here
         self.checked = False  # no general rule is known wrong here (``_remove_known_wrong``)
         self.factor = (None, None)  # (params, c_bid * (bid1 + bid2 * specificity) of the rules)
@@ -992,7 +993,7 @@ class ClassifierSystem:
         if not untested.any() or untested.all() and general.size == found.rules.size:
             return effective
         effective = np.array(effective, dtype=float)
-        effective[found.general_at[untested]] = -np.inf
+        effective[np.flatnonzero(found.specificity < self.condition_bits)[untested]] = -np.inf
         return effective
 
     def _witness(self, winners: np.ndarray, bits: int) -> None:
