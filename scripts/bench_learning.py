@@ -105,8 +105,6 @@ ABLATIONS = {
     'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
     'no removal of known-wrong general rules': {'remove_known_wrong': False},
-    'panmictic GA (ga_niche off, ga_period 100)': {'ga_niche': False, 'ga_period': 100},
-    'no subsumption (subsume_after 0)': {'subsume_after': 0},
     'the paper preset': PRESETS['paper'],
     'no initial random rules': {'initial_size': 0},
     'no initial random rules, no GA': {'initial_size': 0, 'ga_period': 0},
