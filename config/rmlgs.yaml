@@ -52,6 +52,7 @@
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)
     checkpoint.resume: false      # start from the checkpoint if there is one (the supervisor: true)
     max_abs_reward: 1000.0
+    world.emergency_distance: 4   # the world's; LCS-C, the flat LCS, the trainer check by it
 
 /**/world:
   ros__parameters:
@@ -66,7 +67,6 @@
     world.height: 20
     world.goal: [10, 10]
     world.light_move_probability: 0.5
-    world.emergency_distance: 4
     world.robot_starts: [0, 0, 19, 0, 0, 19]   # x0, y0, x1, y1, x2, y2
 
 /**/trainer:

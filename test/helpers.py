@@ -87,6 +87,22 @@ def best_rule(cs, message):
     return best
 
 
+def state_bearing(step: int, bits: str):
+    """Return a world state of ``step`` that bears the observation ``bits`` out (its direction)."""
+    from rmlgs_ros.conversions import state_to_ros
+    north, east, south, west = (int(b) for b in bits[1:])
+    light = (5 + east - west, 5 + north - south)
+    goal = light if bits[0] == '1' else (19, 19)  # the emergency is heard, or not
+    return state_to_ros(step, {'goal': goal, 'light': light, 'robots': [(5, 5)]})
+
+
+def observe(node, step: int, bits: str) -> None:
+    """Give LCS-C or the flat LCS the world's step: a state bearing ``bits`` out, then them."""
+    from rmlgs_ros.conversions import bits_to_ros
+    node.on_state(state_bearing(step, bits))
+    node.on_input(bits_to_ros(step, bits))
+
+
 def option_args(options):
     """Return the ``-p`` arguments of a run's ``experiment.*`` options (a dict of them)."""
     return [a for k, v in options.items() for a in ('-p', f'experiment.{k}:={v}')]
@@ -118,6 +134,8 @@ class System:
                         lambda m, name=name: self.populations[name].append(
                             population_from_ros(m, name)))
         c.subscribe(self.probe, c.STEP_RECORD, self.on_record)
+        for topic in (c.OBSERVATION, c.WORLD_STATE, c.APPLIED):  # as the monitor does
+            c.subscribe(self.probe, topic, lambda m: None)
         c.subscribe(self.probe, c.PERFORMANCE_DATA,
                     lambda m: self.performance.append(performance_from_ros(m)))
         c.subscribe(self.probe, c.PERFORMANCE, lambda m: self.lines.append(m.data))

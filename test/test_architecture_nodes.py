@@ -12,7 +12,7 @@ import os
 import subprocess
 
 from helpers import (BIN, core_rows, core_run, finish, leftovers, option_args, report_rows,
-                     spin_until, supervisor, timeout)
+                     spin_until, state_bearing, supervisor, timeout)
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -173,13 +173,13 @@ def test_bad_and_stale_payments_change_nothing(system_factory, ros_context):
     ('flat', {}, ('done', 'next', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('next', 'done', 'reward')),
     ('lcs_c', {'credit': 'bucket_brigade'}, ('done', 'next', 'reward'))])
-def test_the_next_step_before_it_is_pending_waits_for_the_resend(
+def test_the_next_step_before_it_is_pending_is_taken_once_it_is(
         make_node, ros_context, role, options, order):
     """
     The world's step k+1 before step_done k or the reward (payment) k changes nothing.
 
-    It is dropped; the world's resend of it, once step_done k (after the world's applied k)
-    and the reward are in, is answered.
+    It is kept, and answered once step_done k (after the world's applied k) and the reward are
+    in, with no resend.
     """
     node = make_node(factory.make_node, role, cli_args=['--ros-args', *option_args(options)])
     probe = make_node(rclpy.create_node, 'probe')
@@ -191,6 +191,7 @@ def test_the_next_step_before_it_is_pending_waits_for_the_resend(
     c.subscribe(probe, c.lcs_topic(role, 'action'),
                 lambda m: actions.append(bits_from_ros(m, width)[0]))
     pubs = {'observation': c.advertise(probe, c.OBSERVATION),
+            'state': c.advertise(probe, c.WORLD_STATE),
             'done': c.advertise(probe, c.STEP_DONE), 'applied': c.advertise(probe, c.APPLIED)}
     if role == 'flat':
         pubs['reward'], reward = c.advertise(probe, c.lcs_topic(role, 'reward')), reward_to_ros
@@ -200,15 +201,17 @@ def test_the_next_step_before_it_is_pending_waits_for_the_resend(
                 'done': ('done', step_done_to_ros(0)), 'reward': ('reward', reward(0, 3.0))}
     assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()),
                       10)
+    for step, bits in ((0, '01000'), (1, '00110')):
+        pubs['state'].publish(state_bearing(step, bits))
     pubs['observation'].publish(bits_to_ros(0, '01000'))
     assert spin_until(executor, lambda: actions == [0], 10)
     pubs['applied'].publish(applied_to_ros(0, applied_fields((0, 1), 1, (2, 3), (4, 5))))
     for what in order:
         topic, msg = messages[what]
         pubs[topic].publish(msg)
-        spin_until(executor, lambda: False, 0.2)  # each one in, in this order
-    assert node.recorded.last == 0 and node.last_step == 0 and 1 not in actions
-    pubs['observation'].publish(messages['next'][1])  # the world sends it again
+        if what != order[-1]:
+            spin_until(executor, lambda: False, 0.2)  # each one in, in this order
+            assert 1 not in actions
     assert spin_until(executor, lambda: 1 in actions, 10), actions
     assert actions.count(1) == 1 and node.last_step == 1 and node.pending_step == 1
     executor.shutdown()

@@ -4,7 +4,7 @@ import json
 import os
 import subprocess
 
-from helpers import BIN, core_records, spin_until, System, timeout
+from helpers import BIN, core_records, observe, spin_until, System, timeout
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -170,7 +170,7 @@ def test_the_periodic_checkpoint_is_binary_and_resumes_exactly(make_node, tmp_pa
     node = make_node(factory.make_node, 'lcs_c', cli_args=args)
     states = []
     for step in range(2):
-        node.on_input(bits_to_ros(step, '01000'))
+        observe(node, step, '01000')
         node.on_reward(reward_to_ros(step, 3.0))  # rewarded: the checkpoint of the step
         node.on_step_done(step_done_to_ros(step))  # the next step is pending once it comes
         assert path.read_bytes()[:4] == b'PK\x03\x04'
@@ -236,9 +236,11 @@ def test_a_restarted_lcs_answers_its_last_step_again(ros_context, make_node, tmp
     executor = make_executor(ros_context)
     for node in (first, probe):
         executor.add_node(node)
-    if name == 'lcs_1':
+    if name == 'lcs_c':
+        observe(first, 0, message)
+    else:
         first.on_observation(bits_to_ros(0, '0' + message))  # the world's observation
-    first.on_input(bits_to_ros(0, message))
+        first.on_input(bits_to_ros(0, message))
     first.on_reward(reward_to_ros(0, 3.0))  # rewarded: the checkpoint of step 0 is written
     assert spin_until(executor, lambda: len(got) == 1, 10)
     drop(executor, first)  # as a SIGKILL: no checkpoint at shutdown

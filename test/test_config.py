@@ -4,7 +4,7 @@ import os
 
 import pytest
 from rmlgs_ros.core.roles import ALL_LCS, FLAT, Options
-from rmlgs_ros.nodes.config import declared
+from rmlgs_ros.nodes.config import CHECKS_OBSERVATIONS, declared
 from rmlgs_ros.nodes.factory import make_node
 import yaml
 
@@ -19,11 +19,15 @@ def test_the_parameter_file_holds_every_parameter_with_its_default(name):
         config = yaml.safe_load(f)
     shared = config['/**']['ros__parameters']
     keys = dict(config[f'/**/{name}']['ros__parameters'])
-    if name in ALL_LCS:
-        keys.update(shared)
-    else:  # the run's options; the trainer draws no random numbers: it has no seed
-        keys.update({k: v for k, v in shared.items() if k.startswith('experiment.')
-                     or (k == 'seed' and name == 'world')})
+    for key, value in shared.items():
+        if key == 'world.emergency_distance':  # the world's, and the nodes checking by it
+            applies = name in ('world', *CHECKS_OBSERVATIONS)
+        elif name in ALL_LCS:
+            applies = True
+        else:  # the run's options; the trainer draws no random numbers: it has no seed
+            applies = key.startswith('experiment.') or (key == 'seed' and name == 'world')
+        if applies:
+            keys[key] = value
     assert keys == {d.name: d.default for d in declared(name)}
 
 

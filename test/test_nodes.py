@@ -1,6 +1,6 @@
 """Integration tests: the five nodes spun in one process, on a private context and domain."""
 
-from helpers import best_rule, core_records, core_run, spin_until
+from helpers import best_rule, core_records, core_run, observe, spin_until
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -114,29 +114,37 @@ def test_lcs_c_takes_a_step_only_once_it_is_pending(ros_context):
     A step_done or an observation of the next step changes nothing until that step is pending.
 
     A step_done is taken once the world applied its step (its applied, or its observation of
-    the step after); the next step, once LCS-C was rewarded and that step_done is in. An earlier
-    observation is dropped (the world sends it again).
+    the step after). The next step's observation is kept until LCS-C was rewarded and that
+    step_done is in, then taken at once; an observation no world state bears out never is.
     """
     from rmlgs_ros.conversions import reward_to_ros, step_done_to_ros
     from rmlgs_ros.nodes.factory import make_node
     node = make_node('lcs_c', context=ros_context)
     try:
-        node.on_input(bits_to_ros(0, '01100'))
+        node.on_input(bits_to_ros(0, '01100'))  # no world state bears it out yet: kept
+        assert node.last_step == -1
+        observe(node, 0, '01100')
         node.on_reward(reward_to_ros(0, 3.0))
         node.on_step_done(step_done_to_ros(0))  # nothing says the world applied step 0: held
         assert node.recorded.last == -1 and node.last_step == 0
-        node.on_input(bits_to_ros(1, '00011'))  # the world's step 1: step 0 was applied
+        observe(node, 1, '00011')  # the world's step 1: step 0 was applied
         assert node.recorded.last == 0 and node.last_step == 1 and node.dropped == 0
-        node.on_input(bits_to_ros(2, '00011'))  # step 1 is not rewarded: dropped
+        node.on_input(bits_to_ros(2, '10100'))  # a forgery of step 2, first
+        observe(node, 2, '00011')  # step 1 is not rewarded: kept
         node.on_reward(reward_to_ros(1, 3.0))
-        node.on_input(bits_to_ros(2, '00011'))  # rewarded, but step_done(1) is not in: dropped
-        assert node.last_step == 1 and node.dropped == 2
+        assert node.last_step == 1 and node.dropped == 0  # step_done(1) is not in
         node.on_applied(applied(1))
         node.on_step_done(step_done_to_ros(2))  # a step the world has not applied: held
         node.on_step_done(step_done_to_ros(1))
-        assert node.recorded.last == 1
-        node.on_input(bits_to_ros(2, '00011'))  # the world sends it again
-        assert node.last_step == 2 and node.pending_step == 2 and node.recorded.last == 1
+        assert node.recorded.last == 1 and node.last_step == 2 and node.pending_step == 2
+        assert node._answer[0] == '00011'  # the world's, not the forgery
+        node.on_reward(reward_to_ros(2, 3.0))
+        node.on_applied(applied(2))
+        node.on_step_done(step_done_to_ros(2))  # step 3 is pending
+        node.on_input(bits_to_ros(3, '10100'))  # a forgery of the pending step, first
+        assert node.last_step == 2
+        observe(node, 3, '00110')
+        assert node.last_step == 3 and node._answer[0] == '00110' and node.dropped == 3
     finally:
         node.destroy_node()
 
@@ -157,7 +165,7 @@ def test_lcs_c_asks_again_for_a_reward_lost_before_the_trainer_matched_it(ros_co
     sent = []
     node.action_pub.publish = sent.append
     try:
-        node.on_input(bits_to_ros(0, '01100'))
+        observe(node, 0, '01100')
         node.on_applied(applied(0))
         node.on_step_done(step_done_to_ros(0))
         assert node.recorded.last == -1 and len(sent) == 1  # held until the reward comes
@@ -171,7 +179,7 @@ def test_lcs_c_asks_again_for_a_reward_lost_before_the_trainer_matched_it(ros_co
                 node.on_input(bits_to_ros(1, '00011'))
             assert node.lcs.system.counters['rewards'] == 0
         assert node.recorded.last == 0 and node.pending_step is None
-        node.on_input(bits_to_ros(1, '00011'))
+        observe(node, 1, '00011')
         assert node.last_step == 1 and node.pending_step == 1 and node.dropped == 0
     finally:
         node.destroy_node()

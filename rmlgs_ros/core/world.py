@@ -75,6 +75,33 @@ def episode_outcome(light: Cell, robots, goal: Cell) -> Optional[str]:
     return 'goal' if light == tuple(goal) else None
 
 
+def observation_of(state: dict, emergency_distance: int) -> str:
+    """LCS-C's 5-bit message in a world state: the emergency bit, then the light's direction."""
+    robots, light = state['robots'], state['light']
+    heard = distance(light, state['goal']) <= emergency_distance
+    return ('1' if heard else '0') + sense(robots[active_robot(robots, light)], light)
+
+
+def _emergency_distance():
+    return dataclasses.field(default=4, metadata={
+        'doc': 'the emergency is heard when the light is this close to the goal',
+        'read_only': True, 'range': Range(0)})
+
+
+@dataclasses.dataclass(frozen=True)
+class Hearing:
+    """When the emergency is heard: LCS-C and the trainer check an observation by the world's."""
+
+    emergency_distance: int = _emergency_distance()
+
+    def __post_init__(self):
+        """Check the value; raise ``ValueError`` naming it."""
+        value = self.emergency_distance
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ParameterError('emergency_distance', f'value {value!r} is invalid')
+        check_ranges(self)
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
     """The world's parameters (the ``world.*`` parameters of the world node)."""
@@ -92,9 +119,7 @@ class WorldConfig:
     light_move_probability: float = dataclasses.field(default=0.5, metadata={
         'doc': 'probability that the light moves in a step', 'read_only': True,
         'range': Range(0, 1)})
-    emergency_distance: int = dataclasses.field(default=4, metadata={
-        'doc': 'the emergency is heard when the light is this close to the goal',
-        'read_only': True, 'range': Range(0)})
+    emergency_distance: int = _emergency_distance()
     robot_starts: Tuple[Cell, ...] = dataclasses.field(
         default=((0, 0), (19, 0), (0, 19)),
         metadata={'doc': 'fixed robot starts, flat [x0, y0, x1, y1, x2, y2]', 'read_only': True})
@@ -158,11 +183,11 @@ class World:
 
     def emergency(self) -> bool:
         """Whether the emergency sound is heard: the light is near the goal."""
-        return distance(self.light, self.goal) <= self.config.emergency_distance
+        return self.observation()[0] == '1'
 
     def observation(self) -> str:
         """LCS-C's 5-bit environmental message: emergency bit, then the light's direction."""
-        return ('1' if self.emergency() else '0') + sense(self.robots[self.active()], self.light)
+        return observation_of(self.state(), self.config.emergency_distance)
 
     def apply(self, move: Tuple[int, int], cells: int) -> StepResult:
         """

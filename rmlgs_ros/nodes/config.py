@@ -25,8 +25,8 @@ from rmlgs_ros.core.classifier import MAX_BITS, Params
 from rmlgs_ros.core.errors import check_ranges, ParameterError, Range
 from rmlgs_ros.core.files import check_writable
 from rmlgs_ros.core.reinforcement import TrainerConfig
-from rmlgs_ros.core.roles import FLAT_SPECS, Options, SPECS
-from rmlgs_ros.core.world import WorldConfig
+from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, Options, SPECS
+from rmlgs_ros.core.world import Hearing, WorldConfig
 
 ROLES = (*SPECS, *FLAT_SPECS)  # the hierarchy's LCS, and the flat architecture's one
 MAX_CELLS = max(spec.cells for spec in SPECS.values())
@@ -171,6 +171,9 @@ def _path_problem(path: str) -> str:
     return ''
 
 
+CHECKS_OBSERVATIONS = ('trainer', 'lcs_c', FLAT)  # by world.emergency_distance (the world's)
+
+
 def groups(node: str) -> List[Tuple[str, object]]:
     """
     Return the parameter groups ``(prefix, defaults)`` of a node: world, trainer or an LCS.
@@ -180,11 +183,13 @@ def groups(node: str) -> List[Tuple[str, object]]:
     if node == 'world':
         return [('world', WorldConfig()), ('', WorldParams()), ('checkpoint', JournalCheckpoint()),
                 ('experiment', Options())]
+    # The nodes that check an observation against a world state know when the emergency is heard.
+    hearing = [('world', Hearing())] if node in CHECKS_OBSERVATIONS else []
     if node == 'trainer':
         return [('trainer', TrainerConfig()), ('', TrainerParams()),
-                ('checkpoint', JournalCheckpoint()), ('experiment', Options())]
+                ('checkpoint', JournalCheckpoint()), ('experiment', Options()), *hearing]
     return [('lcs', Params()), ('', LcsParams.for_role(node)), ('checkpoint', LcsCheckpoint()),
-            ('experiment', Options())]
+            ('experiment', Options()), *hearing]
 
 
 class Declared(NamedTuple):
@@ -292,14 +297,16 @@ def table() -> str:
     rows = ['| node | parameter | default | range | meaning |', '|---|---|---|---|---|']
     for label, nodes in (('world', ('world',)), ('trainer', ('trainer',)),
                          (', '.join(ROLES), ROLES)):
-        per_node = [{d.name: d for d in declared(n)} for n in nodes]
-        for name in sorted(per_node[0]):
-            d = per_node[0][name]
-            defaults = [_cell(p[name].default) for p in per_node]
+        per_node = {n: {d.name: d for d in declared(n)} for n in nodes}
+        for name in sorted(set().union(*per_node.values())):
+            have = [n for n in nodes if name in per_node[n]]  # some roles only: named
+            d = per_node[have[0]][name]
+            defaults = [_cell(per_node[n][name].default) for n in have]
             default = defaults[0] if len(set(defaults)) == 1 else ' / '.join(defaults)
             doc = d.doc + (' (read-only)' if d.read_only else '')
             bounds = f'`{d.bounds}`' if d.bounds else ''
-            rows.append(f'| {label} | `{name}` | `{default}` | {bounds} | {doc} |')
+            who = label if len(have) == len(nodes) else ', '.join(have)
+            rows.append(f'| {who} | `{name}` | `{default}` | {bounds} | {doc} |')
     return '\n'.join(rows) + '\n'
 
 

@@ -19,16 +19,17 @@ from typing import Optional
 
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, population_to_ros,
-                                   reward_from_ros, step_done_from_ros)
+                                   reward_from_ros, state_from_ros, step_done_from_ros)
 from rmlgs_ros.core.classifier import check_bits, ClassifierSystem, Params
 from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.experiment import payment_of, population_row, Responder
 from rmlgs_ros.core.files import has_checkpoint, previous
 from rmlgs_ros.core.roles import stream_seed
+from rmlgs_ros.core.world import observation_of
 from rmlgs_ros.nodes.base import RmlgsNode
 from rmlgs_ros.nodes.parameters import ConfigError, on_set
 
-CANDIDATES = 4  # different observations (and held inputs, held step_done) kept per step
+CANDIDATES = 4  # held step_done kept (the lowest)
 AHEAD = 1000  # steps past what it knew that the world may be heard to have applied (a restart)
 KEEP = 2  # recorded steps whose observations are kept (a forged step_done may come early)
 GIVE_UP = 3  # resends of the next input, while waiting for a reward, before going on without it
@@ -351,10 +352,19 @@ class EveryStepNode(LcsNode):
     """
     An LCS that reads the world's observation and answers every step: LCS-C, the flat LCS.
 
-    A step is recorded only after its reward came here, so a step_done for its step before that
-    reward is taken once the reward is in. An observation of the next step changes nothing until
-    that step is pending: the world sends it again until it is answered (``_admit``).
+    It takes an observation only once a world state of its step bears it out (the emergency bit
+    by ``world.emergency_distance``, the light's direction from the active robot, as the trainer
+    checks it): a forged observation changes nothing unless a forged state agrees. The next
+    step's observation and state often come before that step is pending (the world sends it as
+    the trainer records this one): they are kept and taken once its step_done is in. A step is
+    recorded only after its reward came here, so a step_done for its step before that reward is
+    taken once the reward is in.
     """
+
+    def __init__(self, role: str, **kwargs):
+        super().__init__(role, **kwargs)
+        self._heard = {}  # step -> observations heard, and those its world states make
+        c.subscribe(self, c.WORLD_STATE, self.on_state)
 
     _done_early = None  # step_done for its step, before that step's reward
 
@@ -363,13 +373,49 @@ class EveryStepNode(LcsNode):
         for pub, out in outputs[::-1]:
             pub.publish(out)
 
+    def on_state(self, msg) -> None:
+        """Note the observation a world state of a step it may take makes."""
+        try:
+            step, state = state_from_ros(msg)
+        except ValueError as e:
+            return self._drop(f'world state dropped: {e}')
+        if (heard := self._heard_of(step)) is not None:
+            heard[1].add(observation_of(state, self.config['world'].emergency_distance))
+            self._take_agreeing()
+
     def _admit(self, step: int, bits: str, pending: int) -> None:
-        """Take an input of a step up to the pending one; for the next, ask for a lost reward."""
+        """Keep an observation up to the next step; for the next, ask for a lost reward."""
+        observations = self._heard_of(step)
+        if observations is None:
+            return self._drop(f'input for step {step} dropped: the pending step is {pending}')
+        if bits not in observations[0]:
+            observations[0].append(bits)  # in the order heard: the world's first, as a rule
         if step == pending + 1 and self._reward_lost(pending):
             return self._blocked_resend()
-        if self.last_step <= step <= pending:  # a forged step_done may have moved it early
-            return self._accept(step, bits)
-        self._drop(f'input for step {step} dropped: the pending step is {pending}')
+        self._take_agreeing()
+
+    def _heard_of(self, step: int) -> Optional[tuple]:
+        """Return what was heard of ``step`` if it may take it (up to the next step), else None."""
+        # Up to 32 observations of each kind: the bits' space bounds them, so no flood can push
+        # the world's out. A forged step_done may have moved the pending step early.
+        if not self.last_step < step <= self.recorded.last + 2:
+            return None
+        return self._heard.setdefault(step, ([], set()))
+
+    def _moved(self) -> None:
+        self._take_agreeing()
+
+    def _take_agreeing(self) -> None:
+        """Take the first observation a world state bears out, of a step up to the pending one."""
+        for step in sorted(s for s in self._heard if self.last_step < s <= self.recorded.last + 1):
+            observations, states = self._heard[step]
+            agreeing = [bits for bits in observations if bits in states]
+            if agreeing:
+                for old in [s for s in self._heard if s <= step]:
+                    for bits in set(self._heard.pop(old)[0]) - {agreeing[0]}:
+                        self._drop(f'observation {bits} of step {old} dropped: no world state '
+                                   'bears it out')
+                return self._accept(step, agreeing[0])
 
     def _reward_lost(self, pending: int) -> bool:
         """Whether the next step asks for the reward again: the pending one is recorded."""

@@ -16,7 +16,7 @@ from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import bits_from_ros, bits_to_ros, move_to_ros, payment_to_ros
 from rmlgs_ros.core.world import move_of
 from rmlgs_ros.nodes.base import run
-from rmlgs_ros.nodes.lcs_node import CANDIDATES, KEEP, LcsNode
+from rmlgs_ros.nodes.lcs_node import KEEP, LcsNode
 
 
 class MoverNode(LcsNode):
@@ -61,9 +61,9 @@ class MoverNode(LcsNode):
                 self._reopened = step
                 self._take_held()
             return
-        seen = self._observed.setdefault(step, set())
-        if len(seen) < CANDIDATES:
-            seen.add(bits[1:])
+        # Up to 16 directions a step (as held inputs): the bits' space bounds them, so no flood
+        # can push the world's out.
+        self._observed.setdefault(step, set()).add(bits[1:])
         self._take_held()
 
     def _admit(self, step: int, bits: str, pending: int) -> None:
@@ -75,9 +75,7 @@ class MoverNode(LcsNode):
             if bits in seen:
                 return self._accept(step, bits)
             return self._drop(f'input for step {step} dropped: {bits} is not the observation')
-        held = self._held.setdefault(step, set())  # its observation (or step_done) is late
-        if len(held) < CANDIDATES:
-            held.add(bits)
+        self._held.setdefault(step, set()).add(bits)  # its observation (or step_done) is late
 
     def _may_act_on(self, step: int, pending: int) -> bool:
         """Whether it may act on ``step``: the pending one, the next (held), a reopened one."""

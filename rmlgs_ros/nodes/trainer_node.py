@@ -23,6 +23,7 @@ the record carries), and the acting LCS is rewarded for the whole step (``reward
 
 from __future__ import annotations
 
+import collections
 import json
 import time
 from typing import Optional, Tuple
@@ -36,7 +37,7 @@ from rmlgs_ros.core.record import check_applied, flat_record, make_record, outco
 from rmlgs_ros.core.reinforcement import (FLAT_MEASURES, judge, MEASURES, performance_line,
                                           ReinforcementProgram)
 from rmlgs_ros.core.roles import FLAT, FLAT_SPECS, rewards_of, route, SPECS
-from rmlgs_ros.core.world import active_robot, sense
+from rmlgs_ros.core.world import active_robot, observation_of
 from rmlgs_ros.nodes.base import refuse_behind, resume_journal, RmlgsNode, run
 from rmlgs_ros.nodes.config import LcsParams
 from rmlgs_ros.nodes.parameters import on_set
@@ -47,6 +48,7 @@ CANDIDATES = 4  # different states, observations, applied kept for the pending s
 # A payment larger than this is refused, as LCS-C refuses it (its max_abs_reward, by default).
 MAX_PAYMENT = LcsParams.for_role('lcs_c').max_abs_reward
 AGAIN = 0.1  # seconds between two step_done sent again (the world re-sends every 0.5 s)
+NEXT = 64  # messages of the step after the pending one kept (the newest)
 
 
 def _keep(candidates: list, value) -> bool:
@@ -81,7 +83,7 @@ class TrainerNode(RmlgsNode):
         self.recent_steps = []    # and their steps (each one's step_done is re-sent too)
         history = ()
         if config['checkpoint'].resume and path and has_checkpoint(path):
-            history = self._resume(path)
+            history = _resume(self, path)
         self.journal = Journal(path, keep=WINDOW, history=history) if path else None
         self._new_entry()
         self.answered = {}        # recorded step -> {lcs: reward message}, to answer resends
@@ -118,22 +120,25 @@ class TrainerNode(RmlgsNode):
         """Start gathering the pending step (the one after the last recorded)."""
         self.entry = {'states': [], 'observations': [], 'applied': [], 'actions': {},
                       'judged': {}, 'rewards': {}}
+        self._next = collections.deque(maxlen=NEXT)  # what came for the step after it
 
-    def _pending(self, step: int, what: str) -> bool:
-        """Whether ``step`` is the pending one; one for a later step is dropped, counted."""
+    def _pending(self, step: int, what: str, again) -> bool:
+        """Whether ``step`` is pending; one for the next is kept (``again``), a later dropped."""
         if step == self.recorded + 1:
             return True
-        if step > self.recorded:  # not a resend of a recorded step
+        if step == self.recorded + 2:  # the world went on early: a step_done forged for it
+            self._next.append(again)
+        elif step > self.recorded:  # not a resend of a recorded step
             self._drop(f'{what} for step {step} dropped: the pending step is {self.recorded + 1}')
         return False
 
-    def _received(self, msg, parse, what: str):
+    def _received(self, msg, parse, what: str, again):
         """Return the value ``parse(msg)`` gives for the pending step, else None."""
         try:
             step, value = parse(msg)
         except ValueError as e:
             return self._drop(f'{what} dropped: {e}')
-        return value if self._pending(step, what) else None
+        return value if self._pending(step, what, lambda: again(msg)) else None
 
     def on_observation(self, msg) -> None:
         """Keep an observation of the pending step; answer a resend with its step_done again."""
@@ -145,7 +150,7 @@ class TrainerNode(RmlgsNode):
             return self._judge_all()
         if self.recorded - WINDOW < step <= self.recorded + 1:  # a step_done may be lost
             return self._done_again(min(step, self.recorded))
-        self._pending(step, 'observation')
+        self._pending(step, 'observation', lambda: self.on_observation(msg))
 
     def _done_again(self, step: int) -> None:
         """Send ``step``'s step_done again (at most every ``AGAIN`` seconds)."""
@@ -155,25 +160,22 @@ class TrainerNode(RmlgsNode):
 
     def on_state(self, msg) -> None:
         """Keep the world state of the pending step."""
-        state = self._received(msg, state_from_ros, 'world state')
+        state = self._received(msg, state_from_ros, 'world state', self.on_state)
         if state is not None:
             state['active'] = active_robot(state['robots'], state['light'])
+            state['observed'] = observation_of(state, self.config['world'].emergency_distance)
             if _keep(self.entry['states'], state):
                 self._judge_all()
 
     def on_applied(self, msg) -> None:
         """Keep what the world applied in the pending step (the record carries it)."""
-        applied = self._received(msg, applied_from_ros, 'applied')
+        applied = self._received(msg, applied_from_ros, 'applied', self.on_applied)
         if applied is not None and _keep(self.entry['applied'], applied):
             self._try_record()
 
     def on_episode(self, msg) -> None:
-        """
-        On the world's last word (the run stopped), publish the final figures.
-
-        The episodes are counted from the records (``outcome_of``), not from these messages: a
-        lost one would miss an episode, and a forged one add one.
-        """
+        """On the world's last word (the run stopped), publish the final figures."""
+        # Episodes are counted from the records (outcome_of): a lost or forged one changes none.
         try:
             episode = episode_from_ros(msg)
         except ValueError as e:
@@ -194,7 +196,7 @@ class TrainerNode(RmlgsNode):
             if reward is None:
                 return self._drop(f'{name} action for step {step} dropped: not answered then')
             return self.reward_pubs[name].publish(reward)
-        if not self._pending(step, f'{name} action'):
+        if not self._pending(step, f'{name} action', lambda: self.on_action(name, msg)):
             return
         entry = self.entry
         if name in entry['rewards'] and entry['actions'].get(name) == bits:
@@ -205,7 +207,8 @@ class TrainerNode(RmlgsNode):
 
     def on_payment(self, msg) -> None:
         """Keep what LCS-1 or LCS-2 paid LCS-C in the pending step (the bucket brigade)."""
-        amount = self._received(msg, lambda m: payment_from_ros(m, MAX_PAYMENT), 'payment')
+        amount = self._received(msg, lambda m: payment_from_ros(m, MAX_PAYMENT), 'payment',
+                                self.on_payment)
         if amount is not None:
             self.entry.setdefault('payment', amount)  # the first, as LCS-C takes it
             self._try_record()
@@ -279,11 +282,14 @@ class TrainerNode(RmlgsNode):
         self._save(text)  # before it is published: a record that went out is in the checkpoint
         self.answered[step] = entry['rewards']
         self.answered.pop(step - WINDOW, None)
+        early = self._next
         self._new_entry()
         self.done_pub.publish(step_done_to_ros(step))
         self.record_pub.publish(String(data=text))
         if (step + 1) % self.config[''].performance_period == 0:
             self._publish_performance(step)
+        for again in early:  # what came for the step now pending
+            again()
 
     def _publish_performance(self, step: int) -> None:
         """Publish the figures after ``step``: the labelled numbers and the line for people."""
@@ -303,17 +309,18 @@ class TrainerNode(RmlgsNode):
         if self.journal:
             self.journal.close()
 
-    def _resume(self, path: str) -> list:
-        """Go on from the newest whole state of the journal; return the states read."""
-        def restore(state: dict) -> None:
-            self.program.restore(state['program'])
-            self.recorded = int(state['recorded'])
-        states, _ = resume_journal(self, path, WINDOW, restore)
-        refuse_behind(self, self.recorded + 1)
-        self.recent = [str(s['record']) for s in states if s.get('record')]
-        self.recent_steps = [_step_of(r) for r in self.recent]
-        self.get_logger().info(f'resumed from {path} after step {self.recorded}')
-        return states
+
+def _resume(node: TrainerNode, path: str) -> list:
+    """Go on from the newest whole state of the journal; return the states read."""
+    def restore(state: dict) -> None:
+        node.program.restore(state['program'])
+        node.recorded = int(state['recorded'])
+    states, _ = resume_journal(node, path, WINDOW, restore)
+    refuse_behind(node, node.recorded + 1)
+    node.recent = [str(s['record']) for s in states if s.get('record')]
+    node.recent_steps = [_step_of(r) for r in node.recent]
+    node.get_logger().info(f'resumed from {path} after step {node.recorded}')
+    return states
 
 
 def _applied(entry: dict) -> Optional[Tuple[dict, dict, str]]:
@@ -357,9 +364,8 @@ def _observation(entry: dict) -> Optional[str]:
 
 
 def _agreeing(entry: dict, state: dict) -> list:
-    """Return the step's observations whose direction is the light's from the active robot."""
-    direction = sense(state['robots'][state['active']], state['light'])
-    return [bits for bits in entry['observations'] if bits[1:] == direction]
+    """Return the step's observations that are the world's in ``state`` (emergency, direction)."""
+    return [bits for bits in entry['observations'] if bits == state['observed']]
 
 
 def _step_of(record: str) -> Optional[int]:

@@ -40,10 +40,12 @@ WAIT_LOG_PERIOD = 3.0  # seconds between the lines saying what step 0 still wait
 
 def _endpoints(recorders: int, options=Options()):
     """Return the (count function, topic, at least) that make the step loop ready."""
-    # step_done: the world itself and the LCS; step_record: the recorders (the supervisor).
+    # The world's messages: every LCS, the trainer and the recorders (the supervisor's monitor
+    # checks the records by them); step_done: the world itself and the LCS.
     names = options.lcs_names
-    subs = [(c.OBSERVATION, 2), (c.WORLD_STATE, 1), (c.APPLIED, 1), (c.EPISODE, 1),
-            (c.STEP_RECORD, recorders), (c.STEP_DONE, 1 + len(names))]
+    heard = len(names) + 1 + recorders
+    subs = [(c.OBSERVATION, heard), (c.WORLD_STATE, 2 + recorders), (c.APPLIED, heard),
+            (c.EPISODE, 1), (c.STEP_RECORD, recorders), (c.STEP_DONE, 1 + len(names))]
     for lcs in names:
         subs += [(c.lcs_topic(lcs, 'action'), 1)]
         if lcs in MOVERS:

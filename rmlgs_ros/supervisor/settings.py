@@ -14,7 +14,7 @@ import sys
 
 from rmlgs_ros.contract import PERFORMANCE
 from rmlgs_ros.core.roles import Options
-from rmlgs_ros.nodes.config import declared, ROLES
+from rmlgs_ros.nodes.config import CHECKS_OBSERVATIONS, declared, ROLES
 from rmlgs_ros.report.writer import RunReport
 from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 import yaml
@@ -128,6 +128,10 @@ def run_parameters(args, params_file: str, report: RunReport) -> tuple:
     # The world starts step 0 once its recorders subscribed: the monitor, and the bag's.
     section(params, 'world').update({'world.env_type': args.env_type, 'steps': args.steps,
                                      'recorders': 1 + bool(args.record)})
+    # The nodes that check an observation hear the emergency where the world makes it.
+    heard = value_of(params, 'world', 'world.emergency_distance')
+    for name in [n for n in args.options.nodes if n in CHECKS_OBSERVATIONS and heard is not None]:
+        section(params, name)['world.emergency_distance'] = heard
     # Checkpoints: a node that is restarted goes on from where it was.
     for name in args.options.nodes:
         lcs = name in args.options.lcs_names
