@@ -1,33 +1,9 @@
 """
 Every conversion between the step loop's messages and the core's values, pure and strict.
 
-Modelled on pyrobosim's ``ros_conversions.py``: ``x_to_ros`` builds a message, ``x_from_ros``
-reads one back and raises ``ValueError`` (naming what is wrong) for anything malformed: a wrong
-length, an out-of-range value, a bit other than 0/1, NaN or infinity, a step above ``MAX_STEP``.
-Nothing else in the package builds or reads these messages (the types are in
-``rmlgs_ros.contract``).
-
-The step is one integer, 0 to ``MAX_STEP`` (2**31 - 1), everywhere:
-
-- ``std_msgs/UInt32MultiArray`` (observation, ``<lcs>/input``, ``<lcs>/action``, step_done):
-  element 0 is the step, then the bits, one element each (0 or 1).
-- ``std_msgs/Float64MultiArray`` (``<lcs>/reward``): ``[step, reward]``, the step an exact
-  integer; ``lcs_c/payment`` (the bucket brigade): ``[step, amount]``; performance_data:
-  element 0 is the step (the hierarchy's measures, or the flat run's ``flat`` and ``system``);
-  ``<lcs>/population``: ``[cycle, step, size, ...]`` (``POPULATION_FIELDS`` without ``lcs``:
-  the topic names it), the counts exact integers.
-- applied (``Int32MultiArray``): ``[step, dx, dy, robot_x, robot_y, light_x, light_y]``, the
-  move the world applied in cells and where the active robot and the light ended.
-- episode (``UInt32MultiArray``): ``[episode, outcome, steps, end_step]``, ``end_step`` the step
-  the episode ended in; ``outcome`` 0 goal, 1 caught, 2 stopped (``OUTCOMES``: the world's
-  last message, the run ended in this episode).
-- geometry_msgs (world_state ``PoseArray``, ``<lcs>/cmd_move`` ``TwistStamped``):
-  ``header.stamp.sec`` = the step, ``nanosec`` 0 (one step is one second of simulated time).
-
-Each array carries a labelled ``MultiArrayLayout``: one dimension whose label names the elements
-in order (``step,emergency,north,east,south,west``), so ``ros2 topic echo`` and plotting tools
-show what each number is. A message read back may carry that layout or none (``ros2 topic pub``
-with YAML); any other layout is refused.
+``x_to_ros`` builds a message, ``x_from_ros`` reads one back and raises ``ValueError`` (naming
+what is wrong) for anything malformed. Every array carries a labelled layout (docs/topics.md);
+one read back may carry that layout or none. The types are in ``rmlgs_ros.contract``.
 """
 
 from __future__ import annotations
@@ -60,10 +36,8 @@ def _new(cls):
     """
     Return an empty message of ``cls``, for the caller to set every one of its fields.
 
-    The generated ``__init__`` builds a default for each field before taking the given value
-    (a ``MultiArrayLayout`` for each array, a ``Point`` and a ``Quaternion`` for each pose, an
-    import statement each): most of what a dozen messages a step would cost. The fields are
-    then set through the class's own properties, which check them as the class does.
+    The generated ``__init__`` builds a default for each field first: most of what a dozen
+    messages a step would cost. The class's properties still check each field set.
     """
     msg = cls.__new__(cls)
     try:
@@ -111,17 +85,25 @@ def _bits_layout(length: int) -> MultiArrayLayout:
     return LAYOUTS[name]
 
 
-def _check_layout(msg, expected: MultiArrayLayout, what: str) -> None:
-    layout = msg.layout
-    dim = layout.dim
-    if not dim and not layout.data_offset:
-        return
-    want = expected.dim[0]
-    if layout.data_offset or len(dim) != 1 or dim[0].label != want.label \
-            or dim[0].size != want.size:
+def _array(cls, typecode: str, layout: MultiArrayLayout, values):
+    msg = _new(cls)
+    msg.layout = layout
+    msg.data = array(typecode, values)
+    return msg
+
+
+def _data(msg, expected: MultiArrayLayout, what: str):
+    """Return the data of an array message of the ``expected`` layout; raise ``ValueError``."""
+    data, layout, want = msg.data, msg.layout, expected.dim[0]
+    if len(data) != want.size:
+        raise ValueError(f'{what}: {len(data)} elements: expected [{want.label}]')
+    dim, offset = layout.dim, layout.data_offset
+    if (dim or offset) and (offset or len(dim) != 1 or dim[0].label != want.label
+                            or dim[0].size != want.size):
         found = [(d.label, d.size) for d in dim]
         raise ValueError(f'{what}: layout {found} (label, size) is not {[(want.label, want.size)]}'
-                         + (f', data_offset {layout.data_offset}' if layout.data_offset else ''))
+                         + (f', data_offset {offset}' if offset else ''))
+    return data
 
 
 def _step(value, what: str) -> int:
@@ -140,48 +122,32 @@ def _check_step_arg(step: int) -> int:
     return step
 
 
-# --- bits: observation, input, action --------------------------------------------------------
-
 def bits_to_ros(step: int, bits: str) -> UInt32MultiArray:
     """Return the message of a step's bits (an observation, an input or an action)."""
     _check_step_arg(step)
     if not bits or bits.strip('01'):
         raise ValueError(f'bits {bits!r} are not 0/1')
-    msg = _new(UInt32MultiArray)
-    msg.layout = _bits_layout(len(bits))
-    msg.data = array('I', (step, *map(int, bits)))
-    return msg
+    return _array(UInt32MultiArray, 'I', _bits_layout(len(bits)), (step, *map(int, bits)))
 
 
 def bits_from_ros(msg: UInt32MultiArray, length: int) -> Tuple[int, str]:
     """Return ``(step, bits)`` of a bit message of ``length`` bits; raise ``ValueError``."""
-    data = msg.data
-    if len(data) != length + 1:
-        raise ValueError(f'{len(data)} elements: expected the step and {length} bits')
-    _check_layout(msg, _bits_layout(length), 'bits')
+    data = _data(msg, _bits_layout(length), 'bits')
     values = data.tolist()[1:]
     if max(values, default=0) > 1:
         raise ValueError(f'bits {values} are not 0/1')
     return _step(data[0], 'bits'), ''.join(map(str, values))
 
 
-# --- reward and payment: [step, value] ----------------------------------------------------------
-
 def _value_to_ros(step: int, value: float, name: str) -> Float64MultiArray:
     _check_step_arg(step)
     if not math.isfinite(value):
         raise ValueError(f'{name} {value!r} is not finite')
-    msg = _new(Float64MultiArray)
-    msg.layout = LAYOUTS[name]
-    msg.data = array('d', (step, value))
-    return msg
+    return _array(Float64MultiArray, 'd', LAYOUTS[name], (step, value))
 
 
 def _value_from_ros(msg: Float64MultiArray, limit: float, name: str) -> Tuple[int, float]:
-    data = msg.data
-    if len(data) != 2:
-        raise ValueError(f'{len(data)} elements: expected [{", ".join(FIELDS[name])}]')
-    _check_layout(msg, LAYOUTS[name], name)
+    data = _data(msg, LAYOUTS[name], name)
     step, value = _step(data[0], name), float(data[1])
     if not math.isfinite(value) or abs(value) > limit:
         raise ValueError(f'{name} {value!r} refused: not finite or above {limit}')
@@ -208,29 +174,20 @@ def payment_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[i
     return _value_from_ros(msg, limit, 'payment')
 
 
-# --- population (a sample of an LCS's store) ---------------------------------------------------
-
 def population_to_ros(row: dict) -> Float64MultiArray:
     """Return the message of an ``experiment.population_row`` (its ``lcs`` is the topic's)."""
-    msg = Float64MultiArray()
-    msg.layout = LAYOUTS['population']
     values = [row[f] for f in FIELDS['population']]
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                for v in values):
         raise ValueError(f'population row {row!r:.80} has a value that is not a number')
-    msg.data = array('d', values)
-    return msg
+    return _array(Float64MultiArray, 'd', LAYOUTS['population'], values)
 
 
 def population_from_ros(msg: Float64MultiArray, lcs: str) -> dict:
     """Return the population row of ``lcs`` in a message; raise ``ValueError`` if malformed."""
-    fields = FIELDS['population']
-    data = list(msg.data)
-    if len(data) != len(fields):
-        raise ValueError(f'{len(data)} elements: expected {len(fields)} ({", ".join(fields)})')
-    _check_layout(msg, LAYOUTS['population'], 'population')
+    data = list(_data(msg, LAYOUTS['population'], 'population'))
     row: Dict[str, object] = {'lcs': lcs}
-    for name, value in zip(fields, data):
+    for name, value in zip(FIELDS['population'], data):
         if name == 'mean_specificity':
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f'population: mean_specificity {value!r} is not 0 to 1')
@@ -244,45 +201,26 @@ def population_from_ros(msg: Float64MultiArray, lcs: str) -> dict:
     return row
 
 
-# --- step_done ----------------------------------------------------------------------------------
-
 def step_done_to_ros(step: int) -> UInt32MultiArray:
     """Return the message saying that ``step`` is recorded."""
-    _check_step_arg(step)
-    msg = _new(UInt32MultiArray)
-    msg.layout = LAYOUTS['step_done']
-    msg.data = array('I', (step,))
-    return msg
+    return _array(UInt32MultiArray, 'I', LAYOUTS['step_done'], (_check_step_arg(step),))
 
 
 def step_done_from_ros(msg: UInt32MultiArray) -> int:
     """Return the recorded step; raise ``ValueError`` if malformed."""
-    if len(msg.data) != 1:
-        raise ValueError(f'{len(msg.data)} elements: expected [step]')
-    _check_layout(msg, LAYOUTS['step_done'], 'step_done')
-    return _step(msg.data[0], 'step_done')
+    return _step(_data(msg, LAYOUTS['step_done'], 'step_done')[0], 'step_done')
 
-
-# --- grant (flow control: how far a reader lets the world run) ---------------------------------
 
 def grant_to_ros(reader: int, allowed: int) -> UInt32MultiArray:
     """Return the message of ``reader`` allowing the world to run up to step ``allowed``."""
-    _check_step_arg(allowed)
-    msg = _new(UInt32MultiArray)
-    msg.layout = LAYOUTS['grant']
-    msg.data = array('I', (reader, allowed))
-    return msg
+    return _array(UInt32MultiArray, 'I', LAYOUTS['grant'], (reader, _check_step_arg(allowed)))
 
 
 def grant_from_ros(msg: UInt32MultiArray) -> Tuple[int, int]:
     """Return ``(reader, allowed)``; raise ``ValueError`` if malformed."""
-    if len(msg.data) != 2:
-        raise ValueError(f'{len(msg.data)} elements: expected [reader, allowed]')
-    _check_layout(msg, LAYOUTS['grant'], 'grant')
-    return int(msg.data[0]), _step(msg.data[1], 'grant')
+    data = _data(msg, LAYOUTS['grant'], 'grant')
+    return int(data[0]), _step(data[1], 'grant')
 
-
-# --- applied (what the world did in a step: the reference for the record) --------------------
 
 def applied_to_ros(step: int, applied: dict) -> Int32MultiArray:
     """Return the message of what the world applied in ``step`` (``record.applied_fields``)."""
@@ -290,43 +228,27 @@ def applied_to_ros(step: int, applied: dict) -> Int32MultiArray:
     values = (*applied['applied'], *applied['robot_after'], *applied['light_after'])
     if len(values) != 6 or not all(-MAX_STEP <= v <= MAX_STEP for v in values):
         raise ValueError(f'applied {applied!r:.80} is not a move and two cells')
-    msg = _new(Int32MultiArray)
-    msg.layout = LAYOUTS['applied']
-    msg.data = array('i', (step, *values))
-    return msg
+    return _array(Int32MultiArray, 'i', LAYOUTS['applied'], (step, *values))
 
 
 def applied_from_ros(msg: Int32MultiArray) -> Tuple[int, dict]:
     """Return ``(step, {'applied', 'robot_after', 'light_after'})``; raise ``ValueError``."""
-    data = msg.data
-    if len(data) != len(FIELDS['applied']):
-        raise ValueError(f'{len(data)} elements: expected {list(FIELDS["applied"])}')
-    _check_layout(msg, LAYOUTS['applied'], 'applied')
-    step, dx, dy, rx, ry, lx, ly = (int(v) for v in data)
+    step, dx, dy, rx, ry, lx, ly = (int(v) for v in _data(msg, LAYOUTS['applied'], 'applied'))
     if min(rx, ry, lx, ly) < 0:
         raise ValueError(f'applied: cell ({rx}, {ry}) or ({lx}, {ly}) is off the grid')
     return _step(step, 'applied'), {'applied': [dx, dy], 'robot_after': [rx, ry],
                                     'light_after': [lx, ly]}
 
 
-# --- episode ------------------------------------------------------------------------------------
-
 def episode_to_ros(episode: int, outcome: str, steps: int, end_step: int) -> UInt32MultiArray:
     """Return the message of an ended episode (``outcome`` 'goal' or 'caught')."""
-    _check_step_arg(end_step)
-    msg = _new(UInt32MultiArray)
-    msg.layout = LAYOUTS['episode']
-    msg.data = array('I', (episode, OUTCOMES.index(outcome), steps, end_step))
-    return msg
+    return _array(UInt32MultiArray, 'I', LAYOUTS['episode'],
+                  (episode, OUTCOMES.index(outcome), steps, _check_step_arg(end_step)))
 
 
 def episode_from_ros(msg: UInt32MultiArray) -> dict:
     """Return ``{'episode', 'outcome', 'steps', 'end_step'}``; raise ``ValueError`` if bad."""
-    data = msg.data
-    if len(data) != 4:
-        raise ValueError(f'{len(data)} elements: expected {list(FIELDS["episode"])}')
-    _check_layout(msg, LAYOUTS['episode'], 'episode')
-    episode, outcome, steps, end_step = data
+    episode, outcome, steps, end_step = _data(msg, LAYOUTS['episode'], 'episode')
     if outcome >= len(OUTCOMES):
         raise ValueError(f'episode outcome {outcome}: expected 0 goal, 1 caught or 2 stopped')
     end_step = _step(end_step, 'episode')
@@ -337,8 +259,6 @@ def episode_from_ros(msg: UInt32MultiArray) -> dict:
     return {'episode': int(episode), 'outcome': OUTCOMES[outcome], 'steps': int(steps),
             'end_step': end_step}
 
-
-# --- performance --------------------------------------------------------------------------------
 
 def _performance_layout(measures) -> str:
     for name, known in PERFORMANCE_MEASURES.items():
@@ -358,10 +278,7 @@ def performance_to_ros(step: int, summary: dict) -> Float64MultiArray:
         p = summary['performance'][name]
         values += [number(p['cumulative']), number(p['last_block'])]
     values += [summary['episodes'], summary['caught'], number(summary['catch_rate'])]
-    msg = _new(Float64MultiArray)
-    msg.layout = LAYOUTS[layout]
-    msg.data = array('d', values)
-    return msg
+    return _array(Float64MultiArray, 'd', LAYOUTS[layout], values)
 
 
 def performance_from_ros(msg: Float64MultiArray) -> dict:
@@ -376,7 +293,7 @@ def performance_from_ros(msg: Float64MultiArray) -> dict:
         fields = FIELDS['performance']
         raise ValueError(f'{len(data)} elements: expected {len(fields)} ({", ".join(fields)}) '
                          f'or {len(FIELDS["performance_flat"])} (a flat run)')
-    _check_layout(msg, LAYOUTS[layout], 'performance')
+    _data(msg, LAYOUTS[layout], 'performance')
 
     def fraction(v):
         if math.isnan(v):
@@ -395,8 +312,6 @@ def performance_from_ros(msg: Float64MultiArray) -> dict:
     result.update(episodes=int(episodes), caught=int(caught), catch_rate=fraction(data[-1]))
     return result
 
-
-# --- geometry: the world's state and the motion command ----------------------------------------
 
 def stamp(step: int) -> Time:
     """Return the simulated time of ``step``: one step is one second."""
