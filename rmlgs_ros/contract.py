@@ -1,29 +1,8 @@
 """
 The wire contract of RMLGS: every topic's name, message type and QoS, in one place.
 
-Nodes, the supervisor, the recorder, tests and benchmarks import these names; nothing else spells
-a topic. Names are relative, so namespaces and remapping work. The layouts of the generic arrays
-(which element is what) are defined, with their conversions, in ``rmlgs_ros.conversions``.
-
-Step loop (one step, ``k``)::
-
-    world   --observation (k, 5 bits)---------> lcs_c, lcs_1, lcs_2, trainer
-    world   --world_state (PoseArray @ k)-----> trainer
-    lcs_c   --lcs_1/input | lcs_2/input (k, 4 bits)--> lcs_1 | lcs_2
-    lcs_*   --<lcs>/action (k, bits)----------> trainer
-    lcs_1/2 --<lcs>/cmd_move (TwistStamped @ k)--> world
-    world   --applied (k, move, robot and light after)--> trainer   (the record gets it)
-    trainer --<lcs>/reward (k, reward)--------> lcs_*
-    trainer --step_done (k)-------------------> world     (k is recorded: the world goes on)
-    trainer --step_record (JSON, for reports)-> supervisor
-    world   --episode (episode, outcome, ...)-> trainer, supervisor
-    supervisor --recorded (reader, last step allowed)--> world   (flow control of the recorders)
-    trainer --performance (a line for people), performance_data (labelled numbers)
-
-The instruments (``experiment.*``): the flat architecture's one LCS ``flat`` reads the
-observation and publishes ``flat/action`` and ``flat/cmd_move``, rewarded on ``flat/reward``;
-with the bucket brigade LCS-1 or LCS-2 pays LCS-C on ``lcs_c/payment`` (k, amount); every LCS
-publishes a sample of its population every 100 cycles on ``<lcs>/population`` (supervisor).
+Nothing else spells a topic; names are relative, so namespaces and remapping work. The step
+loop's messages are in docs/architecture.md, the layouts of the arrays in ``conversions``.
 """
 
 from __future__ import annotations
@@ -60,24 +39,19 @@ def lcs_topic(lcs: str, what: str) -> str:
     return f'{lcs}/{what}'
 
 
-# QoS profiles, named here once.
-STEP_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+def _qos(depth: int, durability=DurabilityPolicy.VOLATILE) -> QoSProfile:
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability,
+                      history=HistoryPolicy.KEEP_LAST)
+
+
+STEP_QOS, STATUS_QOS = _qos(50), _qos(10)
 # Records are kept for a late subscriber: one that matched after step 0 still gets every step.
-RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                        history=HistoryPolicy.KEEP_LAST)
+RECORD_QOS = _qos(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 # Episode events too: a restarted trainer still counts an episode that ended while it was down.
-EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                       history=HistoryPolicy.KEEP_LAST)
-STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+EVENT_QOS = _qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
 # The latest grants of each reader, kept for a restarted world (deep enough that the grants of
 # several readers, arriving at once, are all kept).
-GRANT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                       history=HistoryPolicy.KEEP_LAST)
+GRANT_QOS = _qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def topics() -> dict:
