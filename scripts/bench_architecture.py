@@ -2,19 +2,12 @@
 """
 Architecture benchmark: the two-level hierarchy against one flat LCS, schedules and credit.
 
-On the same world seeds (the world's random stream depends on the seed only), ``--seeds`` seeds
-of each environment type run ``--steps`` steps with the pure core (``rmlgs_ros.sweep.run_one``,
-no reports) for each variant: the hierarchy (holistic, immediate credit: the paper's), the flat
-LCS (5 bits -> 4 move flags + a speed bit), the hierarchy with the modular schedule (LCS-1 and
-LCS-2 learn for ``--pretrain-steps`` steps, then freeze while LCS-C learns) and the hierarchy with
-the bucket brigade. The measure common to all is the system's: a step is correct when the move
-is the sensed direction and two cells exactly under emergency (for the hierarchy: LCS-C and the
-LCS it chose were both right).
+On the same world seeds, each variant (the paper's hierarchy, the flat LCS, the modular
+schedule, the bucket brigade) runs in the pure core (``sweep.run_one``); the measure common to
+all is the system's proportion correct.
 
   scripts/bench_architecture.py [--quick] [--seeds 10] [--steps 20000] [--workers 1]
                                 [--json PATH]
-
-Run it with a venv's python, e.g. ``.venv/jazzy/bin/python scripts/bench_architecture.py``.
 """
 
 import os

@@ -2,19 +2,12 @@
 """
 Benchmark the classifier-system engine: cost of one cycle against the size of the rule store.
 
-For stores of 100, 1,000, 10,000 and 100,000 rules (``Params(initial_size=n, max_size=n)``,
-covering on, the GA at its default period, and again with the GA off) it runs the engine on
-random messages, rewarding every cycle, and reports the median of 5 runs of a fixed number of
-cycles (chosen so that one run takes about 0.5 s): cycles per second, microseconds per cycle and
-nanoseconds per cycle per rule. It then checks the targets: the cost of a cycle grows no faster
-than the store (the us/cycle ratio between two sizes is at most their size ratio) and a cycle
-with 10,000 rules takes less than 1 ms.
+Stores of 100 to 100,000 rules, GA on and off, on random messages rewarded every cycle: the
+median of ``--runs`` runs of about ``--seconds`` each. Exit 1 when a target fails: the cost of a
+cycle grows no faster than the store, and a cycle with 10,000 rules takes less than 1 ms.
 
     scripts/bench_engine.py [--bits 16] [--runs 5] [--seconds 0.5] [--json PATH]
     scripts/bench_engine.py --profile 10000      # where the time goes, for one store size
-
-Run it with a venv's python. Not a test: nothing is asserted; the exit code is 1 when a target
-fails.
 """
 
 import cProfile

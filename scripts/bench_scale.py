@@ -2,24 +2,14 @@
 """
 Scale benchmark: steps per second and peak memory as the stores grow and as runs share a machine.
 
-Rules per LCS: every LCS starts full (``initial_size = max_size = n`` random rules, n from 100 to
-100,000; the other engine parameters the defaults). For each n, environment type 1 (one robot)
-and 3 (three robots) run ``--steps`` steps (above 10,000 rules fewer, at least 1,000) in the pure
-core (``Experiment``, in a process of its own) and with the five nodes in one process (the
-supervisor ``--in-process``; the rule stores checkpointed every 50 cycles, as the supervisor
-does), the two in turn ``--repeats`` times: the median steps/s of each, and the median of the
-turns' ratios in-process / pure; and one rule-store checkpoint of a full store (16-bit
-conditions, to the page cache), JSON and arrays in turn (the median of 7). Concurrent runs: 1,
-2 and 4 supervised runs at once (``--runs``; node processes, the default stores, env 1,
-``--steps`` steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
-
-Peak memory is the peak resident set: the pure core's process (``ru_maxrss``), or the sum over a
-supervised run's processes of each one's ``VmHWM`` (read from /proc every 0.1 s).
+Every LCS starts full (``initial_size = max_size = n``, n from 100 to 100,000); env types 1 and 3
+run in the pure core and in-process (the supervisor ``--in-process``), in turn ``--repeats``
+times; one checkpoint of a full store, JSON and arrays; then 1, 2 and 4 supervised runs at once
+(``--runs``). Peak memory: ``ru_maxrss`` of the pure core's process, or the sum of the VmHWM of a
+supervised run's processes (docs/results.md).
 
   scripts/bench_scale.py [--quick] [--sizes 100 1000 10000 100000] [--runs 1 2 4] [--steps 3000]
                          [--repeats 3] [--supervisor-args ARGS] [--json PATH]
-
-Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_scale.py``.
 """
 
 import multiprocessing
@@ -67,54 +57,9 @@ def pure_point(n: int, env_type: int, steps: int, seed: int, repeats: int):
         return pool.starmap(pure_run, [(n, env_type, steps, seed)] * repeats), pool.apply(peak_mb)
 
 
-class Peaks:
-    """The peak resident memory of processes and of their descendants, read from /proc."""
-
-    def __init__(self):
-        self.kb = {}  # pid -> its VmHWM so far (kB)
-        self._tree, self._scanned = set(), 0.0
-
-    def __call__(self, processes) -> None:
-        """Note the peaks of ``processes`` and their descendants (found once a second)."""
-        roots = {p.popen.pid for p in processes if p.returncode is None}
-        if time.monotonic() - self._scanned > 1.0:
-            self._tree, self._scanned = descendants(roots), time.monotonic()
-        for pid in roots | self._tree:
-            try:
-                with open(f'/proc/{pid}/status') as f:
-                    kb = next(int(line.split()[1]) for line in f if line.startswith('VmHWM'))
-            except (OSError, StopIteration, ValueError):
-                continue
-            self.kb[pid] = max(self.kb.get(pid, 0), kb)
-
-    @property
-    def mb(self) -> float:
-        """Return the sum of the processes' peaks (MB)."""
-        return sum(self.kb.values()) / 1024
-
-
-def descendants(roots: set) -> set:
-    """Return the processes under ``roots`` (their children, theirs, ...)."""
-    children = {}
-    for entry in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            with open(f'/proc/{entry}/stat') as f:
-                parent = int(f.read().rsplit(')', 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        children.setdefault(parent, []).append(int(entry))
-    found, todo = set(), list(roots)
-    while todo:
-        for child in children.get(todo.pop(), ()):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
-
-
 def supervised(steps: int, env_type: int, seed: int, extra, lcs=None):
     """Run the supervisor once (``--isolated``, ``extra``); return (steps/s, peak MB)."""
-    peaks = Peaks()
+    peaks = benchlib.Peaks()
     rate = benchlib.supervisor_run(steps, env_type, seed, TIMEOUT, extra, lcs, poll=peaks)
     return rate, peaks.mb
 

@@ -2,32 +2,17 @@
 """
 Speed benchmark: steps per second of RMLGS with and without ROS 2, against a plain rclpy ring.
 
-(i) the pure core loop (``Experiment``, no ROS); (ii) the five nodes in one process (the
-supervisor with ``--in-process``: one executor); (iii) the five nodes as processes (the
-supervisor). A step of RMLGS has 5 hops on its critical path: world -> lcs_c -> lcs_1/lcs_2 ->
-world -> trainer -> world (the world applies the move that lcs_x sends it and publishes what it
-applied; the trainer records the step on that, and the world starts the next step on the
-trainer's step_done); the other messages (observation and state to the trainer, LCS-C's action
-to the trainer, the rewards, the record to the supervisor) are off that path. The ceiling is a
-plain rclpy ring of ``--hops`` hops (default 4, the ring the targets are set against): one
-``std_msgs/String`` of the same size passed on with the same QoS and the same executor
-(``make_executor``, spun like the nodes spin), its nodes in one process, and each its own
-process. The skeleton sends every message of a step between six plain nodes (the monitor and
-LCS-2 included), with no work done on them (the performance line and data every 10th step, as
-the trainer's default ``performance_period``). Steps per second of the supervisor are its own
-measure (from the moment every node is discovered to the last step recorded); peak memory is
-each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
-discovery to this machine. Each figure is the median of ``--repeats`` runs.
+(i) the pure core loop; (ii) the five nodes in one process (``supervisor --in-process``);
+(iii) the five nodes as processes. The ceilings: a plain rclpy ring of ``--hops`` hops, and a
+skeleton that sends every message of a step between six plain nodes with no work done (each in
+one process, and each node its own process). Peak memory: each process's VmHWM. Each figure is
+the median of ``--repeats`` runs (docs/results.md says what each one measures).
 
   scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--hops 4] [--json PATH]
                          [--supervisor-args '--checkpoint-period 0']
-
-Run it with a venv's python (``.venv/kilted/bin/python scripts/bench_speed.py``): the supervisor
-and the node executables are taken from that venv's bin.
 """
 
 import argparse
-import glob
 import json
 import os
 import statistics
@@ -45,53 +30,6 @@ PAYLOAD = 'step=123456 bits=10100'
 STALL = 20.0  # seconds without a step: a ring or skeleton run lost a message (run it again)
 
 
-# --- memory --------------------------------------------------------------------------------
-
-def status_field(pid: int, field: str):
-    """Return the number of a field of /proc/<pid>/status (``VmHWM`` in KiB, ``PPid``), or None."""
-    try:
-        with open(f'/proc/{pid}/status') as f:
-            return next((int(line.split()[1]) for line in f if line.startswith(field + ':')), None)
-    except OSError:
-        return None
-
-
-def children_of(pid: int) -> list:
-    """Return the pids whose parent is ``pid``."""
-    pids = (int(os.path.basename(path)) for path in glob.glob('/proc/[0-9]*'))
-    return [child for child in pids if status_field(child, 'PPid') == pid]
-
-
-def process_name(pid: int) -> str:
-    """Return a node's name from its command line (``__node:=name``), else the program's."""
-    try:
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            argv = f.read().decode(errors='replace').split('\0')
-    except OSError:
-        return str(pid)
-    nodes = [arg.split('=', 1)[1] for arg in argv if arg.startswith('__node:=')]
-    script = len(argv) > 1 and 'python' in os.path.basename(argv[0])
-    return nodes[0] if nodes else os.path.basename(argv[1] if script else argv[0])
-
-
-class Memory:
-    """The peak memory (VmHWM, KiB) of processes by name; with ``children``, of theirs too."""
-
-    def __init__(self, children: bool = False):
-        self.children, self.peak = children, {}
-
-    def poll(self, processes) -> None:
-        """Note the peaks of ``processes`` (``Process``) and their children now."""
-        for process in processes:
-            pids = {process.name: process.popen.pid}
-            if self.children:
-                pids.update((process_name(c), c) for c in children_of(process.popen.pid))
-            for name, pid in pids.items():
-                value = status_field(pid, 'VmHWM')
-                if value is not None:
-                    self.peak[name] = max(value, self.peak.get(name, 0))
-
-
 # --- (i) the pure core, (ii) and (iii) the supervisor --------------------------------------
 
 def bench_pure(steps: int, env_type: int, seed: int) -> float:
@@ -106,11 +44,11 @@ def bench_pure(steps: int, env_type: int, seed: int) -> float:
 
 def bench_supervisor(args, in_process: bool):
     """Run the supervisor once; return (steps/s, {process: VmHWM KiB})."""
-    memory = Memory(children=not in_process)
+    peaks = benchlib.Peaks(children=not in_process)
     extra = (['--in-process'] if in_process else []) + args.supervisor_args
     rate = benchlib.supervisor_run(args.steps, args.env_type, args.seed, args.timeout, extra,
-                                   poll=memory.poll)
-    return rate, memory.peak
+                                   poll=peaks)
+    return rate, peaks.by_name()
 
 
 # --- the ceilings: plain rclpy nodes passing messages, no work ------------------------------
@@ -306,7 +244,7 @@ def pattern_node(args) -> int:
 def bench_pattern(pattern: str, hops: int, steps: int, processes: bool, timeout: float):
     """Run a pattern once in a domain of its own; return (steps/s, {process: VmHWM KiB})."""
     names = list(patterns(hops)[pattern])
-    memory = Memory()
+    peaks = benchlib.Peaks(children=False)
     with DomainLock() as domain, tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
         env = isolated_env(domain)
         me = [sys.executable, os.path.abspath(__file__), '--pattern', pattern, '--namespace',
@@ -317,12 +255,12 @@ def bench_pattern(pattern: str, hops: int, steps: int, processes: bool, timeout:
         local = [] if processes else ['--local']
         driver = benchlib.start(f'{names[0]} (driver)',
                                 [*me, '--pattern-driver', '--steps', str(steps), *local], env, log)
-        code = benchlib.wait(driver, timeout, memory.poll, others)
+        code = benchlib.wait(driver, timeout, peaks, others)
         with open(log) as f:
             text = f.read()
     if code != 0:
         raise RuntimeError(f'{pattern} driver exited {code}: {text[-1000:]}')
-    return json.loads(text.strip().splitlines()[-1])['rate'], memory.peak
+    return json.loads(text.strip().splitlines()[-1])['rate'], peaks.by_name()
 
 
 # --- the runs and the report ----------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""What the benchmarks share: their command line, the machine line, supervisor runs, ``--json``."""
+"""What the benchmarks share: the command line, the machine line, supervisor runs, peak memory."""
 
 import argparse
 import glob
@@ -79,6 +79,72 @@ def announce(name: str, info: dict, rest: str) -> None:
     """Print the benchmark's first line (the machine, then ``rest``) and the code's line."""
     print(f'{name}: {info["nproc"]} CPUs ({info["cpu"]}), python {info["python"]}{rest}')
     print(f'code: {info["code"]}', flush=True)
+
+
+def _status(pid: int, field: str):
+    """Return the number of a field of /proc/<pid>/status (``VmHWM`` in kB, ``PPid``), or None."""
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            return next((int(line.split()[1]) for line in f if line.startswith(field + ':')), None)
+    except (OSError, ValueError):
+        return None
+
+
+def _name(pid: int) -> str:
+    """Return a node's name from its command line (``__node:=name``), else the program's."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            argv = f.read().decode(errors='replace').split('\0')
+    except OSError:
+        return str(pid)
+    nodes = [arg.split('=', 1)[1] for arg in argv if arg.startswith('__node:=')]
+    script = len(argv) > 1 and 'python' in os.path.basename(argv[0])
+    return nodes[0] if nodes else os.path.basename(argv[1] if script else argv[0])
+
+
+def descendants(roots: set) -> set:
+    """Return the processes under ``roots`` (their children, theirs, ...)."""
+    children = {}
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        children.setdefault(_status(entry, 'PPid'), []).append(int(entry))
+    found, todo = set(), list(roots)
+    while todo:
+        for child in children.get(todo.pop(), ()):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+class Peaks:
+    """The peak memory (VmHWM) of processes, and with ``children`` of their descendants."""
+
+    def __init__(self, children: bool = True):
+        self.children, self.kb, self.names = children, {}, {}  # pid -> kB so far, its name
+        self._tree, self._scanned = set(), 0.0
+
+    def __call__(self, processes) -> None:
+        """Note the peaks of ``processes`` (``Process``) and their descendants (found each s)."""
+        roots = {p.popen.pid: p.name for p in processes if p.returncode is None}
+        if self.children and time.monotonic() - self._scanned > 1.0:
+            self._tree, self._scanned = descendants(set(roots)), time.monotonic()
+        for pid in {*roots, *self._tree}:
+            kb = _status(pid, 'VmHWM')
+            if kb is not None:
+                self.kb[pid] = max(self.kb.get(pid, 0), kb)
+                self.names.setdefault(pid, roots.get(pid) or _name(pid))
+
+    @property
+    def mb(self) -> float:
+        """Return the sum of the processes' peaks (MB)."""
+        return sum(self.kb.values()) / 1024
+
+    def by_name(self) -> dict:
+        """Return name -> the highest peak of the processes of that name (kB)."""
+        peak = {}
+        for pid, kb in self.kb.items():
+            peak[self.names[pid]] = max(kb, peak.get(self.names[pid], 0))
+        return peak
 
 
 def start(name: str, argv: list, env: dict = None, log_path: str = None) -> Process:

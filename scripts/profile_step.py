@@ -2,19 +2,11 @@
 """
 Where a step's CPU time goes: the supervisor with ``--in-process``, every callback timed.
 
-Each subscription callback of the five nodes and of the supervisor's monitor, each publish, the
-engine's calls (``act``, ``reinforce``, ``post``, ``save``), the conversions (``*_to_ros``,
-``*_from_ros``, ``performance_line``), ``json.dumps`` / ``json.loads``, the journals
-(``Journal.append``), ``check_record`` and the report's CSV row are wrapped and timed in thread
-CPU time (``time.thread_time``: a callback preempted by another process is not charged for it),
-each exclusive of the others it calls. What no callback accounts for is the executor's own work:
-waiting, taking each message and building its Python object, and the supervisor's loop. Each
-wrapped call costs about a microsecond more than it does unwrapped, so the small figures are
-upper bounds.
+The callbacks, publishes, engine calls, conversions, JSON, journals, record checks and report
+rows are timed in thread CPU time, each exclusive of the others it calls; the executor's own
+work is what no callback accounts for. A wrapped call costs about a microsecond more.
 
   scripts/profile_step.py [--steps 2000] [supervisor arguments ...]
-
-Run it with a venv's python (``.venv/jazzy/bin/python scripts/profile_step.py``).
 """
 
 import argparse
