@@ -1,10 +1,8 @@
 """
 What every process of a run shares: stop requests, exit codes, the watch on the supervisor.
 
-SIGINT and SIGTERM set a flag (:class:`StopRequest`) so a callback that runs finishes. A
-supervised child finds the supervisor's pid in ``RMLGS_SUPERVISOR_PID``: :func:`die_with_parent`
-makes it receive SIGTERM when the supervisor dies (Linux ``PR_SET_PDEATHSIG``, and a thread that
-watches the supervisor), so no node outlives its supervisor, even one that was SIGKILLed.
+A supervised child finds the supervisor's pid in ``RMLGS_SUPERVISOR_PID``; :func:`die_with_parent`
+makes sure that no node outlives its supervisor, even one that was SIGKILLed.
 """
 
 import ctypes
@@ -25,10 +23,8 @@ class StopRequest:
     """
     SIGINT and SIGTERM set a flag instead of raising where the program happens to be.
 
-    ``with StopRequest() as stop: while not stop.requested: ...``: a callback that is running
-    finishes (a checkpoint is written whole, no publish after shutdown), and the loop ends
-    between two spins. Outside the main thread, where no handler can be installed, it does
-    nothing.
+    ``with StopRequest() as stop: while not stop.requested: ...``: a running callback finishes and
+    the loop ends between two spins. Outside the main thread it does nothing.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -70,12 +66,9 @@ def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
     """
     In a supervised child: receive ``sig`` when the supervisor dies; return whether supervised.
 
-    Two ways, so that no node outlives its supervisor: the kernel sends ``sig`` when the parent
-    dies (``PR_SET_PDEATHSIG``), and a daemon thread looks every ``period`` seconds whether the
-    supervisor is still there. It sends ``sig`` too when it is gone (also when it died before the
-    ``prctl``, or is a zombie nobody reaped), and the kernel ends the process ``grace`` seconds
-    later if ``sig``'s handler did not (:func:`end_within`: a main thread stuck in C code runs no
-    Python handler).
+    The kernel sends ``sig`` when the parent dies (``PR_SET_PDEATHSIG``), and a daemon thread
+    sends it when it sees the supervisor gone (also one that died before the ``prctl``, or a
+    zombie); the kernel ends the process ``grace`` seconds later if its handler did not.
     """
     pid = supervisor_pid()
     if pid is None:
@@ -94,9 +87,8 @@ def end_within(seconds: float) -> None:
     """
     Make the kernel end this process ``seconds`` from now unless it has ended (SIGALRM).
 
-    SIGALRM's default action ends the process without running any Python, so this holds also
-    when the main thread is stuck in C code that keeps the GIL (a DDS call at shutdown), where
-    neither a Python handler nor another thread can run.
+    SIGALRM's default action runs no Python, so it holds also when the main thread is stuck in C
+    code that keeps the GIL.
     """
     signal.setitimer(signal.ITIMER_REAL, seconds)
 

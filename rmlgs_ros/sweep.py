@@ -1,23 +1,10 @@
 """
 Results over seeds: ``sweep`` runs the pure core over environment types x seeds x variants.
 
-A variant is an architecture (``hierarchy`` / ``flat``), a training schedule (``holistic`` /
-``modular``), a credit (``immediate`` / ``bucket_brigade``), an engine preset (``PRESETS``) and a
-named parameter set on top of it. Every run
-is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``) or on a
-Dask cluster (``--scheduler ADDRESS``), and writes a report folder as the supervisor does
-(``figures`` reads it: ``config.json``, ``steps.csv``, ``episodes.csv``, ``population.csv``,
-``summary.json``, ``rules/<lcs>.json``). The sweep writes
-``sweep.csv``, one row per run: every figure of the run's ``summary.json`` (``table_row``), and
-draws the over-seeds figures of all its runs (``figures.make_over_seeds``).
-
-Parameter sets (``--params-sets FILE``, YAML or JSON): a mapping of names to classifier-system
-parameters; a value that is itself a mapping and is named after an LCS (``lcs_c``, ``lcs_1``,
-``lcs_2``, ``flat``) applies to that LCS only::
-
-    defaults: {}
-    no_ga: {ga_period: 0}
-    general_switch: {lcs_c: {cover_p_hash: 0.33}}
+A variant is an architecture, a schedule, a credit, an engine preset and a named parameter set
+(``--params-sets FILE``, YAML or JSON: name -> parameters; a mapping named after an LCS applies
+to that LCS only). Every run is an ``Experiment`` in a process pool or on a Dask cluster and
+writes a report folder as the supervisor does; ``sweep.csv`` has a row per run.
 """
 
 import argparse
@@ -260,10 +247,9 @@ def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
 def run_jobs(jobs: List[Job], workers: int = 1, progress: bool = True,
              client=None) -> List[dict]:
     """
-    Run the jobs; return the summaries in job order.
+    Run the jobs in a pool of ``workers`` or on ``client``'s Dask cluster (closed at the end).
 
-    In a pool of ``workers`` processes, or on the Dask cluster of ``client`` (a
-    ``dask.distributed.Client``, closed at the end; see :func:`connect`).
+    Return the summaries in job order.
     """
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit='run', disable=not progress, file=sys.stderr,

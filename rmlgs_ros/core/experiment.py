@@ -1,23 +1,10 @@
 """
 The whole experiment as one pure loop: the two-level hierarchy of RMLGS (section 4).
 
-The ROS 2 nodes run exactly these steps (``core.roles``: the LCS and their routing), one node
-each; ``Experiment`` runs them in one loop with no ROS at all (the reference the distributed run
-is checked against, and the pure-core benchmark).
-
-``Experiment`` also runs the instruments of the paper's claims (the nodes run them too, with the
-same ``Options``: the ``experiment.*`` parameters):
-
-- ``architecture='flat'``: one classifier system ``flat`` reads the 5-bit message and answers
-  5 bits, the 4 move flags and a speed bit (``1``: two cells, ``0``: one), judged by
-  ``reinforcement.flat_correct``; same engine, parameters, world streams and rewards.
-- ``schedule='modular'`` (Dorigo and Colombetti's shaping): for the first ``pretrain_steps``
-  steps LCS-C does not respond, the message goes to the right LCS (LCS-2 exactly under
-  emergency) and LCS-1 and LCS-2 learn; from then on they are frozen (learning and covering off:
-  their stores never change) and LCS-C learns with them.
-- ``credit='bucket_brigade'``: see ``Experiment.step``.
-- Every ``population_period`` cycles of each LCS, a row of its population (``population_row``)
-  is appended to ``Experiment.population``.
+The ROS 2 nodes run exactly these steps, one node each; ``Experiment`` runs them with no ROS
+(the reference the distributed run is checked against), with the same ``Options``: the flat
+architecture, the modular schedule, the bucket brigade and the population samples
+(docs/architecture.md, Variants).
 """
 
 from __future__ import annotations
@@ -42,14 +29,11 @@ def payment_of(system: ClassifierSystem) -> float:
 def population_row(name: str, system: ClassifierSystem, step: int,
                    offspring_winners: int = 0) -> dict:
     """
-    Return one sample of an LCS's population.
+    Return one sample of an LCS's population (``POPULATION_FIELDS``).
 
-    ``size`` rules in the store, ``distinct`` different (condition, action) pairs among them,
-    ``mean_specificity`` the mean fraction of non-``#`` condition positions, and the engine's
-    counters so far (cumulative): ``covered`` rules made by covering, ``offspring`` GA children
-    added, ``removed`` rules removed (punished below the floor, replaced or weak at a GA run);
-    ``offspring_winners`` (cumulative, counted by ``Responder``) the cycles whose winner was a
-    GA child.
+    The store's size, its distinct (condition, action) pairs, the mean fraction of non-``#``
+    positions, and the cumulative counters: the engine's and ``offspring_winners`` (cycles whose
+    winner was a GA child).
     """
     rules = system.rules()
     spec = sum(r.specificity for r in rules) / (len(rules) * system.condition_bits) \
@@ -84,11 +68,7 @@ class Responder:
 
 
 class Experiment:
-    """
-    World, LCS-C, LCS-1, LCS-2 and the trainer in one loop (what the nodes do, minus ROS).
-
-    Each LCS has its ``params`` entry, else the engine preset ``preset`` (``PRESETS``).
-    """
+    """World, LCS-C, LCS-1, LCS-2 and the trainer in one loop: what the nodes do, minus ROS."""
 
     def __init__(self, world: WorldConfig = WorldConfig(),
                  trainer: TrainerConfig = TrainerConfig(),
@@ -117,16 +97,10 @@ class Experiment:
         """
         Run one step; return its record (and ``'outcome'`` when an episode ended).
 
-        Credit, ``immediate`` (the paper's one-step update): the trainer pays LCS-C's winner
-        ``reward`` or ``punishment`` for its switch, and the winner of LCS-1 or LCS-2 for its move
-        (the sensed direction). ``bucket_brigade``: in the same step, right after LCS-1's or
-        LCS-2's auction, that LCS's winner pays its bid ``B`` (the one its engine charged,
-        ``ClassifierSystem.last_bid``) to the LCS-C winner that routed the message to it, and the
-        trainer rewards only the LCS that acted on the world: ``reward`` when its move is the
-        sensed direction and it is the right one (two cells exactly under emergency), else
-        ``punishment``. The record's ``lcs_c_reward`` is then the payment. The performance
-        measures do not change with the credit: LCS-C is judged by its switch, LCS-1 and LCS-2
-        by their direction.
+        Credit ``immediate``: the trainer pays LCS-C's winner for its switch, the acting
+        LCS's for its direction. ``bucket_brigade``: the acting LCS's winner pays its bid to
+        LCS-C's (the record's ``lcs_c_reward``), and the trainer pays only the acting LCS, for
+        the whole step. The measures do not change with the credit.
         """
         if self.options.architecture == 'flat':
             record = self._flat_step()

@@ -1,9 +1,8 @@
 """
 Checkpoint files: atomic JSON files, binary ones (JSON and arrays), and journals of JSON lines.
 
-Each keeps the previous whole file beside it (``previous(path)``, ``<path>.prev``): a file that
-is torn or truncated anyway (a full disk, a machine crash before the data reached the disk) falls
-back to it, never to nothing.
+Each keeps the previous whole file beside it (``<path>.prev``): a file torn anyway falls back to
+it, never to nothing.
 """
 
 import collections
@@ -30,22 +29,12 @@ def has_checkpoint(path) -> bool:
 
 
 def write_json(path, data, fsync: bool = True, indent=None, keep_previous: bool = False) -> None:
-    """
-    Write ``data`` to ``path`` as JSON through a temporary file in the same folder and a rename.
-
-    ``fsync`` also survives a machine crash; without it a killed process still leaves a whole file.
-    ``keep_previous`` keeps the file it replaces as ``previous(path)``.
-    """
+    """Write ``data`` to ``path`` as JSON, atomically (``write_text``)."""
     write_text(path, json.dumps(data, indent=indent), fsync, keep_previous)
 
 
 def write_arrays(path, data, arrays: dict, fsync: bool = True, keep_previous: bool = False):
-    """
-    Write JSON-able ``data`` and numpy ``arrays`` to ``path`` as one ``.npz`` archive, atomically.
-
-    Uncompressed: the arrays' bytes as they are, so it costs little more than copying them.
-    ``data`` is the archive's member ``json`` (bytes); ``read_data`` gives both back.
-    """
+    """Write JSON-able ``data`` and numpy ``arrays`` as one uncompressed ``.npz``, atomically."""
     buffer = io.BytesIO()
     np.savez(buffer, json=np.frombuffer(json.dumps(data).encode(), np.uint8), **arrays)
     write_text(path, buffer.getvalue(), fsync, keep_previous)
@@ -55,8 +44,7 @@ def read_data(path) -> tuple:
     """
     Return ``(data, arrays)`` of a file ``write_json`` (arrays None) or ``write_arrays`` wrote.
 
-    ``OSError`` if it cannot be opened; ``ValueError`` in one line if it is torn, corrupt, or
-    JSON nested too deeply to decode.
+    ``OSError`` if it cannot be opened; ``ValueError`` in one line if it is torn or corrupt.
     """
     with open(path, 'rb') as f:
         raw = f.read()
@@ -98,11 +86,8 @@ class Journal:
     """
     A checkpoint written every step: an append-only file of JSON lines, the last whole line wins.
 
-    One ``write`` per step (no temporary file, no rename); a process killed mid-line leaves the
-    lines before it whole. Every ``rotate`` lines (and at the first line) the file is rewritten
-    atomically with only the latest ``keep`` lines (``history``: the states it goes on from), so
-    it stays small; the file it replaces is kept as ``previous(path)``, which ``read_journal``
-    falls back to.
+    Every ``rotate`` lines (and at the first) the file is rewritten atomically with only the latest
+    ``keep`` lines (``history``: the states it goes on from); the file it replaces is kept.
     """
 
     def __init__(self, path, rotate: int = 1000, keep: int = 1, history=()):
@@ -157,8 +142,7 @@ def read_journal(path, last: int = 1) -> list:
     """
     Return the last ``last`` whole states of a journal, oldest first; ``ValueError`` if none.
 
-    Torn or cut lines are skipped; a journal with no whole state left (truncated, or missing
-    after a crash) falls back to its previous version.
+    A journal with no whole state left falls back to its previous version.
     """
     for candidate in (path, previous(path)):
         states = _whole_states(candidate, last)
@@ -169,10 +153,9 @@ def read_journal(path, last: int = 1) -> list:
 
 def write_text(path, text, fsync: bool = False, keep_previous: bool = False) -> None:
     """
-    Write ``text`` (a str, as UTF-8, or bytes) to ``path`` atomically: a temporary file, a rename.
+    Write ``text`` (str or bytes) to ``path`` atomically: a temporary file, ``fsync``, a rename.
 
-    With ``keep_previous`` the file it replaces stays as ``previous(path)`` (a hard link, so
-    ``path`` itself is never missing).
+    ``keep_previous`` keeps the file it replaces as ``previous(path)`` (a hard link).
     """
     path = os.fspath(path)
     folder = os.path.dirname(path) or '.'

@@ -1,16 +1,9 @@
 """
 The record of one step: its fields, defined once, how it is made and how it is checked.
 
-The trainer makes it (``make_record``), the supervisor's monitor checks every one it receives
-(``check_record``) before the report writer writes it, and the pure core's ``Experiment`` makes
-the same records, so tests compare them field for field.
-
-Beside the LCS's action a record carries what the world applied (``APPLIED_FIELDS``, from the
-world's ``applied`` message, the reference): the move it took from the motion command, in cells
-(``[dx, dy]``), and where the active robot and the light ended (before an episode's reset).
-``disagreements`` names where a record's parts do not agree (the applied move is not what the
-action means; the positions do not follow from the previous step's): the monitor counts them
-and writes the record as it is, the world's truth.
+The trainer and the pure core's ``Experiment`` make it (``make_record``), the monitor checks it
+(``check_record``). Beside the LCS's action it carries what the world applied
+(``APPLIED_FIELDS``): ``disagreements`` names where the parts do not agree.
 """
 
 from __future__ import annotations
@@ -63,9 +56,8 @@ def check_applied(robot, light, applied: dict) -> dict:
     """
     Return ``applied`` if it can be what the world did from these positions; raise ValueError.
 
-    The move is a grid move (``[dx, dy]``: each 0 or +-c, one c), the robot went at most c cells
-    its way along each axis and none along the other (the edge clips an axis, the light's cell
-    stops it), and the light ended at most one cell from where it was.
+    A grid move of c cells; the robot went at most c cells its way on each axis (the edge and the
+    light's cell stop it), none on the other; the light ended at most a cell from where it was.
     """
     move = applied.get('applied') if isinstance(applied, dict) else None
     if not (isinstance(move, list) and len(move) == 2
@@ -178,9 +170,8 @@ def disagreements(record: dict, previous: Optional[dict] = None) -> list:
     """
     Return what in a checked record does not agree (empty: all of it does).
 
-    The world's applied move against the move the action means (``move_and_cells``), and with
-    ``previous``: the positions against where the previous step left the robots and the light
-    (unless it ended an episode: then the world started a new one).
+    The applied move against the action's, and with ``previous`` the positions against where it
+    left them (unless it ended an episode).
     """
     found = []
     move, cells = move_and_cells(record['lcs'], record['action'])
@@ -245,14 +236,11 @@ def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
     """
     Return ``record`` if it is a whole, self-consistent step record; raise ``ValueError``.
 
-    Checked: exactly the fields of ``FIELDS``, their types and ranges; the active robot and the
-    observation agree with the positions; what the world applied can be (``check_applied``);
-    the LCS is the one LCS-C's decision routes to; both
-    verdicts follow the judging rule, and the rewards their sign. With ``previous`` (the record
-    before it): the next step, the same goal and the same number of robots. ``options`` (a
-    ``roles.Options``; default the paper's run) says what the run's records are: the flat
-    LCS's, LCS-C silent in the modular schedule's first phase, the bucket brigade's payment as
-    LCS-C's reward (any finite amount) and the acting LCS rewarded for the whole step.
+    Checked: the fields, their types and ranges; the active robot, the observation and the applied
+    move against the positions; the LCS against LCS-C's route; the verdicts against the judging
+    rule and the rewards against them; with ``previous``, the next step, the same goal and robots.
+    ``options`` (default the paper's run) says what a run's records are (flat, modular, bucket
+    brigade).
     """
     options = options or Options()
     if not isinstance(record, dict) or set(record) != set(FIELDS):

@@ -1,11 +1,4 @@
-"""
-The run's vocabulary: the LCS and their shapes, the run's options, routing and moves.
-
-LCS-C reads the 5-bit environmental message and answers 1 bit: ``0`` sends the 4 direction bits
-to LCS-1 (chase: one cell toward the light), ``1`` to LCS-2 (approach: two cells, under
-emergency). LCS-1 and LCS-2 answer a 4-flag move. The flat architecture's one LCS answers the 4
-move flags and a speed bit.
-"""
+"""The run's vocabulary: the LCS and their shapes, the run's options, routing and moves."""
 
 from __future__ import annotations
 
@@ -44,11 +37,7 @@ POPULATION_FIELDS = ('lcs', 'cycle', 'step', 'size', 'distinct', 'mean_specifici
 
 @dataclasses.dataclass(frozen=True)
 class Options:
-    """
-    The options of a run's instruments (the nodes' ``experiment.*`` parameters, all read-only).
-
-    ``Experiment`` takes them too; ``check_options`` checks them when built.
-    """
+    """The options of a run's instruments (the nodes' read-only ``experiment.*`` parameters)."""
 
     architecture: str = dataclasses.field(default='hierarchy', metadata={
         'doc': "'hierarchy' (LCS-C, LCS-1, LCS-2) or 'flat' (one LCS: 5 bits -> 4 move flags "
@@ -101,8 +90,7 @@ def rewards_of(credit: str, program: ReinforcementProgram, ok_switch: Optional[b
     """
     Return a hierarchy step's rewards: (LCS-C's, the acting LCS's); see ``Experiment.step``.
 
-    ``ok_switch`` None: LCS-C did not respond (its reward is 0). ``payment``: the bid the acting
-    LCS's winner paid to LCS-C's (the bucket brigade).
+    ``ok_switch`` None: LCS-C did not respond. ``payment``: the acting winner's bid (the brigade).
     """
     if credit == 'bucket_brigade':
         return (0.0 if ok_switch is None else payment,

@@ -1,9 +1,4 @@
-"""
-The series the figures draw, derived from a ``Report`` (no drawing here).
-
-The performance curves (Figures 6 and 7), the episodes' paths (Figures 8 and 9), the strongest
-rules, the population panels and the bands over seeds.
-"""
+"""The series the figures draw, derived from a ``Report`` (no drawing here)."""
 
 from typing import Dict, List, NamedTuple, Optional, Tuple
 
@@ -28,12 +23,10 @@ class Curve(NamedTuple):
 
 def performance_curves(steps: Dict[str, np.ndarray], block: int = 50) -> Dict[str, Curve]:
     """
-    Return the curves of LCS-C, LCS-1, LCS-2 and the system from the step columns.
+    Return the curves of LCS-C, LCS-1, LCS-2 and the system (a flat run: ``flat``, ``system``).
 
-    LCS-C responds every step (but not in the modular schedule's first phase, where its action
-    is empty); LCS-1 and LCS-2 only at the steps LCS-C sent them the message; the system's
-    response of a step is correct when every response of the step was. A flat run (``lcs`` is
-    ``flat``) has the curves ``flat`` and ``system``, both its one LCS's verdicts.
+    LCS-C responds every step it acts, LCS-1 and LCS-2 at the steps routed to them; the system's
+    response of a step is correct when every response of the step was.
     """
     step = steps['step']
     ok_c, ok_x = steps['lcs_c_correct'] != 0, steps['lcs_correct'] != 0
@@ -194,11 +187,7 @@ def preset_of(config: dict) -> str:
 
 
 def over_seeds_bands(reports: List[Report]) -> Dict[int, Dict[str, Dict[str, Dict[str, Band]]]]:
-    """
-    Return env type -> variant -> kind (fig6 / fig7) -> measure -> Band over its runs.
-
-    Every run of an env type is cut to the shortest run of that env type.
-    """
+    """Return env type -> variant -> fig6 / fig7 -> measure -> Band (runs cut to the shortest)."""
     result = {}
     by_env: Dict[int, List[Report]] = {}
     for report in reports:

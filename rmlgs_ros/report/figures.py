@@ -1,25 +1,10 @@
 """
-The figures of a run's report folder (the paper's Figures 6 to 9, and the strongest rules).
+The figures of a run's report folder (the paper's Figures 6 to 9, the rules, the populations).
 
-``make_figures(folder)`` reads the folder with ``rmlgs_ros.report.reader``, derives the series
-with ``rmlgs_ros.report.curves`` and draws PNGs with matplotlib's Agg canvas (no display, no
-pyplot, no ROS):
-
-- ``fig6_cumulative.png``: each LCS's proportion of correct responses from the start;
-- ``fig7_last50.png``: each LCS's proportion correct in each block of 50 of its responses;
-- ``world_initial.png`` / ``world_final.png``: the grid, the goal, the light's path and the
-  robots' paths in the first episode and in the last complete one (the paper's Figure 9 for
-  one robot, Figure 8 for three);
-- ``rules.png``: the strongest rules of each LCS;
-- ``population.png`` (when the folder has ``population.csv``): each LCS's store size, distinct
-  rules, mean specificity, and covering, GA offspring and removals per sample.
-
-A flat run (one LCS, ``flat``) has the measures ``flat`` and ``system`` instead of LCS-C, LCS-1
-and LCS-2. ``make_over_seeds(folders)`` draws Figures 6 and 7 over many runs: the median over
-the seeds with the interquartile band, one panel per LCS, one line per variant.
-
-``figures REPORT_FOLDER [--out DIR]`` does the same from the command line; with several folders
-(or a sweep folder, which holds report folders) it draws the over-seeds figures.
+``make_figures(folder)`` reads the folder (``reader``), derives the series (``curves``) and
+draws PNGs with matplotlib's Agg canvas (no display, no ROS); ``make_over_seeds(folders)`` draws
+Figures 6 and 7 over many runs (the median and the interquartile band). The README lists the
+files; ``figures REPORT_FOLDER... [--out DIR]`` is the command line.
 """
 
 import argparse
@@ -363,10 +348,9 @@ def make_over_seeds(folders: List[str], out: str) -> List[str]:
 
 def make_figures(folder: str, out: Optional[str] = None) -> List[str]:
     """
-    Draw every figure of a report folder; return the PNG paths.
+    Draw every figure of a report folder into ``out`` (default ``<folder>/figures``); return paths.
 
-    The PNGs go to ``out`` (default ``<folder>/figures``). Raises ``ReportError`` (a
-    ``ValueError``) if ``folder`` is not a report folder or has no steps.
+    Raises ``ReportError`` if ``folder`` is not a report folder or has no steps.
     """
     report = load_report(folder)
     out = out or os.path.join(folder, 'figures')

@@ -1,12 +1,8 @@
 """
 A live terminal view of the RMLGS world, in the paper's notation (no ROS needed).
 
-``render`` draws one frame: the grid with north up, ``G`` the goal, ``L`` the light, the robots
-(``R`` for one robot; ``1``, ``2``, ``3`` for three, the active one followed by ``*``) and the
-trail of the current episode: ``+`` where the light moved from, ``_`` where the robot moved
-from by LCS-1 (chasing, one cell) and ``^`` by LCS-2 (approaching, two cells, the cell it
-passed through too). ``LiveView`` keeps the trail from the step records (positions before each
-step's move, as the trainer publishes them) and redraws at most every ``every`` steps.
+``render`` draws one frame (the README says what each mark is); ``LiveView`` keeps the current
+episode's trail from the step records and redraws at most every ``every`` steps.
 """
 
 import sys
@@ -33,9 +29,8 @@ def render(record: dict, width: int, height: int, goal, trail: Iterable = ()) ->
     """
     Return one frame: a status line, the grid (north up, x east) and the legend.
 
-    ``record`` is a step record (``step``, ``light``, ``robots``, ``active``; ``lcs`` and
-    ``action`` if known); ``trail`` is an iterable of ``((x, y), mark)``, later marks drawn over
-    earlier ones, and the goal, the light and the robots over the marks.
+    ``trail``: ``((x, y), mark)`` pairs, later ones drawn over earlier ones, and the goal, the
+    light and the robots over them.
     """
     cells = [['. '] * width for _ in range(height)]
 
@@ -86,8 +81,8 @@ def move_trail(before: dict, after: dict) -> list:
     """
     Return the trail marks of the step from record ``before`` to the next record ``after``.
 
-    The light's old cell gets ``+`` if it moved; the cells the active robot left (its old cell
-    and, for a two-cell move, the one it passed) get ``_`` (LCS-1) or ``^`` (LCS-2).
+    ``+`` on the light's old cell if it moved; ``_`` (LCS-1) or ``^`` (LCS-2) on the cells the
+    active robot left.
     """
     marks = []
     light, new_light = _cell(before['light']), _cell(after['light'])
@@ -124,12 +119,9 @@ class LiveView:
     """
     Redraws the world in a terminal as step records arrive.
 
-    ``update(record)`` takes every step record in order (the trail is kept from each of them)
-    and draws a frame when at least ``every`` steps have passed since the last one. On a
-    terminal each frame replaces the last (ANSI home and clear); otherwise frames follow each
-    other, separated by a blank line. ``episode_end(end_step)`` (from the ``episode`` topic, or
-    a record's ``outcome``) starts a new trail after that step; without it a reset is told by
-    the positions jumping.
+    ``update(record)`` takes every record in order and draws a frame once ``every`` steps have
+    passed; on a terminal a frame replaces the last. ``episode_end(end_step)`` starts a new trail
+    after that step; without it, a reset is told by the positions jumping.
     """
 
     def __init__(self, width: int, height: int, every: int = 1, out=None, goal=None):

@@ -1,11 +1,8 @@
 """
 The reader of a run's report folder (the files ``rmlgs_ros.report.writer`` writes), validated.
 
-``load_report(folder)`` reads ``config.json``, ``parameters.yaml``, ``steps.csv``,
-``episodes.csv``, ``summary.json`` and ``rules/<lcs>.json`` into a :class:`Report`, or raises
-:class:`ReportError` saying what is wrong. A cut last line (a run that was killed) is dropped;
-the steps are kept in order, each once, as far as they follow each other without a gap.
-``read_population`` reads ``population.csv``; ``report_folders`` finds a sweep's report folders.
+``load_report(folder)`` reads it into a :class:`Report`, or raises :class:`ReportError` saying
+what is wrong. A cut last line is dropped; the steps are kept in order, each once, up to a gap.
 """
 
 import csv
@@ -25,12 +22,7 @@ Cell = Tuple[int, int]
 
 
 def file_parameters(text: Optional[str]) -> dict:
-    """
-    Return ``{name: value}`` of every node's parameters in the text of a ROS 2 parameter file.
-
-    Later sections win (``/**`` first, then ``world:`` or ``/**/world:`` ...); a text that is
-    no parameter file gives ``{}``.
-    """
+    """Return ``{name: value}`` of every section of a parameter file's text, later ones winning."""
     try:
         data = yaml.safe_load(text or '')
     except yaml.YAMLError:
@@ -44,13 +36,7 @@ def file_parameters(text: Optional[str]) -> dict:
 
 
 def grid_size(parameters: Optional[str]) -> Tuple[int, int, Tuple[int, int]]:
-    """
-    Return ``(width, height, goal)`` from the text of a parameter file.
-
-    Its ``world.width``, ``world.height`` and ``world.goal`` (the report folder's
-    ``parameters.yaml``); a value that is missing or invalid keeps the default
-    (20, 20, (10, 10)).
-    """
+    """Return ``(width, height, goal)`` of a parameter file's text (the default if invalid)."""
     values = file_parameters(parameters)
     width, height, goal = DEFAULT_GRID
     if isinstance(values.get('world.width'), int) and values['world.width'] > 0:

@@ -1,14 +1,8 @@
 """
-The report folder of one run, written as the run goes (so a long run does not grow in memory).
+The report folder of one run, written as the run goes (the README lists its files).
 
-``config.json`` (the configuration and versions), ``steps.csv`` (one row a step),
-``episodes.csv`` (one row an episode), ``events.csv`` (nodes that died, restarts),
-``population.csv`` (each LCS's population every 100 of its cycles, when the run samples it),
-``summary.json`` (the final measures), ``rules/<lcs>.json`` (each LCS's final rule store in the
-engine's save format), ``state/`` (the world's and trainer's checkpoints), ``logs/`` and, with
-``--record``, ``bag/`` (a rosbag2 bag). Each row is flushed to the file as it is written, so a
-supervisor killed with SIGKILL loses at most the step it was writing. The reader of these files
-is ``rmlgs_ros.report.reader``.
+Each row is flushed as it is written, so a supervisor killed with SIGKILL loses at most the step
+it was writing. ``rmlgs_ros.report.reader`` reads the folder.
 """
 
 import csv
@@ -109,8 +103,7 @@ class RunReport:
     """
     Writes one run's report folder.
 
-    Creating it raises ``OSError`` when the folder cannot be written; afterwards a failed write
-    raises :class:`ReportWriteError` naming the file.
+    ``OSError`` when the folder cannot be made; a failed write later raises ``ReportWriteError``.
     """
 
     def __init__(self, folder: str, config: dict):

@@ -1,9 +1,4 @@
-"""
-The supervisor's command line: one whole RMLGS experiment (``supervisor.run``), no launch files.
-
-The run's instruments are the options named after the fields of ``Options`` (every node reads
-them as its ``experiment.*`` parameters).
-"""
+"""The supervisor's command line: one whole RMLGS experiment (``supervisor.run``)."""
 
 import argparse
 import dataclasses

@@ -1,10 +1,8 @@
 """
 Flow control: each reader of the run tells the world how far it may run ahead of it.
 
-A reader (the monitor, the bag) lets the world run ``window`` steps past the records it holds,
-renewed every ``every`` records (``contract.RECORDED``), so a reader that lags holds the run back
-instead of losing messages. The grant goes out again every ``GRANT_REPEAT`` seconds: a grant
-lost (or sent before the world listened) must not hold the run.
+A reader lets the world run ``window`` steps past the records it holds, renewed every ``every``
+records and sent again every ``GRANT_REPEAT`` seconds (a lost grant must not hold the run).
 """
 
 import math

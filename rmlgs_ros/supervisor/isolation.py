@@ -1,9 +1,8 @@
 """
 Keep each run's DDS traffic to itself: a ROS domain of its own, found with a lock file.
 
-Two runs (or test runs) on one machine each take the lowest free domain ID, held by an ``flock``
-on a file in the temporary directory for as long as the run lasts, and discovery is kept to this
-machine unless asked otherwise.
+A run takes the lowest free domain ID, held by an ``flock`` on a file in the temporary
+directory for as long as it lasts, and keeps discovery to this machine unless asked otherwise.
 """
 
 import fcntl
@@ -80,14 +79,12 @@ def transports_after_crash(env, profile: str, maps: str = '/proc/self/maps') -> 
     """
     Return what a node restarted after a crash adds to ``env``: Fast DDS on UDP alone.
 
-    Fast DDS's shared-memory transport can leave a SIGKILLed process's successor matched but
-    without data from some old peers (eProsima/Fast-DDS#2811, #5053, #5469: a restarted world
-    gets none of the supervisor's grants). rmw_fastrtps sets shared memory and UDP itself
-    under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, whatever the environment says, so there
-    the successor takes the middleware's own settings (``SYSTEM_DEFAULT``) from ``profile``, an
-    XML file that sets up what LOCALHOST does, on UDP alone; on a wider range
-    ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` does it. Nothing when the user chose the transports,
-    or when this process (which has loaded its RMW) does not run Fast DDS (read from ``maps``).
+    Fast DDS's shared memory can leave a SIGKILLed process's successor without data from old peers
+    (eProsima/Fast-DDS#2811, #5053, #5469). Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    rmw_fastrtps sets the transports itself, so the successor takes ``SYSTEM_DEFAULT`` and
+    ``profile`` (an XML file of LOCALHOST's settings on UDP); on a wider range
+    ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. Nothing when the user chose the transports, or when this
+    process does not run Fast DDS (read from ``maps``).
     """
     if any(name in env for name in TRANSPORT_CHOICES):
         return {}

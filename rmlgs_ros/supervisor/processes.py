@@ -1,12 +1,9 @@
 """
 Child processes: start them, respawn them when they die, stop them.
 
-As ros2/launch's ``ExecuteLocal`` keeps the respawn policy on the process, a :class:`Process`
-owns one child's whole life: its command, its log, its :class:`Respawn` policy and its counts.
-Stopping escalates SIGINT -> SIGTERM -> SIGKILL (:class:`StopTimeouts`), sent to the child's
-process group. A child is given the supervisor's pid (``lifecycle.SUPERVISOR_ENV``) and may
-inherit the run's domain lock (``pass_fds``): the domain stays taken until the last process of
-the run has ended. It imports no rclpy (the benchmarks use it too).
+A :class:`Process` owns one child's whole life (as ros2/launch's ``ExecuteLocal``): its command,
+its log, its :class:`Respawn` policy and its counts. Stopping escalates SIGINT -> SIGTERM ->
+SIGKILL to the child's process group. It imports no rclpy (the benchmarks use it too).
 """
 
 import dataclasses
@@ -91,8 +88,7 @@ class Process:
         """
         Watch the process: note its death, respawn it when due; return what happened, if anything.
 
-        A death gives ``died`` (with the respawn delay) or ``gave up`` (no respawn, or too many);
-        a respawn gives ``respawned``.
+        ``died`` (with the respawn delay), ``gave up`` (no respawn, or too many) or ``respawned``.
         """
         now = time.monotonic() if now is None else now
         if self.respawn_at is not None:
@@ -133,8 +129,7 @@ def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts
     """
     Stop processes: SIGINT, then SIGTERM, then SIGKILL; return the last signal each was sent.
 
-    Each signal goes to all at once, to each one's process group (as a terminal sends Ctrl-C),
-    then the wait. Processes that had ended already are not in the result.
+    Each signal goes to every process group at once, then the wait; ended ones are not listed.
     """
     procs = {}
     for p in processes:

@@ -1,17 +1,11 @@
 """
 The supervisor's recorder: the run's topics as a rosbag2 bag in MCAP storage (``--record``).
 
-It records every topic of the wire contract (``rmlgs_ros.contract.topics()``: name and QoS) by
-subscribing with ``raw=True``: the serialized CDR bytes go into the bag as they came, with the
-type the publisher announces on the graph (so the recorder does not care which message types
-the step loop uses), and the real message definitions of std_msgs and geometry_msgs from the
-``rosbags`` library's type store of the running distribution. ``ros2 bag info``, ``ros2 bag
-play`` and Foxglove open the folder; ``rosbags.rosbag2.Reader`` reads it back.
-
-The step loop's topics are volatile: a message sent before the recorder matched its publisher
-is not recorded. So the recorder subscribes to ``step_record`` (which the world counts before
-step 0, ``recorders``) only once it is matched on every other topic that has a publisher, and
-it tells the world how far it may run ahead of it (``grants``).
+It subscribes to every topic of the contract with ``raw=True`` and writes the CDR bytes as they
+came, with the type the publisher announces and the message definitions of the ``rosbags``
+type store. The topics are volatile, so it subscribes to ``step_record`` (which the world
+counts before step 0) only once it is matched on every other topic, and it grants the world how
+far it may run ahead of it.
 """
 
 import importlib

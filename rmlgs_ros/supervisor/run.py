@@ -1,10 +1,8 @@
 """
 One experiment: it starts the run's nodes, follows the run and ends it, whatever happens.
 
-Each node runs in its own process with the run's parameter file (or all in this one,
-``--in-process``). Each event of their processes goes to its handler (``ON_EVENT``). Every
-resource is entered on one ``contextlib.ExitStack``, so each is released once, in reverse order:
-the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its summary.
+Every resource is entered on one ``contextlib.ExitStack``, so each is released once, in reverse
+order: the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its summary.
 """
 
 import contextlib

@@ -1,9 +1,4 @@
-"""
-A run's settings: its instruments, its parameter file, each node's ROS arguments, its domain.
-
-The supervisor and the benchmarks build a run's settings here, so both start the same nodes the
-same way.
-"""
+"""A run's settings: its instruments, its parameter file, each node's ROS arguments, its domain."""
 
 import contextlib
 import dataclasses
@@ -117,10 +112,8 @@ def run_parameters(args, params_file: str, report: RunReport) -> tuple:
     """
     Write the run's parameter file into the report; return its path and the world's section.
 
-    The file is the given one, then the user's own (``args.user_params``: ``--set``, the files
-    and ``-p`` of ``--ros-args``), then this run's settings (resolved from the user's values and
-    flags), each node's in its own ``/**/<node>`` section (on the command line, ``-p`` would lose
-    to a node section of the file).
+    The given file, then the user's values (``args.user_params``), then this run's settings, each
+    node's in its own ``/**/<node>`` section (a ``-p`` would lose to a node section of the file).
     """
     params = merge(load_params(params_file), getattr(args, 'user_params', {}))
     section(params, SHARED)['seed'] = args.seed
@@ -152,9 +145,8 @@ def ros_settings(args, stack: contextlib.ExitStack):
     """
     Return the run's (domain, environment of the nodes, namespace, lock fds).
 
-    By default the environment's domain and discovery range and the root namespace; with
-    ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
-    that inherits the lock fds when it ends), localhost discovery and ``/rmlgs_<pid>_<domain>``.
+    With ``--isolated``: a free domain held by a lock (released when ``stack`` closes, and by each
+    node that inherits its fd when it ends), localhost discovery, ``/rmlgs_<pid>_<domain>``.
     """
     discovery = args.discovery or ('localhost' if args.isolated else None)
     fds = ()

@@ -1,9 +1,8 @@
 """
 ``watch``: a run's progress bar from another terminal, with or without the ros2 command line.
 
-It follows ``performance_data`` of the run in this terminal's ROS domain (``ROS_DOMAIN_ID``)
-and the given namespace: the step of N, steps per second, the time left (tqdm). N is ``--steps``,
-else the world's ``steps`` parameter, asked once. It ends with the run's last step, or Ctrl-C.
+It follows the run's ``performance_data`` in this terminal's ROS domain; N is ``--steps``, else
+the world's ``steps`` parameter.
 """
 
 import argparse
