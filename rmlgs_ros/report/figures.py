@@ -83,15 +83,14 @@ def draw_cumulative(report: Report, curves: Dict[str, Curve], out: str) -> str:
             ax.plot(c.step[keep], c.cumulative[keep], color=COLOURS[name], label=label,
                     linewidth=1.0 if name == 'system' else 1.8,
                     linestyle=':' if name == 'system' else '-')
-        ax.set_ylim(0, 1.02)
-        ax.set_xlim(0, max(1, end - 1))
+        ax.set(ylim=(0, 1.02), xlim=(0, max(1, end - 1)))
         ax.grid(True, alpha=0.3)
-    axes[0].set_xlabel("the run's step (each curve is plotted at the steps its LCS responded)")
-    axes[0].set_ylabel('proportion correct from the start\n(correct / responses of that LCS)')
+    axes[0].set(xlabel="the run's step (each curve is plotted at the steps its LCS responded)",
+                ylabel='proportion correct from the start\n(correct / responses of that LCS)')
     axes[0].legend(loc='lower right', fontsize=9)
     if zoom:
         axes[1].set_title(f'the first {ZOOM} steps', fontsize=10)
-        axes[1].set_xlabel("the run's step")
+        axes[1].set(xlabel="the run's step")
     fig.suptitle('Figure 6: proportion of correct responses from the start\n'
                  + _run_title(report), fontsize=11)
     fig.tight_layout()
@@ -116,13 +115,12 @@ def draw_blocks(report: Report, curves: Dict[str, Curve], out: str) -> str:
             text = f'fewer than {report.block} responses: no complete block'
         ax.text(0.99, 0.06, text, transform=ax.transAxes, ha='right', fontsize=9,
                 bbox={'facecolor': 'white', 'alpha': 0.8, 'edgecolor': 'none'})
-        ax.set_ylim(-0.02, 1.05)
-        ax.set_ylabel(NAMES[name].split(' (')[0] + '\nlast fifty')
+        ax.set(ylim=(-0.02, 1.05), ylabel=NAMES[name].split(' (')[0] + '\nlast fifty')
         ax.axhline(1.0, color='black', linewidth=0.6, alpha=0.4)
         ax.grid(True, alpha=0.3)
-    axes[-1].set_xlim(0, max(1, len(report.steps['step']) - 1))
-    axes[-1].set_xlabel(f"the run's step at which each block of {report.block} responses of "
-                        'that LCS completed')
+    axes[-1].set(xlim=(0, max(1, len(report.steps['step']) - 1)),
+                 xlabel=f"the run's step at which each block of {report.block} responses of "
+                 'that LCS completed')
     fig.suptitle(f'Figure 7: proportion correct in each block of the last {report.block} '
                  f'responses\n{_run_title(report)}', fontsize=11)
     fig.tight_layout()
@@ -139,17 +137,13 @@ def draw_world(report: Report, path: Path, figure: str, which: str, out: str,
     fig_h = max(grid_h, 4.2) + 1.5
     fig = _figure(9.6, fig_h)
     ax = fig.add_axes((0.7 / 9.6, 0.6 / fig_h, grid_w / 9.6, grid_h / fig_h))
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(-0.5, h - 0.5)
-    ax.set_aspect('equal')
-    ax.set_xticks(range(0, w, 2 if w > 12 else 1))
-    ax.set_yticks(range(0, h, 2 if h > 12 else 1))
+    ax.set(xlim=(-0.5, w - 0.5), ylim=(-0.5, h - 0.5), aspect='equal', xlabel='x (east)',
+           ylabel='y (north)', xticks=range(0, w, 2 if w > 12 else 1),
+           yticks=range(0, h, 2 if h > 12 else 1))
     ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
     ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
     ax.grid(True, which='minor', color='#dddddd', linewidth=0.6)
     ax.tick_params(which='minor', length=0)
-    ax.set_xlabel('x (east)')
-    ax.set_ylabel('y (north)')
     d = report.emergency_distance
     ax.add_patch(Rectangle((goal[0] - d - 0.5, goal[1] - d - 0.5), 2 * d + 1, 2 * d + 1,
                            fill=True, facecolor='#fff3c4', edgecolor='#d4a017', linestyle='--',
@@ -312,10 +306,9 @@ def draw_over_seeds(env, variants: Dict[str, Dict[str, Dict[str, Band]]], kind: 
                     label=f'{variant}, {b.runs} runs: {last[-1]:.3f}' if len(last)
                     else variant)
         ax.set_title(NAMES[name], fontsize=10)
-        ax.set_ylim(0, 1.02)
+        ax.set(ylim=(0, 1.02), xlabel="the run's step")
         ax.grid(True, alpha=0.3)
         ax.legend(loc='lower right', fontsize=7)
-        ax.set_xlabel("the run's step")
     for ax in axes[len(names):]:
         ax.axis('off')
     what = ('proportion correct from the start' if kind == 'fig6'
