@@ -38,15 +38,11 @@ def file_parameters(text: Optional[str]) -> dict:
 def grid_size(parameters: Optional[str]) -> Tuple[int, int, Tuple[int, int]]:
     """Return ``(width, height, goal)`` of a parameter file's text (the default if invalid)."""
     values = file_parameters(parameters)
-    width, height, goal = DEFAULT_GRID
-    if isinstance(values.get('world.width'), int) and values['world.width'] > 0:
-        width = values['world.width']
-    if isinstance(values.get('world.height'), int) and values['world.height'] > 0:
-        height = values['world.height']
+    width, height = (v if isinstance(v, int) and v > 0 else default for v, default in
+                     zip((values.get('world.width'), values.get('world.height')), DEFAULT_GRID))
     cell = values.get('world.goal')
-    if isinstance(cell, list) and len(cell) == 2 and all(isinstance(v, int) for v in cell):
-        goal = (cell[0], cell[1])
-    return width, height, goal
+    ok = isinstance(cell, list) and len(cell) == 2 and all(isinstance(v, int) for v in cell)
+    return width, height, tuple(cell) if ok else DEFAULT_GRID[2]
 
 
 class ReportError(ValueError):
@@ -82,15 +78,28 @@ def _read_json(path: str, required: bool):
         raise ReportError(f'{os.path.basename(path)} is unreadable: {e}') from None
 
 
-def read_steps(path: str) -> Dict[str, np.ndarray]:
-    """Read ``steps.csv`` into one numpy array per column (``robots``: shape (steps, k, 2))."""
+def _csv(path: str, required: bool = False) -> Optional[list]:
+    """Return the rows of one of the report's CSV files (None: an optional one is missing)."""
+    name = os.path.basename(path)
     try:
         with open(path, newline='') as f:
-            rows = list(csv.reader(f))
+            return list(csv.reader(f))
     except FileNotFoundError:
-        raise ReportError('no steps.csv') from None
+        if required:
+            raise ReportError(f'no {name}') from None
+        return None
     except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ReportError(f'steps.csv is unreadable: {e}') from None
+        raise ReportError(f'{name} is unreadable: {e}') from None
+
+
+def _dicts(rows: list) -> List[dict]:
+    """Return the rows after the header as dicts of the header's names."""
+    return [dict(zip(rows[0], row)) for row in rows[1:]]
+
+
+def read_steps(path: str) -> Dict[str, np.ndarray]:
+    """Read ``steps.csv`` into one numpy array per column (``robots``: shape (steps, k, 2))."""
+    rows = _csv(path, required=True)
     header = rows[0] if rows else []
     missing = [c for c in STEP_COLUMNS if c not in header]
     if missing:
@@ -122,67 +131,50 @@ def read_steps(path: str) -> Dict[str, np.ndarray]:
 
 def read_episodes(path: str, first: int, last: int) -> List[dict]:
     """Read ``episodes.csv``: the episodes that ended within steps ``first`` to ``last``."""
-    episodes = []
-    try:
-        with open(path, newline='') as f:
-            reader = csv.DictReader(f)
-            if not set(EPISODE_COLUMNS) <= set(reader.fieldnames or ()):
-                raise ReportError('episodes.csv does not have the episode columns')
-            for row in reader:
-                episode = {'episode': int(row['episode']), 'outcome': row['outcome'],
-                           'steps': int(row['steps']), 'end_step': int(row['end_step'])}
-                if first <= episode['end_step'] <= last:
-                    episodes.append(episode)
-    except FileNotFoundError:
+    rows = _csv(path)
+    if rows is None:
         return []
-    except (OSError, UnicodeDecodeError, csv.Error, ValueError, TypeError) as e:
+    if not set(EPISODE_COLUMNS) <= set(rows[0] if rows else ()):
+        raise ReportError('episodes.csv does not have the episode columns')
+    try:
+        episodes = [{'episode': int(row['episode']), 'outcome': row['outcome'],
+                     'steps': int(row['steps']), 'end_step': int(row['end_step'])}
+                    for row in _dicts(rows)]
+    except (KeyError, ValueError) as e:
         raise ReportError(f'episodes.csv is unreadable: {e}') from None
-    episodes.sort(key=lambda e: e['end_step'])
-    return episodes
+    return sorted((e for e in episodes if first <= e['end_step'] <= last),
+                  key=lambda e: e['end_step'])
 
 
 def read_population(path: str) -> Dict[str, Dict[str, np.ndarray]]:
     """Read ``population.csv``: lcs -> column -> array ({} when there is no file)."""
-    try:
-        with open(path, newline='') as f:
-            rows = list(csv.DictReader(f))
-    except FileNotFoundError:
-        return {}
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ReportError(f'population.csv is unreadable: {e}') from None
     result: Dict[str, Dict[str, list]] = {}
     try:
-        for row in rows:
+        for row in _dicts(_csv(path) or []):
             columns = result.setdefault(row['lcs'], {})
             for key in POPULATION_FIELDS[1:]:  # after the lcs, the numbers
                 columns.setdefault(key, []).append(float(row[key]))
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, ValueError) as e:
         raise ReportError(f'population.csv has a malformed row: {e}') from None
     return {lcs: {k: np.array(v) for k, v in columns.items()} for lcs, columns in result.items()}
 
 
-def parameters_text(folder: str) -> str:
-    """Return the run's parameter file, ``parameters.yaml`` ('' if there is none)."""
-    try:
-        with open(os.path.join(folder, 'parameters.yaml')) as f:
-            return f.read()
-    except (OSError, UnicodeDecodeError):
-        return ''
-
-
 def run_geometry(folder: str):
     """Return the run's grid width, height, goal, emergency distance and block size."""
-    text = parameters_text(folder)
-    width, height, goal = grid_size(text)
+    try:
+        with open(os.path.join(folder, 'parameters.yaml')) as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError):
+        text = ''
     values = file_parameters(text)
     try:
         emergency = int(values.get('world.emergency_distance', 4))
         block = int(values.get('trainer.block', 50))
     except (TypeError, ValueError) as e:
         raise ReportError(f'the world parameters are invalid: {e}') from None
-    if width < 1 or height < 1 or len(goal) != 2 or block < 1:
+    if block < 1:
         raise ReportError('the world parameters are invalid')
-    return width, height, goal, emergency, block
+    return (*grid_size(text), emergency, block)
 
 
 def load_report(folder: str) -> Report:
