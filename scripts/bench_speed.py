@@ -30,8 +30,6 @@ PAYLOAD = 'step=123456 bits=10100'
 STALL = 20.0  # seconds without a step: a ring or skeleton run lost a message (run it again)
 
 
-# --- (i) the pure core, (ii) and (iii) the supervisor --------------------------------------
-
 def bench_pure(steps: int, env_type: int, seed: int) -> float:
     """Run the pure core loop; return its steps per second."""
     from rmlgs_ros.core.experiment import Experiment
@@ -50,8 +48,6 @@ def bench_supervisor(args, in_process: bool):
                                    poll=peaks)
     return rate, peaks.by_name()
 
-
-# --- the ceilings: plain rclpy nodes passing messages, no work ------------------------------
 
 # A pattern: node -> {topic it takes: topics it then publishes on it}. The first node drives:
 # once every one of its inputs came, the step is done and it publishes the next step's first
@@ -262,8 +258,6 @@ def bench_pattern(pattern: str, hops: int, steps: int, processes: bool, timeout:
         raise RuntimeError(f'{pattern} driver exited {code}: {text[-1000:]}')
     return json.loads(text.strip().splitlines()[-1])['rate'], peaks.by_name()
 
-
-# --- the runs and the report ----------------------------------------------------------------
 
 def arguments() -> benchlib.Arguments:
     """Return the command line: the benchmark's, and the pattern processes' (hidden)."""

@@ -48,15 +48,11 @@ def render(record: dict, width: int, height: int, goal, trail: Iterable = ()) ->
     for i, robot in enumerate(robots):
         put(robot, robot_glyph(i, len(robots), i == active))
     pad = len(str(height - 1))
-    lines = [status_line(record)]
-    lines.append(' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+')
-    for y in range(height - 1, -1, -1):
-        lines.append(f'{y:>{pad}} | ' + ''.join(cells[y]) + '|')
-    lines.append(' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+')
+    border = ' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+'
     ticks = ''.join(f'{x:<2}' if x % 5 == 0 else '  ' for x in range(width))
-    lines.append(' ' * (pad + 3) + ticks.rstrip())
-    lines.append(LEGEND)
-    return '\n'.join(lines)
+    return '\n'.join([status_line(record), border,
+                      *(f'{y:>{pad}} | ' + ''.join(cells[y]) + '|' for y in range(height)[::-1]),
+                      border, ' ' * (pad + 3) + ticks.rstrip(), LEGEND])
 
 
 def status_line(record: dict) -> str:
@@ -100,19 +96,18 @@ def move_trail(before: dict, after: dict) -> list:
     return marks
 
 
+def _jump(a, b) -> int:
+    """Return how many cells apart two cells are (the larger of the two axes)."""
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
+
+
 def same_episode(before: dict, after: dict) -> bool:
     """Whether two consecutive records can belong to one episode (no reset between them)."""
-    if len(before['robots']) != len(after['robots']):
-        return False
-    light, new_light = _cell(before['light']), _cell(after['light'])
-    if max(abs(light[0] - new_light[0]), abs(light[1] - new_light[1])) > 1:
-        return False
     i = before.get('active', 0)
-    for j, (old, new) in enumerate(zip(before['robots'], after['robots'])):
-        jump = max(abs(old[0] - new[0]), abs(old[1] - new[1]))
-        if jump > (2 if j == i else 0):
-            return False
-    return True
+    return len(before['robots']) == len(after['robots']) \
+        and _jump(_cell(before['light']), _cell(after['light'])) <= 1 \
+        and all(_jump(old, new) <= (2 if j == i else 0)
+                for j, (old, new) in enumerate(zip(before['robots'], after['robots'])))
 
 
 class LiveView:
