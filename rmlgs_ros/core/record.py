@@ -60,9 +60,7 @@ def check_applied(robot, light, applied: dict) -> dict:
     light's cell stop it), none on the other; the light ended at most a cell from where it was.
     """
     move = applied.get('applied') if isinstance(applied, dict) else None
-    if not (isinstance(move, list) and len(move) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) and abs(v) <= MAX_STEP
-                    for v in move)):
+    if not (isinstance(move, list) and len(move) == 2 and all(_count(v, -MAX_STEP) for v in move)):
         raise ValueError(f'applied {move!r:.40} is not a move [dx, dy]')
     cells = max(abs(move[0]), abs(move[1]))
     if any(v and abs(v) != cells for v in move):
@@ -189,10 +187,13 @@ def disagreements(record: dict, previous: Optional[dict] = None) -> list:
     return found
 
 
+def _count(value, low: int = 0) -> bool:
+    """Whether ``value`` is an integer (not a bool) from ``low`` to ``MAX_STEP``."""
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= MAX_STEP
+
+
 def _cell(value, what: str) -> tuple:
-    if not (isinstance(value, list) and len(value) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_STEP
-                    for v in value)):
+    if not (isinstance(value, list) and len(value) == 2 and all(map(_count, value))):
         raise ValueError(f'{what} {value!r:.40} is not a cell')
     return tuple(value)
 
@@ -247,7 +248,7 @@ def check_record(record, previous: Optional[dict] = None, options=None) -> dict:
         got = sorted(record) if isinstance(record, dict) else type(record).__name__
         raise ValueError(f'record fields {got}: expected {list(FIELDS)}')
     step = record['step']
-    if not (isinstance(step, int) and not isinstance(step, bool) and 0 <= step <= MAX_STEP):
+    if not _count(step):
         raise ValueError(f'record step {step!r:.40} is out of range')
     goal, light = _cell(record['goal'], 'goal'), _cell(record['light'], 'light')
     robots = record['robots']
