@@ -102,10 +102,11 @@ class Experiment:
         LCS-C's (the record's ``lcs_c_reward``), and the trainer pays only the acting LCS, for
         the whole step. The measures do not change with the credit.
         """
-        if self.options.architecture == 'flat':
-            record = self._flat_step()
-        else:
-            record = self._hierarchy_step()
+        flat = self.options.architecture == 'flat'
+        record, outcome = self._flat_step() if flat else self._hierarchy_step()
+        if outcome:
+            self.program.episode_end(outcome)
+            record['outcome'] = outcome
         for name, lcs in self.lcs.items():
             cycles = lcs.system.counters['cycles']
             if cycles and cycles % self.options.population_period == 0 \
@@ -115,7 +116,7 @@ class Experiment:
                                                       lcs.offspring_winners))
         return record
 
-    def _hierarchy_step(self) -> dict:
+    def _hierarchy_step(self) -> tuple:
         world, program = self.world, self.program
         step, state, observation = world.step, world.state(), world.observation()
         options = self.options
@@ -140,15 +141,11 @@ class Experiment:
         program.score(ok_switch, lcs, ok_move)
         move, cells = move_of(action), SPECS[lcs].cells
         result = world.apply(move, cells)
-        record = make_record(step, state, observation, decision, lcs, action, rewards,
-                             (ok_switch is not False, ok_move),
-                             applied_fields(move, cells, result.robot, result.light))
-        if result.outcome:
-            program.episode_end(result.outcome)
-            record['outcome'] = result.outcome
-        return record
+        return make_record(step, state, observation, decision, lcs, action, rewards,
+                           (ok_switch is not False, ok_move),
+                           applied_fields(move, cells, result.robot, result.light)), result.outcome
 
-    def _flat_step(self) -> dict:
+    def _flat_step(self) -> tuple:
         world, program = self.world, self.program
         step, state, observation = world.step, world.state(), world.observation()
         flat = self.lcs[FLAT]
@@ -159,12 +156,8 @@ class Experiment:
         program.score_flat(ok)
         move, cells = move_and_cells(FLAT, action)
         result = world.apply(move, cells)
-        record = flat_record(step, state, observation, action, reward,
-                             applied_fields(move, cells, result.robot, result.light))
-        if result.outcome:
-            program.episode_end(result.outcome)
-            record['outcome'] = result.outcome
-        return record
+        return flat_record(step, state, observation, action, reward,
+                           applied_fields(move, cells, result.robot, result.light)), result.outcome
 
     def run(self, steps: int, on_record: Optional[Callable[[dict], None]] = None) -> dict:
         """Run ``steps`` steps; return the trainer's summary."""
