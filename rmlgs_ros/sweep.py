@@ -15,6 +15,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import statistics
 import sys
 import tarfile
 import tempfile
@@ -398,22 +399,17 @@ def main(argv=None) -> int:
     return 0
 
 
+def _median(values) -> str:
+    values = [v for v in values if v is not None]
+    return f'{statistics.median(values):.3f}' if values else '-'
+
+
 def summary_lines(summaries: List[dict]) -> List[str]:
     """Return one line per (variant, env type): median system P, last50 and catch rate."""
-    import statistics
     groups: Dict[tuple, List[dict]] = {}
     for s in summaries:
-        key = (s['architecture'], s['schedule'], s['credit'], s['preset'], s['params'],
-               s['env_type'])
-        groups.setdefault(key, []).append(s)
-    lines = []
-    for key, runs in groups.items():
-        def median(values):
-            values = [v for v in values if v is not None]
-            return f'{statistics.median(values):.3f}' if values else '-'
-        p = median(r['performance']['system']['cumulative'] for r in runs)
-        last = median(r['performance']['system']['last_block'] for r in runs)
-        catch = median(r['catch_rate'] for r in runs)
-        lines.append(f'  {"/".join(key[:5])} env {key[5]}: {len(runs)} runs, median system '
-                     f'P {p}, last50 {last}, catch rate {catch}')
-    return lines
+        groups.setdefault(tuple(s[k] for k in (*KEYS[2:7], 'env_type')), []).append(s)
+    return [f'  {"/".join(key[:5])} env {key[5]}: {len(runs)} runs, median system P '
+            f'{_median(r["performance"]["system"]["cumulative"] for r in runs)}, last50 '
+            f'{_median(r["performance"]["system"]["last_block"] for r in runs)}, catch rate '
+            f'{_median(r["catch_rate"] for r in runs)}' for key, runs in groups.items()]
