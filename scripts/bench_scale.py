@@ -12,13 +12,13 @@ supervised run's processes (docs/results.md).
                          [--repeats 3] [--supervisor-args ARGS] [--json PATH]
 """
 
+import concurrent.futures
 import multiprocessing
 import os
 import resource
 import statistics
 import sys
 import tempfile
-import threading
 import time
 
 import benchlib
@@ -37,24 +37,20 @@ def steps_for(n: int, steps: int) -> int:
 
 
 def pure_run(n: int, env_type: int, steps: int, seed: int):
-    """Run the pure core once with full stores of ``n`` rules; return (steps/s, P, sizes)."""
+    """Run the pure core with full stores of ``n`` rules; return (steps/s, P, sizes, peak MB)."""
     experiment = Experiment(WorldConfig(env_type=env_type), params={
         name: Params(initial_size=n, max_size=n) for name in SPECS}, seed=seed)
     start = time.perf_counter()
     summary = experiment.run(steps)
     return (steps / (time.perf_counter() - start), summary['performance']['system']['cumulative'],
-            {name: lcs.system.size for name, lcs in experiment.lcs.items()})
+            {name: lcs.system.size for name, lcs in experiment.lcs.items()},
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
-def peak_mb() -> float:
-    """Return this process's peak resident memory (MB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def pure_point(n: int, env_type: int, steps: int, seed: int, repeats: int):
-    """Return ``repeats`` runs of :func:`pure_run` and their peak MB, in a process of their own."""
+def pure_point(n: int, env_type: int, steps: int, seed: int):
+    """Return :func:`pure_run` run in a process of its own."""
     with multiprocessing.get_context('spawn').Pool(1) as pool:
-        return pool.starmap(pure_run, [(n, env_type, steps, seed)] * repeats), pool.apply(peak_mb)
+        return pool.apply(pure_run, (n, env_type, steps, seed))
 
 
 def supervised(steps: int, env_type: int, seed: int, extra, lcs=None):
@@ -64,23 +60,18 @@ def supervised(steps: int, env_type: int, seed: int, extra, lcs=None):
     return rate, peaks.mb
 
 
-def concurrent(count: int, steps: int, seed: int, extra):
+def at_once(count: int, steps: int, seed: int, extra):
     """Run ``count`` supervised runs at once (seeds ``seed``...); return those that ended well."""
-    results = [None] * count
-
     def one(i):
         try:
-            results[i] = supervised(steps, 1, seed + i, extra)
+            return supervised(steps, 1, seed + i, extra)
         except RuntimeError as e:  # a failed run is said and left out
             lines = str(e).splitlines()
             print(f'  run {i + 1} of {count} failed: '
                   f'{next((x for x in lines if x.startswith("error:")), lines[0])}', flush=True)
-    threads = [threading.Thread(target=one, args=(i,)) for i in range(count)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    return [r for r in results if r]
+            return None
+    with concurrent.futures.ThreadPoolExecutor(count) as pool:
+        return [r for r in pool.map(one, range(count)) if r]
 
 
 def by_rules(args, extra) -> list:
@@ -96,14 +87,14 @@ def by_rules(args, extra) -> list:
             steps, lcs = steps_for(n, args.steps), {'initial_size': n, 'max_size': n}
             pure, nodes = [], []
             for _ in range(args.repeats):
-                pure.append(pure_point(n, env_type, steps, args.seed, 1))
+                pure.append(pure_point(n, env_type, steps, args.seed))
                 nodes.append(supervised(steps, env_type, args.seed, ['--in-process', *extra],
                                         lcs))
-            rates = [p[0][0][0] for p in pure]
+            rates = [p[0] for p in pure]
             row = {'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
                    'steps': steps, 'pure': statistics.median(rates), 'pure_runs': rates,
-                   'pure_mb': max(p[1] for p in pure), 'system_P': pure[0][0][0][1],
-                   'store_sizes_at_end': pure[0][0][0][2],
+                   'pure_mb': max(p[3] for p in pure), 'system_P': pure[0][1],
+                   'store_sizes_at_end': pure[0][2],
                    'in_process': statistics.median(r for r, _ in nodes),
                    'in_process_runs': [r for r, _ in nodes],
                    'in_process_mb': max(mb for _, mb in nodes),
@@ -182,7 +173,7 @@ def main(argv=None):
     rules, checkpoints = by_rules(args, extra), checkpoint_costs(args.sizes)
     runs = []
     for count in args.runs:
-        ended = concurrent(count, args.steps, args.seed, extra)
+        ended = at_once(count, args.steps, args.seed, extra)
         results = ended or [(0.0, 0.0)]
         runs.append({'runs': count, 'steps': args.steps, 'ended': len(ended),
                      'per_run': statistics.median(r[0] for r in results),
