@@ -95,9 +95,6 @@ class _Table:
         self.csv.writerow(row)
         self.file.flush()
 
-    def close(self) -> None:
-        self.file.close()
-
 
 class RunReport:
     """
@@ -152,7 +149,7 @@ class RunReport:
         """Close the tables and write the summary (``ReportWriteError`` if it cannot be)."""
         for table in self._tables.values():
             try:
-                table.close()
+                table.file.close()
             except OSError:
                 pass  # its last row was refused already (and reported)
         try:

@@ -38,10 +38,6 @@ class Respawn:
     fatal: tuple = ()         # exit statuses that are not respawned (a respawn would fail too)
     env: Dict[str, str] = dataclasses.field(default_factory=dict)  # added for a respawn
 
-    def delay_of(self, retry: int) -> float:
-        """Return the delay before respawn number ``retry`` (0 for the first)."""
-        return min(self.delay * 2 ** retry, self.max_delay)
-
 
 @dataclasses.dataclass
 class Event:
@@ -106,7 +102,7 @@ class Process:
                 or code in self.respawn.fatal:
             self.gave_up = True
             return Event('gave up', code)
-        delay = self.respawn.delay_of(self.retries)
+        delay = min(self.respawn.delay * 2 ** self.retries, self.respawn.max_delay)
         self.respawn_at = now + delay
         return Event('died', code, delay)
 
