@@ -5,6 +5,7 @@ A supervised child finds the supervisor's pid in ``RMLGS_SUPERVISOR_PID``; :func
 makes sure that no node outlives its supervisor, even one that was SIGKILLed.
 """
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -74,10 +75,8 @@ def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
     if pid is None:
         return False
     if sys.platform.startswith('linux'):
-        try:
+        with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
     threading.Thread(target=_watch_parent, args=(pid, sig, grace, period), daemon=True,
                      name='die_with_parent').start()
     return True

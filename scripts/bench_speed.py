@@ -82,32 +82,24 @@ def _messages(topics):
     from rmlgs_ros import contract, conversions as cv
     from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
     from std_msgs.msg import String
-    state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}
-    build = {
-        'observation': lambda: cv.bits_to_ros(123456, '10100'),
-        'world_state': lambda: cv.state_to_ros(123456, state),
-        'lcs_c/action': lambda: cv.bits_to_ros(123456, '0'),
-        'lcs_1/input': lambda: cv.bits_to_ros(123456, '0100'),
-        'lcs_1/action': lambda: cv.bits_to_ros(123456, '0100'),
-        'lcs_1/cmd_move': lambda: cv.move_to_ros(123456, (1, 0), 1),
-        'lcs_c/reward': lambda: cv.reward_to_ros(123456, 3.0),
-        'lcs_1/reward': lambda: cv.reward_to_ros(123456, 3.0),
-        'step_done': lambda: cv.step_done_to_ros(123456),
-        'applied': lambda: cv.applied_to_ros(123456, {'applied': (1, 0), 'robot_after': (1, 0),
-                                                      'light_after': (3, 4)}),
-        'step_record': lambda: String(data=RECORD),
-        'performance': lambda: String(data=performance_line(
-            123456, ReinforcementProgram().summary())),
-        'performance_data': lambda: cv.performance_to_ros(
-            123456, ReinforcementProgram().summary()),
-    }
-    out = {}
-    for topic in topics:
-        if topic in contract.TOPICS:
-            out[topic] = (contract.TOPICS[topic], build[topic]())
-        else:  # the ring
-            out[topic] = ((String, contract.STEP_QOS), String(data=PAYLOAD))
-    return out
+    state, summary = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}, \
+        ReinforcementProgram().summary()
+    applied = {'applied': (1, 0), 'robot_after': (1, 0), 'light_after': (3, 4)}
+    built = {'observation': cv.bits_to_ros(123456, '10100'),
+             'world_state': cv.state_to_ros(123456, state),
+             'lcs_c/action': cv.bits_to_ros(123456, '0'),
+             'lcs_1/input': cv.bits_to_ros(123456, '0100'),
+             'lcs_1/action': cv.bits_to_ros(123456, '0100'),
+             'lcs_1/cmd_move': cv.move_to_ros(123456, (1, 0), 1),
+             'lcs_c/reward': cv.reward_to_ros(123456, 3.0),
+             'lcs_1/reward': cv.reward_to_ros(123456, 3.0),
+             'step_done': cv.step_done_to_ros(123456),
+             'applied': cv.applied_to_ros(123456, applied),
+             'step_record': String(data=RECORD),
+             'performance': String(data=performance_line(123456, summary)),
+             'performance_data': cv.performance_to_ros(123456, summary)}
+    return {topic: (contract.TOPICS[topic], built[topic]) if topic in contract.TOPICS
+            else ((String, contract.STEP_QOS), String(data=PAYLOAD)) for topic in topics}
 
 
 def _pattern_node(context, pattern: str, hops: int, name: str, namespace: str, on_count=None):

@@ -1,6 +1,7 @@
 """What the benchmarks share: the command line, the machine line, supervisor runs, peak memory."""
 
 import argparse
+import contextlib
 import glob
 import json
 import os
@@ -50,12 +51,10 @@ def write_json(path, data: dict) -> None:
 def machine() -> dict:
     """Return the machine, the Python and the code a benchmark runs on."""
     model = '?'
-    try:
+    with contextlib.suppress(OSError):
         with open('/proc/cpuinfo') as f:
             model = next((line.split(':', 1)[1].strip() for line in f
                           if line.startswith('model name')), model)
-    except OSError:
-        pass
     return {'nproc': os.cpu_count(), 'cpu': model, 'python': platform.python_version(),
             'ros_distro': os.environ.get('ROS_DISTRO'), 'executable': sys.executable,
             'code': code_version()}

@@ -6,6 +6,7 @@ its log, its :class:`Respawn` policy and its counts. Stopping escalates SIGINT -
 SIGKILL to the child's process group. It imports no rclpy (the benchmarks use it too).
 """
 
+import contextlib
 import dataclasses
 import os
 import shutil
@@ -137,28 +138,22 @@ def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts
                       (signal.SIGKILL, timeouts.sigkill)):
         running = [n for n, p in procs.items() if p.poll() is None]
         for name in running:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(procs[name].pid, sig)
-            except (ProcessLookupError, PermissionError):
-                pass
             how[name] = sig.name
         deadline = time.monotonic() + wait
         for name in running:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 procs[name].wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
     return how
 
 
 def find_executable(package: str, name: str) -> str:
     """Return the executable ``name`` of ``package``: lib/<package>/ (ROS), else a sibling."""
     candidates = []
-    try:
+    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
         from ament_index_python.packages import get_package_prefix
         candidates.append(os.path.join(get_package_prefix(package), 'lib', package, name))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
     candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
                    os.path.join(os.path.dirname(sys.executable), name)]
     for path in candidates:

@@ -29,11 +29,9 @@ class SetupError(Exception):
 def share_file(*parts) -> str:
     """Return a file of the package's share folder (installed, or in the source checkout)."""
     candidates = []
-    try:
+    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
         from ament_index_python.packages import get_package_share_directory
         candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
     candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
     candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
     for path in candidates:
