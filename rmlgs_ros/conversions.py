@@ -9,6 +9,7 @@ one read back may carry that layout or none. The types are in ``rmlgs_ros.contra
 from __future__ import annotations
 
 from array import array
+import functools
 import math
 import os
 from typing import Dict, Sequence, Tuple
@@ -140,13 +141,16 @@ def bits_from_ros(msg: UInt32MultiArray, length: int) -> Tuple[int, str]:
 
 
 def _value_to_ros(step: int, value: float, name: str) -> Float64MultiArray:
+    """Return the message ``[step, value]`` of ``name`` (a reward, a payment)."""
     _check_step_arg(step)
     if not math.isfinite(value):
         raise ValueError(f'{name} {value!r} is not finite')
     return _array(Float64MultiArray, 'd', LAYOUTS[name], (step, value))
 
 
-def _value_from_ros(msg: Float64MultiArray, limit: float, name: str) -> Tuple[int, float]:
+def _value_from_ros(msg: Float64MultiArray, limit: float = math.inf, *,
+                    name: str) -> Tuple[int, float]:
+    """Return ``(step, value)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
     data = _data(msg, LAYOUTS[name], name)
     step, value = _step(data[0], name), float(data[1])
     if not math.isfinite(value) or abs(value) > limit:
@@ -154,24 +158,11 @@ def _value_from_ros(msg: Float64MultiArray, limit: float, name: str) -> Tuple[in
     return step, value
 
 
-def reward_to_ros(step: int, reward: float) -> Float64MultiArray:
-    """Return the message of the reward (> 0) or punishment (< 0) for ``step``."""
-    return _value_to_ros(step, reward, 'reward')
-
-
-def reward_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[int, float]:
-    """Return ``(step, reward)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
-    return _value_from_ros(msg, limit, 'reward')
-
-
-def payment_to_ros(step: int, amount: float) -> Float64MultiArray:
-    """Return the message of what the acting LCS's winner pays LCS-C's for ``step``."""
-    return _value_to_ros(step, amount, 'payment')
-
-
-def payment_from_ros(msg: Float64MultiArray, limit: float = math.inf) -> Tuple[int, float]:
-    """Return ``(step, amount)``; raise ``ValueError`` if malformed, not finite or > ``limit``."""
-    return _value_from_ros(msg, limit, 'payment')
+# The reward (> 0) or punishment (< 0) for a step; what the acting LCS's winner pays LCS-C's.
+reward_to_ros = functools.partial(_value_to_ros, name='reward')
+reward_from_ros = functools.partial(_value_from_ros, name='reward')
+payment_to_ros = functools.partial(_value_to_ros, name='payment')
+payment_from_ros = functools.partial(_value_from_ros, name='payment')
 
 
 def population_to_ros(row: dict) -> Float64MultiArray:
