@@ -123,10 +123,9 @@ def main(argv=None):
     for run, name in zip(runs, names):
         run['variant'] = name
     print('Definitions: ' + DEFINITION)
-    print()
-    print('\n'.join(table(runs, args.env_types, args.variants, args.steps)))
-    print()
-    print('Paired on the same world seeds (system mistakes, first perfect system block):')
+    print('', *table(runs, args.env_types, args.variants, args.steps), '',
+          'Paired on the same world seeds (system mistakes, first perfect system block):',
+          sep='\n')
     for other in ('flat', 'modular', 'bucket_brigade'):
         if 'hierarchy' in args.variants and other in args.variants:
             print('\n'.join(paired(runs, args.env_types, 'hierarchy', other)))

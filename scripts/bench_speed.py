@@ -316,8 +316,7 @@ def measure(args) -> dict:
 
 def print_rates(runs: dict, ratios: dict, hops: int) -> None:
     """Print the table of steps per second and the ratios."""
-    print()
-    print(f'{"what":<58} {"steps/s":>8}  {"runs":<20}')
+    print(f'\n{"what":<58} {"steps/s":>8}  {"runs":<20}')
     print('-' * 90)
     rows = [('pure', '(i) pure core loop (Experiment, no ROS)'),
             ('in_process', '(ii) 5 nodes + supervisor, one process, one executor'),
@@ -331,8 +330,7 @@ def print_rates(runs: dict, ratios: dict, hops: int) -> None:
     for key, label in rows:
         rates = ' '.join(f'{v:.0f}' for v in runs[key]['rates'])
         print(f'{label:<58} {runs[key]["median"]:>8.0f}  {rates:<20}')
-    print()
-    print(f'(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
+    print(f'\n(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
           f'{ratios["processes"]:.2f}')
     print(f'(ii) / skeleton = {ratios["in_process_vs_skeleton"]:.2f}   (iii) / skeleton = '
           f'{ratios["processes_vs_skeleton"]:.2f}')
@@ -359,8 +357,7 @@ def print_notes(ratios: dict, holds: dict, hops: int) -> None:
 
 def print_memory(runs: dict) -> None:
     """Print the peak memory of each ROS case's processes."""
-    print()
-    print('Peak memory (VmHWM, MiB, median of the runs)')
+    print('\nPeak memory (VmHWM, MiB, median of the runs)')
     for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',
                 'skeleton_in_process', 'skeleton_processes'):
         peak = runs[key]['peak_kib']
