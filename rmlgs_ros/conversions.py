@@ -273,11 +273,7 @@ def performance_to_ros(step: int, summary: dict) -> Float64MultiArray:
 
 
 def performance_from_ros(msg: Float64MultiArray) -> dict:
-    """
-    Return ``{'step', <measure>: (all, last50), 'episodes', 'caught', 'catch_rate'}``.
-
-    The measures are the hierarchy's or the flat architecture's (told by the length).
-    """
+    """Return ``{'step', <measure>: (all, last50), 'episodes', 'caught', 'catch_rate'}``."""
     data = list(msg.data)
     layout = next((n for n in PERFORMANCE_MEASURES if len(FIELDS[n]) == len(data)), None)
     if layout is None:

@@ -247,11 +247,7 @@ def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
 
 def run_jobs(jobs: List[Job], workers: int = 1, progress: bool = True,
              client=None) -> List[dict]:
-    """
-    Run the jobs in a pool of ``workers`` or on ``client``'s Dask cluster (closed at the end).
-
-    Return the summaries in job order.
-    """
+    """Run the jobs in a pool of ``workers`` or on ``client``'s Dask cluster; return summaries."""
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit='run', disable=not progress, file=sys.stderr,
                dynamic_ncols=True)

@@ -160,11 +160,7 @@ def _connect(executor, graph, pattern: str, nodes: dict, namespace: str) -> None
 
 
 def pattern_driver(args) -> float:
-    """
-    Run the driver (and, with ``--local``, every node of the pattern on the same executor).
-
-    Return steps per second: each step is one message round the critical path.
-    """
+    """Run the driver (``--local``: with every node of the pattern); return its steps/s."""
     import rclpy
     from rclpy.task import Future
     from rmlgs_ros.nodes.base import make_executor, spin_for
@@ -263,9 +259,8 @@ def arguments() -> benchlib.Arguments:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
     parser.add_argument('--hops', type=int, default=HOPS,
-                        help=f'hops of the ceiling ring (default {HOPS}, the ring the targets '
-                        'are set against; a step has 5: world -> lcs_c -> lcs_x -> world -> '
-                        'trainer -> world)')
+                        help=f'hops of the ceiling ring (default {HOPS}: the targets are set '
+                        'against it)')
     # The pattern's own processes (used by this script itself).
     parser.add_argument('--pattern', choices=sorted(patterns(HOPS)), help=argparse.SUPPRESS)
     parser.add_argument('--pattern-driver', action='store_true', help=argparse.SUPPRESS)

@@ -154,11 +154,7 @@ def start(name: str, argv: list, env: dict = None, log_path: str = None) -> Proc
 
 
 def wait(main: Process, timeout: float, poll=None, others=()) -> int:
-    """
-    Wait for ``main`` to end, calling ``poll(processes)`` every 0.1 s; return its exit status.
-
-    Then ``main`` and ``others`` are stopped (SIGINT, SIGTERM, SIGKILL), the ones still running.
-    """
+    """Wait for ``main`` (``poll`` every 0.1 s), stop it and ``others``; return its exit status."""
     deadline = time.monotonic() + timeout
     try:
         while main.returncode is None:
@@ -177,8 +173,8 @@ def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(
     """
     Run the supervisor once, isolated, with ``extra`` arguments; return its steps per second.
 
-    ``lcs``: ``lcs.*`` values for every LCS; ``poll``: see :func:`wait`. The steps done and the
-    number of robots of the run are checked.
+    ``lcs``: ``lcs.*`` values for every LCS; ``poll``: see :func:`wait`. Its steps and robots are
+    checked.
     """
     from rmlgs_ros.core.world import ENV_TYPES
     with tempfile.TemporaryDirectory(prefix='bench_') as tmp:

@@ -139,11 +139,7 @@ def _whole_states(path, last: int) -> list:
 
 
 def read_journal(path, last: int = 1) -> list:
-    """
-    Return the last ``last`` whole states of a journal, oldest first; ``ValueError`` if none.
-
-    A journal with no whole state left falls back to its previous version.
-    """
+    """Return the last ``last`` whole states of a journal (or its previous file), oldest first."""
     for candidate in (path, previous(path)):
         states = _whole_states(candidate, last)
         if states:
@@ -152,11 +148,7 @@ def read_journal(path, last: int = 1) -> list:
 
 
 def write_text(path, text, fsync: bool = False, keep_previous: bool = False) -> None:
-    """
-    Write ``text`` (str or bytes) to ``path`` atomically: a temporary file, ``fsync``, a rename.
-
-    ``keep_previous`` keeps the file it replaces as ``previous(path)`` (a hard link).
-    """
+    """Write ``text`` (str or bytes) atomically; ``keep_previous``: keep the old file too."""
     path = os.fspath(path)
     folder = os.path.dirname(path) or '.'
     os.makedirs(folder, exist_ok=True)

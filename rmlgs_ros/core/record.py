@@ -30,11 +30,7 @@ def applied_fields(move, cells: int, robot, light) -> dict:
 
 def make_record(step: int, state: dict, observation: str, decision: str, lcs: str, action: str,
                 rewards, correct, applied: dict) -> dict:
-    """
-    Return the record of a step: positions, messages, decisions, actions, rewards, verdicts.
-
-    ``applied``: what the world applied in that step (``applied_fields``).
-    """
+    """Return the record of a step (``applied``: what the world applied, ``applied_fields``)."""
     return {'step': step,
             'goal': list(state['goal']), 'light': list(state['light']),
             'robots': [list(r) for r in state['robots']], 'active': state['active'],
@@ -90,11 +86,7 @@ def outcome_of(record: dict) -> Optional[str]:
 
 
 class Episodes:
-    """
-    The episodes that a run's records end, in order: a record is the whole truth of its step.
-
-    So a report's episodes are exact whatever happens to the world's ``episode`` messages.
-    """
+    """The episodes that a run's records end, in order (exact whatever the world's messages)."""
 
     def __init__(self):
         self.ended = 0   # episodes ended so far

@@ -97,11 +97,7 @@ class _Table:
 
 
 class RunReport:
-    """
-    Writes one run's report folder.
-
-    ``OSError`` when the folder cannot be made; a failed write later raises ``ReportWriteError``.
-    """
+    """Writes one run's report folder (``ReportWriteError`` when a write fails)."""
 
     def __init__(self, folder: str, config: dict):
         self.folder = folder

@@ -88,11 +88,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def ros_arguments(argv: list) -> tuple:
-    """
-    Return ``(argv without ROS arguments, their namespace, files, -p values as NAME=VALUE)``.
-
-    A ROS argument that cannot apply to the whole run is a ``SetupError``.
-    """
+    """Return ``(argv without ROS arguments, their namespace, files, -p values as NAME=VALUE)``."""
     rest, namespace, files, values, ros = [], None, [], [], False
     words = iter(argv)
     for word in words:

@@ -82,11 +82,7 @@ class Process:
         return None if self.popen is None else self.popen.poll()
 
     def update(self, now: Optional[float] = None) -> Optional[Event]:
-        """
-        Watch the process: note its death, respawn it when due; return what happened, if anything.
-
-        ``died`` (with the respawn delay), ``gave up`` (no respawn, or too many) or ``respawned``.
-        """
+        """Watch the process: note its death, respawn it when due; return the ``Event``, if any."""
         now = time.monotonic() if now is None else now
         if self.respawn_at is not None:
             if now < self.respawn_at:
