@@ -9,10 +9,8 @@ SIGKILL to the child's process group. It imports no rclpy (the benchmarks use it
 import contextlib
 import dataclasses
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 from typing import Dict, Iterable, List, Optional
 
@@ -142,20 +140,3 @@ def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts
             with contextlib.suppress(subprocess.TimeoutExpired):
                 procs[name].wait(max(0.0, deadline - time.monotonic()))
     return how
-
-
-def find_executable(package: str, name: str) -> str:
-    """Return the executable ``name`` of ``package``: lib/<package>/ (ROS), else a sibling."""
-    candidates = []
-    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
-        from ament_index_python.packages import get_package_prefix
-        candidates.append(os.path.join(get_package_prefix(package), 'lib', package, name))
-    candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
-                   os.path.join(os.path.dirname(sys.executable), name)]
-    for path in candidates:
-        if os.path.isfile(path) and os.access(path, os.X_OK):
-            return path
-    found = shutil.which(name)
-    if found:
-        return found
-    raise FileNotFoundError(f'executable {name} not found in {candidates}')

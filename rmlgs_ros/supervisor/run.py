@@ -23,10 +23,10 @@ from rmlgs_ros.report.writer import new_folder, ReportWriteError, run_name, RunR
 from rmlgs_ros.supervisor.grants import Grant
 from rmlgs_ros.supervisor.isolation import transports_after_crash
 from rmlgs_ros.supervisor.monitor import Monitor
-from rmlgs_ros.supervisor.processes import (Event, find_executable, Process, Respawn, stop_all,
-                                            StopTimeouts)
-from rmlgs_ros.supervisor.settings import (instruments, node_arguments, PACKAGE, ros_settings,
-                                           run_parameters, SetupError, share_file, watch_hint)
+from rmlgs_ros.supervisor.processes import Event, Process, Respawn, stop_all, StopTimeouts
+from rmlgs_ros.supervisor.settings import (find_executable, instruments, node_arguments,
+                                           ros_settings, run_parameters, SetupError, share_file,
+                                           watch_hint)
 from rmlgs_ros.supervisor.watch import progress_bar
 import yaml
 
@@ -76,8 +76,6 @@ class Run:
         finally:
             self.ended = time.monotonic()
         return self.status
-
-    # --- the start ---------------------------------------------------------------------------
 
     def _prepare(self, stack: contextlib.ExitStack) -> None:
         """Take the run's domain and namespace, open its report, start the supervisor's nodes."""
@@ -174,10 +172,8 @@ class Run:
 
     def command(self, name: str) -> list:
         """Return the command line of node ``name``."""
-        return [find_executable(PACKAGE, name),
+        return [find_executable(name),
                 *node_arguments(name, self.params_file, self.namespace)]
-
-    # --- the run -----------------------------------------------------------------------------
 
     def _check_stop(self) -> None:
         if self.stop.requested:
@@ -267,8 +263,6 @@ class Run:
         restarted = any(p.retries for p in self.processes.values())
         return self.monitor.drained(self.args.steps, populations=not restarted) and (
             self.recorder is None or self.recorder.holds(self.args.steps))
-
-    # --- the end, in reverse order of the start (callbacks of the ExitStack) -----------------
 
     def _add(self, stack: contextlib.ExitStack, node, close: bool = False) -> None:
         """Spin ``node`` on the run's executor until the stack closes."""

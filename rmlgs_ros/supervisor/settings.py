@@ -26,18 +26,35 @@ class SetupError(Exception):
     """The run cannot start (bad settings, no domain, an unwritable report folder): exit 2."""
 
 
+def _ament(getter: str, *parts) -> list:
+    """Return [the package's folder by ``ament_index_python.packages.<getter>``, + parts] or []."""
+    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
+        from ament_index_python import packages
+        return [os.path.join(getattr(packages, getter)(PACKAGE), *parts)]
+    return []
+
+
 def share_file(*parts) -> str:
     """Return a file of the package's share folder (installed, or in the source checkout)."""
-    candidates = []
-    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
-    candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
-    candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
+    candidates = [*_ament('get_package_share_directory', *parts),
+                  os.path.join(sys.prefix, 'share', PACKAGE, *parts),
+                  os.path.join(os.path.dirname(__file__), '..', '..', *parts)]
     for path in candidates:
         if os.path.exists(path):
             return os.path.abspath(path)
     raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
+
+
+def find_executable(name: str) -> str:
+    """Return the executable ``name``: lib/<package>/ (ROS), else a sibling, else on the PATH."""
+    candidates = [*_ament('get_package_prefix', 'lib', PACKAGE, name),
+                  os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
+                  os.path.join(os.path.dirname(sys.executable), name)]
+    found = next((path for path in candidates if os.path.isfile(path)
+                  and os.access(path, os.X_OK)), None) or shutil.which(name)
+    if not found:
+        raise FileNotFoundError(f'executable {name} not found in {candidates}')
+    return found
 
 
 def instruments(args) -> dict:
