@@ -18,7 +18,6 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray, String, UInt32Multi
 # [step, amount] (the bid that winner paid).
 PAYMENT = 'lcs_c/payment'
 
-# Topics of the world and the trainer.
 OBSERVATION = 'observation'
 WORLD_STATE = 'world_state'
 EPISODE = 'episode'
@@ -27,9 +26,7 @@ STEP_RECORD = 'step_record'
 APPLIED = 'applied'  # what the world applied in a step; the trainer puts it in the record
 PERFORMANCE = 'performance'
 PERFORMANCE_DATA = 'performance_data'
-# The supervisor's readers (its monitor, its bag recorder) tell the world how far it may run
-# ahead of them: UInt32MultiArray [reader, last step allowed]. A reader that lags (a starved
-# process) holds the world back instead of losing messages past its publishers' depth.
+# Each reader of the supervisor grants the world how far it may run ahead (supervisor/grants.py).
 RECORDED = 'recorded'
 GRANT_REPEAT = 1.0  # seconds: a reader sends its last grant again (one lost would hold the run)
 

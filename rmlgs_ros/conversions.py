@@ -53,7 +53,6 @@ def _layout(fields: Sequence[str]) -> MultiArrayLayout:
     return MultiArrayLayout(dim=[MultiArrayDimension(label=','.join(fields), size=n, stride=n)])
 
 
-# The element names of each array, and their layouts: defined once, here.
 FIELDS = {
     'observation': ('step', 'emergency', *DIRECTION_FIELDS),
     'direction': ('step', *DIRECTION_FIELDS),          # LCS-1/2 input, LCS-1/2 action
