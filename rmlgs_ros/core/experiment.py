@@ -68,7 +68,7 @@ class Responder:
 
 
 class Experiment:
-    """World, LCS-C, LCS-1, LCS-2 and the trainer in one loop: what the nodes do, minus ROS."""
+    """The world, the LCS and the trainer in one loop (each LCS ``params``, else ``preset``)."""
 
     def __init__(self, world: WorldConfig = WorldConfig(),
                  trainer: TrainerConfig = TrainerConfig(),
