@@ -11,7 +11,6 @@ cycle grows no faster than the store, and a cycle with 10,000 rules takes less t
 """
 
 import cProfile
-import io
 import os
 import platform
 import pstats
@@ -134,14 +133,9 @@ def profile(size, bits, ga, cycles):
     system = make_system(size, bits, ga, seed=0)
     batch = messages(cycles, bits, seed=1)
     profiler = cProfile.Profile()
-    profiler.enable()
-    run(system, batch)
-    profiler.disable()
-    out = io.StringIO()
-    stats = pstats.Stats(profiler, stream=out).strip_dirs()
-    stats.sort_stats('tottime').print_stats(25)
+    profiler.runcall(run, system, batch)
     print(f'\ncProfile: {size} rules, GA {"on" if ga else "off"}, {cycles} cycles')
-    print(out.getvalue())
+    pstats.Stats(profiler).strip_dirs().sort_stats('tottime').print_stats(25)
 
 
 def main(argv=None):
