@@ -87,10 +87,8 @@ def episode_path(report: Report, first: int, last: int, outcome: Optional[str]) 
     end = walk(robots[active][-1], move, cells, light[-1], report.width, report.height)
     for k, path in enumerate(robots):
         path.append(end if k == active else path[-1])
-    if outcome == 'goal':
-        light.append(tuple(report.goal))
-    elif outcome == 'caught':
-        light.append(light[-1] if end == light[-1] else end)
+    if outcome in ('goal', 'caught'):  # the light ended on the goal, or where it was caught
+        light.append(tuple(report.goal) if outcome == 'goal' else end)
     moves = []
     for j, i in enumerate(rows):
         k = int(s['active'][i])
