@@ -54,14 +54,6 @@ class StopRequest:
         self._previous.clear()
 
 
-def supervisor_pid() -> Optional[int]:
-    """Return the pid of this process's supervisor (``RMLGS_SUPERVISOR_PID``), or None."""
-    try:
-        return int(os.environ[SUPERVISOR_ENV])
-    except (KeyError, ValueError):
-        return None
-
-
 def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
                     period: float = 0.5) -> bool:
     """
@@ -71,8 +63,9 @@ def die_with_parent(sig: int = signal.SIGTERM, grace: float = ORPHAN_GRACE,
     sends it when it sees the supervisor gone (also one that died before the ``prctl``, or a
     zombie); the kernel ends the process ``grace`` seconds later if its handler did not.
     """
-    pid = supervisor_pid()
-    if pid is None:
+    try:
+        pid = int(os.environ[SUPERVISOR_ENV])
+    except (KeyError, ValueError):
         return False
     if sys.platform.startswith('linux'):
         with contextlib.suppress(OSError, AttributeError):
