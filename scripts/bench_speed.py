@@ -231,14 +231,15 @@ def bench_pattern(pattern: str, hops: int, steps: int, processes: bool, timeout:
     peaks = benchlib.Peaks(children=False)
     with DomainLock() as domain, tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
         env = isolated_env(domain)
-        me = [sys.executable, os.path.abspath(__file__), '--pattern', pattern, '--namespace',
-              f'/{pattern}_{os.getpid()}_{domain}', '--domain', str(domain), '--hops', str(hops)]
-        others = [benchlib.start(name, [*me, f'--pattern-node={name}'], env)
-                  for name in names[1:]] if processes else []
+        job = {'pattern': pattern, 'hops': hops, 'steps': steps, 'domain': domain,
+               'namespace': f'/{pattern}_{os.getpid()}_{domain}', 'local': not processes}
+
+        def me(node=None):
+            return [sys.executable, os.path.abspath(__file__), '--pattern-process',
+                    json.dumps({**job, 'pattern_node': node})]
+        others = [benchlib.start(name, me(name), env) for name in names[1:]] if processes else []
         log = os.path.join(tmp, 'driver.out')
-        local = [] if processes else ['--local']
-        driver = benchlib.start(f'{names[0]} (driver)',
-                                [*me, '--pattern-driver', '--steps', str(steps), *local], env, log)
+        driver = benchlib.start(f'{names[0]} (driver)', me(), env, log)
         code = benchlib.wait(driver, timeout, peaks, others)
         with open(log) as f:
             text = f.read()
@@ -261,13 +262,8 @@ def arguments() -> benchlib.Arguments:
     parser.add_argument('--hops', type=int, default=HOPS,
                         help=f'hops of the ceiling ring (default {HOPS}: the targets are set '
                         'against it)')
-    # The pattern's own processes (used by this script itself).
-    parser.add_argument('--pattern', choices=sorted(patterns(HOPS)), help=argparse.SUPPRESS)
-    parser.add_argument('--pattern-driver', action='store_true', help=argparse.SUPPRESS)
-    parser.add_argument('--pattern-node', help=argparse.SUPPRESS)
-    parser.add_argument('--local', action='store_true', help=argparse.SUPPRESS)
-    parser.add_argument('--namespace', help=argparse.SUPPRESS)
-    parser.add_argument('--domain', type=int, help=argparse.SUPPRESS)
+    # One process of a pattern, started by this script: its settings as JSON.
+    parser.add_argument('--pattern-process', type=json.loads, help=argparse.SUPPRESS)
     return parser
 
 
@@ -362,10 +358,11 @@ def print_memory(runs: dict) -> None:
 def main(argv=None):
     """Run the benchmark (or, with the hidden options, one process of a pattern)."""
     args = arguments().parse_args(argv)
-    if args.pattern_node:
-        return pattern_node(args)
-    if args.pattern_driver:
-        print(json.dumps({'rate': pattern_driver(args)}), flush=True)
+    if args.pattern_process:
+        job = argparse.Namespace(**args.pattern_process)
+        if job.pattern_node:
+            return pattern_node(job)
+        print(json.dumps({'rate': pattern_driver(job)}), flush=True)
         return 0
     info, extra = benchlib.machine(), args.supervisor_args
     benchlib.announce('bench_speed', info, f', {args.repeats} runs each, env type '
