@@ -131,24 +131,21 @@ def print_tables(rules: list, runs: list) -> None:
     """Print the tables (those with rows): against the rules per LCS, against concurrent runs."""
     if rules:
         print('\nrules per LCS | robots | steps | pure steps/s | pure peak MB | in-process '
-              'steps/s | in-process peak MB | in-process / pure')
-    for r in rules:
-        print(f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
-              f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | {r["in_process_mb"]:>18.0f} | '
-              f'{r["ratio"]:>17.2f}')
-    if rules:
-        print('(the medians of the repeats, pure and in-process in turn; the peaks of their '
-              'processes; the stores start full, removals shrink them: --json has their sizes)')
+              'steps/s | in-process peak MB | in-process / pure', *(
+                  f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
+                  f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | '
+                  f'{r["in_process_mb"]:>18.0f} | {r["ratio"]:>17.2f}' for r in rules),
+              '(the medians of the repeats, pure and in-process in turn; the peaks of their '
+              'processes; the stores start full, removals shrink them: --json has their sizes)',
+              sep='\n')
     if runs:
         print('\nconcurrent runs | ended | steps | steps/s per run (median) | steps/s, all runs '
-              '| peak MB per run (median) | peak MB, all runs')
-    for r in runs:
-        print(f'{r["runs"]:>15} | {r["ended"]:>5} | {r["steps"]:>5} | {r["per_run"]:>24.0f} | '
-              f'{r["total"]:>17.0f}'
-              f' | {r["mb_per_run"]:>24.0f} | {r["mb_total"]:>17.0f}')
-    if runs:
-        print('(supervised runs, --isolated, node processes, env 1, the default stores; of the '
-              "runs that ended; peak MB: the sum of the processes' peaks)")
+              '| peak MB per run (median) | peak MB, all runs', *(
+                  f'{r["runs"]:>15} | {r["ended"]:>5} | {r["steps"]:>5} | {r["per_run"]:>24.0f} | '
+                  f'{r["total"]:>17.0f} | {r["mb_per_run"]:>24.0f} | {r["mb_total"]:>17.0f}'
+                  for r in runs),
+              '(supervised runs, --isolated, node processes, env 1, the default stores; of the '
+              "runs that ended; peak MB: the sum of the processes' peaks)", sep='\n')
 
 
 def main(argv=None):
