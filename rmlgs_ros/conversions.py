@@ -250,19 +250,15 @@ def episode_from_ros(msg: UInt32MultiArray) -> dict:
             'end_step': end_step}
 
 
-def _performance_layout(measures) -> str:
-    for name, known in PERFORMANCE_MEASURES.items():
-        if tuple(measures) == known:
-            return name
-    raise ValueError(f'measures {list(measures)}: expected {MEASURES} or {FLAT_MEASURES}')
-
-
 def performance_to_ros(step: int, summary: dict) -> Float64MultiArray:
     """Return the labelled numbers of a ``ReinforcementProgram.summary()`` (NaN: none yet)."""
     def number(v):
         return math.nan if v is None else float(v)
 
-    layout = _performance_layout(summary['performance'])
+    measures = tuple(summary['performance'])
+    layout = next((n for n, known in PERFORMANCE_MEASURES.items() if measures == known), None)
+    if layout is None:
+        raise ValueError(f'measures {list(measures)}: expected {MEASURES} or {FLAT_MEASURES}')
     values = [float(_check_step_arg(step))]
     for name in PERFORMANCE_MEASURES[layout]:
         p = summary['performance'][name]
