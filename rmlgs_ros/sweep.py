@@ -1,23 +1,10 @@
 """
 Results over seeds: ``sweep`` runs the pure core over environment types x seeds x variants.
 
-A variant is an architecture (``hierarchy`` / ``flat``), a training schedule (``holistic`` /
-``modular``), a credit (``immediate`` / ``bucket_brigade``), an engine preset (``PRESETS``) and a
-named parameter set on top of it. Every run
-is ``rmlgs_ros.core.experiment.Experiment`` (no ROS), in a process pool (``--workers``) or on a
-Dask cluster (``--scheduler ADDRESS``), and writes a report folder as the supervisor does
-(``figures`` reads it: ``config.json``, ``steps.csv``, ``episodes.csv``, ``population.csv``,
-``summary.json``, ``rules/<lcs>.json``). The sweep writes
-``sweep.csv``, one row per run: every figure of the run's ``summary.json`` (``table_row``), and
-draws the over-seeds figures of all its runs (``figures.make_over_seeds``).
-
-Parameter sets (``--params-sets FILE``, YAML or JSON): a mapping of names to classifier-system
-parameters; a value that is itself a mapping and is named after an LCS (``lcs_c``, ``lcs_1``,
-``lcs_2``, ``flat``) applies to that LCS only::
-
-    defaults: {}
-    no_ga: {ga_period: 0}
-    general_switch: {lcs_c: {cover_p_hash: 0.33}}
+A variant is an architecture, a schedule, a credit, an engine preset and a named parameter set
+(``--params-sets FILE``, YAML or JSON: name -> parameters; a mapping named after an LCS applies
+to that LCS only). Every run is an ``Experiment`` in a process pool or on a Dask cluster and
+writes a report folder as the supervisor does; ``sweep.csv`` has a row per run.
 """
 
 import argparse
@@ -28,6 +15,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import statistics
 import sys
 import tarfile
 import tempfile
@@ -259,12 +247,7 @@ def make_jobs(out: Optional[str], env_types, seeds, steps, combos, params_sets,
 
 def run_jobs(jobs: List[Job], workers: int = 1, progress: bool = True,
              client=None) -> List[dict]:
-    """
-    Run the jobs; return the summaries in job order.
-
-    In a pool of ``workers`` processes, or on the Dask cluster of ``client`` (a
-    ``dask.distributed.Client``, closed at the end; see :func:`connect`).
-    """
+    """Run the jobs in a pool of ``workers`` or on ``client``'s Dask cluster; return summaries."""
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit='run', disable=not progress, file=sys.stderr,
                dynamic_ncols=True)
@@ -412,22 +395,17 @@ def main(argv=None) -> int:
     return 0
 
 
+def _median(values) -> str:
+    values = [v for v in values if v is not None]
+    return f'{statistics.median(values):.3f}' if values else '-'
+
+
 def summary_lines(summaries: List[dict]) -> List[str]:
     """Return one line per (variant, env type): median system P, last50 and catch rate."""
-    import statistics
     groups: Dict[tuple, List[dict]] = {}
     for s in summaries:
-        key = (s['architecture'], s['schedule'], s['credit'], s['preset'], s['params'],
-               s['env_type'])
-        groups.setdefault(key, []).append(s)
-    lines = []
-    for key, runs in groups.items():
-        def median(values):
-            values = [v for v in values if v is not None]
-            return f'{statistics.median(values):.3f}' if values else '-'
-        p = median(r['performance']['system']['cumulative'] for r in runs)
-        last = median(r['performance']['system']['last_block'] for r in runs)
-        catch = median(r['catch_rate'] for r in runs)
-        lines.append(f'  {"/".join(key[:5])} env {key[5]}: {len(runs)} runs, median system '
-                     f'P {p}, last50 {last}, catch rate {catch}')
-    return lines
+        groups.setdefault(tuple(s[k] for k in (*KEYS[2:7], 'env_type')), []).append(s)
+    return [f'  {"/".join(key[:5])} env {key[5]}: {len(runs)} runs, median system P '
+            f'{_median(r["performance"]["system"]["cumulative"] for r in runs)}, last50 '
+            f'{_median(r["performance"]["system"]["last_block"] for r in runs)}, catch rate '
+            f'{_median(r["catch_rate"] for r in runs)}' for key, runs in groups.items()]

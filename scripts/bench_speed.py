@@ -2,32 +2,17 @@
 """
 Speed benchmark: steps per second of RMLGS with and without ROS 2, against a plain rclpy ring.
 
-(i) the pure core loop (``Experiment``, no ROS); (ii) the five nodes in one process (the
-supervisor with ``--in-process``: one executor); (iii) the five nodes as processes (the
-supervisor). A step of RMLGS has 5 hops on its critical path: world -> lcs_c -> lcs_1/lcs_2 ->
-world -> trainer -> world (the world applies the move that lcs_x sends it and publishes what it
-applied; the trainer records the step on that, and the world starts the next step on the
-trainer's step_done); the other messages (observation and state to the trainer, LCS-C's action
-to the trainer, the rewards, the record to the supervisor) are off that path. The ceiling is a
-plain rclpy ring of ``--hops`` hops (default 4, the ring the targets are set against): one
-``std_msgs/String`` of the same size passed on with the same QoS and the same executor
-(``make_executor``, spun like the nodes spin), its nodes in one process, and each its own
-process. The skeleton sends every message of a step between six plain nodes (the monitor and
-LCS-2 included), with no work done on them (the performance line and data every 10th step, as
-the trainer's default ``performance_period``). Steps per second of the supervisor are its own
-measure (from the moment every node is discovered to the last step recorded); peak memory is
-each process's VmHWM from /proc. Every ROS run takes a free domain (``DomainLock``) and keeps
-discovery to this machine. Each figure is the median of ``--repeats`` runs.
+(i) the pure core loop; (ii) the five nodes in one process (``supervisor --in-process``);
+(iii) the five nodes as processes. The ceilings: a plain rclpy ring of ``--hops`` hops, and a
+skeleton that sends every message of a step between six plain nodes with no work done (each in
+one process, and each node its own process). Peak memory: each process's VmHWM. Each figure is
+the median of ``--repeats`` runs (docs/results.md says what each one measures).
 
   scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--hops 4] [--json PATH]
                          [--supervisor-args '--checkpoint-period 0']
-
-Run it with a venv's python (``.venv/kilted/bin/python scripts/bench_speed.py``): the supervisor
-and the node executables are taken from that venv's bin.
 """
 
 import argparse
-import glob
 import json
 import os
 import statistics
@@ -45,55 +30,6 @@ PAYLOAD = 'step=123456 bits=10100'
 STALL = 20.0  # seconds without a step: a ring or skeleton run lost a message (run it again)
 
 
-# --- memory --------------------------------------------------------------------------------
-
-def status_field(pid: int, field: str):
-    """Return the number of a field of /proc/<pid>/status (``VmHWM`` in KiB, ``PPid``), or None."""
-    try:
-        with open(f'/proc/{pid}/status') as f:
-            return next((int(line.split()[1]) for line in f if line.startswith(field + ':')), None)
-    except OSError:
-        return None
-
-
-def children_of(pid: int) -> list:
-    """Return the pids whose parent is ``pid``."""
-    pids = (int(os.path.basename(path)) for path in glob.glob('/proc/[0-9]*'))
-    return [child for child in pids if status_field(child, 'PPid') == pid]
-
-
-def process_name(pid: int) -> str:
-    """Return a node's name from its command line (``__node:=name``), else the program's."""
-    try:
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            argv = f.read().decode(errors='replace').split('\0')
-    except OSError:
-        return str(pid)
-    nodes = [arg.split('=', 1)[1] for arg in argv if arg.startswith('__node:=')]
-    script = len(argv) > 1 and 'python' in os.path.basename(argv[0])
-    return nodes[0] if nodes else os.path.basename(argv[1] if script else argv[0])
-
-
-class Memory:
-    """The peak memory (VmHWM, KiB) of processes by name; with ``children``, of theirs too."""
-
-    def __init__(self, children: bool = False):
-        self.children, self.peak = children, {}
-
-    def poll(self, processes) -> None:
-        """Note the peaks of ``processes`` (``Process``) and their children now."""
-        for process in processes:
-            pids = {process.name: process.popen.pid}
-            if self.children:
-                pids.update((process_name(c), c) for c in children_of(process.popen.pid))
-            for name, pid in pids.items():
-                value = status_field(pid, 'VmHWM')
-                if value is not None:
-                    self.peak[name] = max(value, self.peak.get(name, 0))
-
-
-# --- (i) the pure core, (ii) and (iii) the supervisor --------------------------------------
-
 def bench_pure(steps: int, env_type: int, seed: int) -> float:
     """Run the pure core loop; return its steps per second."""
     from rmlgs_ros.core.experiment import Experiment
@@ -106,14 +42,12 @@ def bench_pure(steps: int, env_type: int, seed: int) -> float:
 
 def bench_supervisor(args, in_process: bool):
     """Run the supervisor once; return (steps/s, {process: VmHWM KiB})."""
-    memory = Memory(children=not in_process)
+    peaks = benchlib.Peaks(children=not in_process)
     extra = (['--in-process'] if in_process else []) + args.supervisor_args
     rate = benchlib.supervisor_run(args.steps, args.env_type, args.seed, args.timeout, extra,
-                                   poll=memory.poll)
-    return rate, memory.peak
+                                   poll=peaks)
+    return rate, peaks.by_name()
 
-
-# --- the ceilings: plain rclpy nodes passing messages, no work ------------------------------
 
 # A pattern: node -> {topic it takes: topics it then publishes on it}. The first node drives:
 # once every one of its inputs came, the step is done and it publishes the next step's first
@@ -148,32 +82,24 @@ def _messages(topics):
     from rmlgs_ros import contract, conversions as cv
     from rmlgs_ros.core.reinforcement import performance_line, ReinforcementProgram
     from std_msgs.msg import String
-    state = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}
-    build = {
-        'observation': lambda: cv.bits_to_ros(123456, '10100'),
-        'world_state': lambda: cv.state_to_ros(123456, state),
-        'lcs_c/action': lambda: cv.bits_to_ros(123456, '0'),
-        'lcs_1/input': lambda: cv.bits_to_ros(123456, '0100'),
-        'lcs_1/action': lambda: cv.bits_to_ros(123456, '0100'),
-        'lcs_1/cmd_move': lambda: cv.move_to_ros(123456, (1, 0), 1),
-        'lcs_c/reward': lambda: cv.reward_to_ros(123456, 3.0),
-        'lcs_1/reward': lambda: cv.reward_to_ros(123456, 3.0),
-        'step_done': lambda: cv.step_done_to_ros(123456),
-        'applied': lambda: cv.applied_to_ros(123456, {'applied': (1, 0), 'robot_after': (1, 0),
-                                                      'light_after': (3, 4)}),
-        'step_record': lambda: String(data=RECORD),
-        'performance': lambda: String(data=performance_line(
-            123456, ReinforcementProgram().summary())),
-        'performance_data': lambda: cv.performance_to_ros(
-            123456, ReinforcementProgram().summary()),
-    }
-    out = {}
-    for topic in topics:
-        if topic in contract.TOPICS:
-            out[topic] = (contract.TOPICS[topic], build[topic]())
-        else:  # the ring
-            out[topic] = ((String, contract.STEP_QOS), String(data=PAYLOAD))
-    return out
+    state, summary = {'goal': (10, 10), 'light': (3, 4), 'robots': [(0, 0)]}, \
+        ReinforcementProgram().summary()
+    applied = {'applied': (1, 0), 'robot_after': (1, 0), 'light_after': (3, 4)}
+    built = {'observation': cv.bits_to_ros(123456, '10100'),
+             'world_state': cv.state_to_ros(123456, state),
+             'lcs_c/action': cv.bits_to_ros(123456, '0'),
+             'lcs_1/input': cv.bits_to_ros(123456, '0100'),
+             'lcs_1/action': cv.bits_to_ros(123456, '0100'),
+             'lcs_1/cmd_move': cv.move_to_ros(123456, (1, 0), 1),
+             'lcs_c/reward': cv.reward_to_ros(123456, 3.0),
+             'lcs_1/reward': cv.reward_to_ros(123456, 3.0),
+             'step_done': cv.step_done_to_ros(123456),
+             'applied': cv.applied_to_ros(123456, applied),
+             'step_record': String(data=RECORD),
+             'performance': String(data=performance_line(123456, summary)),
+             'performance_data': cv.performance_to_ros(123456, summary)}
+    return {topic: (contract.TOPICS[topic], built[topic]) if topic in contract.TOPICS
+            else ((String, contract.STEP_QOS), String(data=PAYLOAD)) for topic in topics}
 
 
 def _pattern_node(context, pattern: str, hops: int, name: str, namespace: str, on_count=None):
@@ -234,11 +160,7 @@ def _connect(executor, graph, pattern: str, nodes: dict, namespace: str) -> None
 
 
 def pattern_driver(args) -> float:
-    """
-    Run the driver (and, with ``--local``, every node of the pattern on the same executor).
-
-    Return steps per second: each step is one message round the critical path.
-    """
+    """Run the driver (``--local``: with every node of the pattern); return its steps/s."""
     import rclpy
     from rclpy.task import Future
     from rmlgs_ros.nodes.base import make_executor, spin_for
@@ -306,26 +228,25 @@ def pattern_node(args) -> int:
 def bench_pattern(pattern: str, hops: int, steps: int, processes: bool, timeout: float):
     """Run a pattern once in a domain of its own; return (steps/s, {process: VmHWM KiB})."""
     names = list(patterns(hops)[pattern])
-    memory = Memory()
+    peaks = benchlib.Peaks(children=False)
     with DomainLock() as domain, tempfile.TemporaryDirectory(prefix='bench_speed_') as tmp:
         env = isolated_env(domain)
-        me = [sys.executable, os.path.abspath(__file__), '--pattern', pattern, '--namespace',
-              f'/{pattern}_{os.getpid()}_{domain}', '--domain', str(domain), '--hops', str(hops)]
-        others = [benchlib.start(name, [*me, f'--pattern-node={name}'], env)
-                  for name in names[1:]] if processes else []
+        job = {'pattern': pattern, 'hops': hops, 'steps': steps, 'domain': domain,
+               'namespace': f'/{pattern}_{os.getpid()}_{domain}', 'local': not processes}
+
+        def me(node=None):
+            return [sys.executable, os.path.abspath(__file__), '--pattern-process',
+                    json.dumps({**job, 'pattern_node': node})]
+        others = [benchlib.start(name, me(name), env) for name in names[1:]] if processes else []
         log = os.path.join(tmp, 'driver.out')
-        local = [] if processes else ['--local']
-        driver = benchlib.start(f'{names[0]} (driver)',
-                                [*me, '--pattern-driver', '--steps', str(steps), *local], env, log)
-        code = benchlib.wait(driver, timeout, memory.poll, others)
+        driver = benchlib.start(f'{names[0]} (driver)', me(), env, log)
+        code = benchlib.wait(driver, timeout, peaks, others)
         with open(log) as f:
             text = f.read()
     if code != 0:
         raise RuntimeError(f'{pattern} driver exited {code}: {text[-1000:]}')
-    return json.loads(text.strip().splitlines()[-1])['rate'], memory.peak
+    return json.loads(text.strip().splitlines()[-1])['rate'], peaks.by_name()
 
-
-# --- the runs and the report ----------------------------------------------------------------
 
 def arguments() -> benchlib.Arguments:
     """Return the command line: the benchmark's, and the pattern processes' (hidden)."""
@@ -339,16 +260,10 @@ def arguments() -> benchlib.Arguments:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=300.0, help='seconds per ROS run')
     parser.add_argument('--hops', type=int, default=HOPS,
-                        help=f'hops of the ceiling ring (default {HOPS}, the ring the targets '
-                        'are set against; a step has 5: world -> lcs_c -> lcs_x -> world -> '
-                        'trainer -> world)')
-    # The pattern's own processes (used by this script itself).
-    parser.add_argument('--pattern', choices=sorted(patterns(HOPS)), help=argparse.SUPPRESS)
-    parser.add_argument('--pattern-driver', action='store_true', help=argparse.SUPPRESS)
-    parser.add_argument('--pattern-node', help=argparse.SUPPRESS)
-    parser.add_argument('--local', action='store_true', help=argparse.SUPPRESS)
-    parser.add_argument('--namespace', help=argparse.SUPPRESS)
-    parser.add_argument('--domain', type=int, help=argparse.SUPPRESS)
+                        help=f'hops of the ceiling ring (default {HOPS}: the targets are set '
+                        'against it)')
+    # One process of a pattern, started by this script: its settings as JSON.
+    parser.add_argument('--pattern-process', type=json.loads, help=argparse.SUPPRESS)
     return parser
 
 
@@ -392,8 +307,7 @@ def measure(args) -> dict:
 
 def print_rates(runs: dict, ratios: dict, hops: int) -> None:
     """Print the table of steps per second and the ratios."""
-    print()
-    print(f'{"what":<58} {"steps/s":>8}  {"runs":<20}')
+    print(f'\n{"what":<58} {"steps/s":>8}  {"runs":<20}')
     print('-' * 90)
     rows = [('pure', '(i) pure core loop (Experiment, no ROS)'),
             ('in_process', '(ii) 5 nodes + supervisor, one process, one executor'),
@@ -407,8 +321,7 @@ def print_rates(runs: dict, ratios: dict, hops: int) -> None:
     for key, label in rows:
         rates = ' '.join(f'{v:.0f}' for v in runs[key]['rates'])
         print(f'{label:<58} {runs[key]["median"]:>8.0f}  {rates:<20}')
-    print()
-    print(f'(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
+    print(f'\n(ii) / ceiling = {ratios["in_process"]:.2f}   (iii) / ceiling = '
           f'{ratios["processes"]:.2f}')
     print(f'(ii) / skeleton = {ratios["in_process_vs_skeleton"]:.2f}   (iii) / skeleton = '
           f'{ratios["processes_vs_skeleton"]:.2f}')
@@ -435,8 +348,7 @@ def print_notes(ratios: dict, holds: dict, hops: int) -> None:
 
 def print_memory(runs: dict) -> None:
     """Print the peak memory of each ROS case's processes."""
-    print()
-    print('Peak memory (VmHWM, MiB, median of the runs)')
+    print('\nPeak memory (VmHWM, MiB, median of the runs)')
     for key in ('in_process', 'processes', 'ring_in_process', 'ring_processes',
                 'skeleton_in_process', 'skeleton_processes'):
         peak = runs[key]['peak_kib']
@@ -446,10 +358,11 @@ def print_memory(runs: dict) -> None:
 def main(argv=None):
     """Run the benchmark (or, with the hidden options, one process of a pattern)."""
     args = arguments().parse_args(argv)
-    if args.pattern_node:
-        return pattern_node(args)
-    if args.pattern_driver:
-        print(json.dumps({'rate': pattern_driver(args)}), flush=True)
+    if args.pattern_process:
+        job = argparse.Namespace(**args.pattern_process)
+        if job.pattern_node:
+            return pattern_node(job)
+        print(json.dumps({'rate': pattern_driver(job)}), flush=True)
         return 0
     info, extra = benchlib.machine(), args.supervisor_args
     benchlib.announce('bench_speed', info, f', {args.repeats} runs each, env type '

@@ -1,6 +1,7 @@
-"""What the benchmarks share: their command line, the machine line, supervisor runs, ``--json``."""
+"""What the benchmarks share: the command line, the machine line, supervisor runs, peak memory."""
 
 import argparse
+import contextlib
 import glob
 import json
 import os
@@ -50,12 +51,10 @@ def write_json(path, data: dict) -> None:
 def machine() -> dict:
     """Return the machine, the Python and the code a benchmark runs on."""
     model = '?'
-    try:
+    with contextlib.suppress(OSError):
         with open('/proc/cpuinfo') as f:
             model = next((line.split(':', 1)[1].strip() for line in f
                           if line.startswith('model name')), model)
-    except OSError:
-        pass
     return {'nproc': os.cpu_count(), 'cpu': model, 'python': platform.python_version(),
             'ros_distro': os.environ.get('ROS_DISTRO'), 'executable': sys.executable,
             'code': code_version()}
@@ -81,6 +80,72 @@ def announce(name: str, info: dict, rest: str) -> None:
     print(f'code: {info["code"]}', flush=True)
 
 
+def _status(pid: int, field: str):
+    """Return the number of a field of /proc/<pid>/status (``VmHWM`` in kB, ``PPid``), or None."""
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            return next((int(line.split()[1]) for line in f if line.startswith(field + ':')), None)
+    except (OSError, ValueError):
+        return None
+
+
+def _name(pid: int) -> str:
+    """Return a node's name from its command line (``__node:=name``), else the program's."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            argv = f.read().decode(errors='replace').split('\0')
+    except OSError:
+        return str(pid)
+    nodes = [arg.split('=', 1)[1] for arg in argv if arg.startswith('__node:=')]
+    script = len(argv) > 1 and 'python' in os.path.basename(argv[0])
+    return nodes[0] if nodes else os.path.basename(argv[1] if script else argv[0])
+
+
+def descendants(roots: set) -> set:
+    """Return the processes under ``roots`` (their children, theirs, ...)."""
+    children = {}
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        children.setdefault(_status(entry, 'PPid'), []).append(int(entry))
+    found, todo = set(), list(roots)
+    while todo:
+        for child in children.get(todo.pop(), ()):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+class Peaks:
+    """The peak memory (VmHWM) of processes, and with ``children`` of their descendants."""
+
+    def __init__(self, children: bool = True):
+        self.children, self.kb, self.names = children, {}, {}  # pid -> kB so far, its name
+        self._tree, self._scanned = set(), 0.0
+
+    def __call__(self, processes) -> None:
+        """Note the peaks of ``processes`` (``Process``) and their descendants (found each s)."""
+        roots = {p.popen.pid: p.name for p in processes if p.returncode is None}
+        if self.children and time.monotonic() - self._scanned > 1.0:
+            self._tree, self._scanned = descendants(set(roots)), time.monotonic()
+        for pid in {*roots, *self._tree}:
+            kb = _status(pid, 'VmHWM')
+            if kb is not None:
+                self.kb[pid] = max(self.kb.get(pid, 0), kb)
+                self.names.setdefault(pid, roots.get(pid) or _name(pid))
+
+    @property
+    def mb(self) -> float:
+        """Return the sum of the processes' peaks (MB)."""
+        return sum(self.kb.values()) / 1024
+
+    def by_name(self) -> dict:
+        """Return name -> the highest peak of the processes of that name (kB)."""
+        peak = {}
+        for pid, kb in self.kb.items():
+            peak[self.names[pid]] = max(kb, peak.get(self.names[pid], 0))
+        return peak
+
+
 def start(name: str, argv: list, env: dict = None, log_path: str = None) -> Process:
     """Start a child in a process group of its own; return it."""
     process = Process(name, argv, env=env, log_path=log_path, supervised=False)
@@ -89,11 +154,7 @@ def start(name: str, argv: list, env: dict = None, log_path: str = None) -> Proc
 
 
 def wait(main: Process, timeout: float, poll=None, others=()) -> int:
-    """
-    Wait for ``main`` to end, calling ``poll(processes)`` every 0.1 s; return its exit status.
-
-    Then ``main`` and ``others`` are stopped (SIGINT, SIGTERM, SIGKILL), the ones still running.
-    """
+    """Wait for ``main`` (``poll`` every 0.1 s), stop it and ``others``; return its exit status."""
     deadline = time.monotonic() + timeout
     try:
         while main.returncode is None:
@@ -112,8 +173,8 @@ def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(
     """
     Run the supervisor once, isolated, with ``extra`` arguments; return its steps per second.
 
-    ``lcs``: ``lcs.*`` values for every LCS; ``poll``: see :func:`wait`. The steps done and the
-    number of robots of the run are checked.
+    ``lcs``: ``lcs.*`` values for every LCS; ``poll``: see :func:`wait`. Its steps and robots are
+    checked.
     """
     from rmlgs_ros.core.world import ENV_TYPES
     with tempfile.TemporaryDirectory(prefix='bench_') as tmp:

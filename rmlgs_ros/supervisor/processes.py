@@ -1,20 +1,16 @@
 """
 Child processes: start them, respawn them when they die, stop them.
 
-As ros2/launch's ``ExecuteLocal`` keeps the respawn policy on the process, a :class:`Process`
-owns one child's whole life: its command, its log, its :class:`Respawn` policy and its counts.
-Stopping escalates SIGINT -> SIGTERM -> SIGKILL (:class:`StopTimeouts`), sent to the child's
-process group. A child is given the supervisor's pid (``lifecycle.SUPERVISOR_ENV``) and may
-inherit the run's domain lock (``pass_fds``): the domain stays taken until the last process of
-the run has ended. It imports no rclpy (the benchmarks use it too).
+A :class:`Process` owns one child's whole life (as ros2/launch's ``ExecuteLocal``): its command,
+its log, its :class:`Respawn` policy and its counts. Stopping escalates SIGINT -> SIGTERM ->
+SIGKILL to the child's process group. It imports no rclpy (the benchmarks use it too).
 """
 
+import contextlib
 import dataclasses
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 from typing import Dict, Iterable, List, Optional
 
@@ -40,10 +36,6 @@ class Respawn:
     max_retries: int = 5      # respawns before giving up
     fatal: tuple = ()         # exit statuses that are not respawned (a respawn would fail too)
     env: Dict[str, str] = dataclasses.field(default_factory=dict)  # added for a respawn
-
-    def delay_of(self, retry: int) -> float:
-        """Return the delay before respawn number ``retry`` (0 for the first)."""
-        return min(self.delay * 2 ** retry, self.max_delay)
 
 
 @dataclasses.dataclass
@@ -88,12 +80,7 @@ class Process:
         return None if self.popen is None else self.popen.poll()
 
     def update(self, now: Optional[float] = None) -> Optional[Event]:
-        """
-        Watch the process: note its death, respawn it when due; return what happened, if anything.
-
-        A death gives ``died`` (with the respawn delay) or ``gave up`` (no respawn, or too many);
-        a respawn gives ``respawned``.
-        """
+        """Watch the process: note its death, respawn it when due; return the ``Event``, if any."""
         now = time.monotonic() if now is None else now
         if self.respawn_at is not None:
             if now < self.respawn_at:
@@ -110,7 +97,7 @@ class Process:
                 or code in self.respawn.fatal:
             self.gave_up = True
             return Event('gave up', code)
-        delay = self.respawn.delay_of(self.retries)
+        delay = min(self.respawn.delay * 2 ** self.retries, self.respawn.max_delay)
         self.respawn_at = now + delay
         return Event('died', code, delay)
 
@@ -133,8 +120,7 @@ def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts
     """
     Stop processes: SIGINT, then SIGTERM, then SIGKILL; return the last signal each was sent.
 
-    Each signal goes to all at once, to each one's process group (as a terminal sends Ctrl-C),
-    then the wait. Processes that had ended already are not in the result.
+    Each signal goes to every process group at once, then the wait; ended ones are not listed.
     """
     procs = {}
     for p in processes:
@@ -146,34 +132,11 @@ def stop_all(processes: Iterable[Process], timeouts: StopTimeouts = StopTimeouts
                       (signal.SIGKILL, timeouts.sigkill)):
         running = [n for n, p in procs.items() if p.poll() is None]
         for name in running:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(procs[name].pid, sig)
-            except (ProcessLookupError, PermissionError):
-                pass
             how[name] = sig.name
         deadline = time.monotonic() + wait
         for name in running:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 procs[name].wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
     return how
-
-
-def find_executable(package: str, name: str) -> str:
-    """Return the executable ``name`` of ``package``: lib/<package>/ (ROS), else a sibling."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_prefix
-        candidates.append(os.path.join(get_package_prefix(package), 'lib', package, name))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
-    candidates += [os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
-                   os.path.join(os.path.dirname(sys.executable), name)]
-    for path in candidates:
-        if os.path.isfile(path) and os.access(path, os.X_OK):
-            return path
-    found = shutil.which(name)
-    if found:
-        return found
-    raise FileNotFoundError(f'executable {name} not found in {candidates}')

@@ -1,9 +1,4 @@
-"""
-A run's settings: its instruments, its parameter file, each node's ROS arguments, its domain.
-
-The supervisor and the benchmarks build a run's settings here, so both start the same nodes the
-same way.
-"""
+"""A run's settings: its instruments, its parameter file, each node's ROS arguments, its domain."""
 
 import contextlib
 import dataclasses
@@ -31,20 +26,35 @@ class SetupError(Exception):
     """The run cannot start (bad settings, no domain, an unwritable report folder): exit 2."""
 
 
+def _ament(getter: str, *parts) -> list:
+    """Return [the package's folder by ``ament_index_python.packages.<getter>``, + parts] or []."""
+    with contextlib.suppress(ImportError, LookupError, ValueError, OSError):
+        from ament_index_python import packages
+        return [os.path.join(getattr(packages, getter)(PACKAGE), *parts)]
+    return []
+
+
 def share_file(*parts) -> str:
     """Return a file of the package's share folder (installed, or in the source checkout)."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory(PACKAGE), *parts))
-    except (ImportError, LookupError, ValueError, OSError):
-        pass
-    candidates.append(os.path.join(sys.prefix, 'share', PACKAGE, *parts))
-    candidates.append(os.path.join(os.path.dirname(__file__), '..', '..', *parts))
+    candidates = [*_ament('get_package_share_directory', *parts),
+                  os.path.join(sys.prefix, 'share', PACKAGE, *parts),
+                  os.path.join(os.path.dirname(__file__), '..', '..', *parts)]
     for path in candidates:
         if os.path.exists(path):
             return os.path.abspath(path)
     raise FileNotFoundError(f'{os.path.join(*parts)} not found in {candidates}')
+
+
+def find_executable(name: str) -> str:
+    """Return the executable ``name``: lib/<package>/ (ROS), else a sibling, else on the PATH."""
+    candidates = [*_ament('get_package_prefix', 'lib', PACKAGE, name),
+                  os.path.join(os.path.dirname(os.path.abspath(sys.argv[0])), name),
+                  os.path.join(os.path.dirname(sys.executable), name)]
+    found = next((path for path in candidates if os.path.isfile(path)
+                  and os.access(path, os.X_OK)), None) or shutil.which(name)
+    if not found:
+        raise FileNotFoundError(f'executable {name} not found in {candidates}')
+    return found
 
 
 def instruments(args) -> dict:
@@ -117,10 +127,8 @@ def run_parameters(args, params_file: str, report: RunReport) -> tuple:
     """
     Write the run's parameter file into the report; return its path and the world's section.
 
-    The file is the given one, then the user's own (``args.user_params``: ``--set``, the files
-    and ``-p`` of ``--ros-args``), then this run's settings (resolved from the user's values and
-    flags), each node's in its own ``/**/<node>`` section (on the command line, ``-p`` would lose
-    to a node section of the file).
+    The given file, then the user's values (``args.user_params``), then this run's settings, each
+    node's in its own ``/**/<node>`` section (a ``-p`` would lose to a node section of the file).
     """
     params = merge(load_params(params_file), getattr(args, 'user_params', {}))
     section(params, SHARED)['seed'] = args.seed
@@ -156,9 +164,8 @@ def ros_settings(args, stack: contextlib.ExitStack):
     """
     Return the run's (domain, environment of the nodes, namespace, lock fds).
 
-    By default the environment's domain and discovery range and the root namespace; with
-    ``--isolated`` a free domain held by a lock (released when ``stack`` closes, and by each node
-    that inherits the lock fds when it ends), localhost discovery and ``/rmlgs_<pid>_<domain>``.
+    With ``--isolated``: a free domain held by a lock (released when ``stack`` closes, and by each
+    node that inherits its fd when it ends), localhost discovery, ``/rmlgs_<pid>_<domain>``.
     """
     discovery = args.discovery or ('localhost' if args.isolated else None)
     fds = ()
