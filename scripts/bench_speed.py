@@ -56,15 +56,17 @@ SKELETON = {  # every message of an RMLGS step (LCS-1 chosen), typed, with no wo
     # The world applies the move at once (applied) and starts the next step once it has the
     # trainer's step_done: 5 hops, world -> lcs_c -> lcs_1 -> world -> trainer -> world.
     'world': {'lcs_1/cmd_move': ['applied'], 'step_done': []},
-    'lcs_c': {'observation': ['lcs_1/input', 'lcs_c/action'], 'lcs_c/reward': [],
-              'step_done': []},
+    'lcs_c': {'observation': ['lcs_1/input', 'lcs_c/action'], 'world_state': [],
+              'lcs_c/reward': [], 'applied': [], 'step_done': []},
     'lcs_1': {'lcs_1/input': ['lcs_1/cmd_move', 'lcs_1/action'], 'lcs_1/reward': [],
-              'observation': [], 'step_done': []},
-    'lcs_2': {'observation': [], 'step_done': []},  # not chosen: it checks and follows
+              'observation': [], 'applied': [], 'step_done': []},
+    'lcs_2': {'observation': [], 'applied': [], 'step_done': []},  # it checks and follows
     'trainer': {'observation': [], 'world_state': [], 'lcs_c/action': ['lcs_c/reward'],
                 'lcs_1/action': ['lcs_1/reward'],
                 'applied': ['step_done', 'step_record', 'performance', 'performance_data']},
-    'monitor': {'step_record': [], 'performance_data': []},
+    # The monitor checks each record against the world's messages of its step.
+    'monitor': {'observation': [], 'world_state': [], 'applied': [], 'step_record': [],
+                'performance_data': []},
 }
 NEXT = {'ring': ['hop1'], 'skeleton': ['observation', 'world_state']}
 EVERY = {'performance': 10, 'performance_data': 10}  # the trainer's performance_period
@@ -342,8 +344,9 @@ def print_notes(ratios: dict, holds: dict, hops: int) -> None:
     print(f'Skeleton: the {publishes} '
           'publishes of a step (observation, state, 2 actions, the forward, the move, applied, '
           '2 rewards, step_done, record; performance line and data every 10th step) with the '
-          f'contract types, {len(SKELETON)} nodes (LCS-2 takes the observation and step_done); '
-          '5 hops, as the real step.')
+          f'contract types, {len(SKELETON)} nodes, {sum(map(len, SKELETON.values()))} '
+          'subscriptions (each node takes what it takes in the real step); 5 hops, as the real '
+          'step.')
 
 
 def print_memory(runs: dict) -> None:
