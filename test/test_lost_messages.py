@@ -9,9 +9,9 @@ from helpers import core_records, core_rows, spin_until, System, timeout
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, MAX_STEP,
-                                   move_to_ros, reward_from_ros, step_done_from_ros,
-                                   step_done_to_ros)
+from rmlgs_ros.conversions import (applied_from_ros, applied_to_ros, bits_from_ros, bits_to_ros,
+                                   MAX_STEP, move_to_ros, reward_from_ros, state_to_ros,
+                                   step_done_from_ros, step_done_to_ros)
 from rmlgs_ros.nodes.factory import make_node
 from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import RunReport
@@ -69,10 +69,9 @@ def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early
     The run is the clean one: no node takes a step as recorded before the world sent it.
 
     Sent as soon as the world applied a step, the forgery makes the world send the next step
-    before the trainer recorded this one: that step waits for the world's resend (so fewer steps).
+    before the trainer recorded this one: what comes for it is kept until it is pending.
     """
-    steps = 60 if early else STEPS
-    s, forger = attacked(ros_context, lambda node: DoneForger(node, early), steps)
+    s, forger = attacked(ros_context, lambda node: DoneForger(node, early))
     early = []  # (node, step) taken as recorded while the world had not sent that step
     for name, lcs in s.lcs.items():
         note = lcs.recorded.note
@@ -84,9 +83,9 @@ def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early
             return moved
         lcs.recorded.note = noting
     try:
-        assert s.run(steps, timeout=120), f'{len(s.records)} of {steps} steps'
-        assert len(forger.forged) >= steps - 1
-        assert s.records == core_records(4, steps, 1)
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(forger.forged) >= STEPS - 1
+        assert s.records == core_records(4, STEPS, 1)
         assert early == []
     finally:
         s.close()
@@ -345,3 +344,39 @@ def test_a_journal_behind_the_run_stops_it_in_one_line(ros_context, tmp_path, na
             assert not refused
             node.close()
             node.destroy_node()
+
+
+def step_messages(record: dict) -> dict:
+    """Return the messages of a recorded step: the world's, then LCS-C's and the mover's actions."""
+    step = record['step']
+    state = {k: record[k] for k in ('goal', 'light', 'robots')}
+    applied = {k: record[k] for k in ('applied', 'robot_after', 'light_after')}
+    return {'world': [('on_observation', bits_to_ros(step, record['observation'])),
+                      ('on_state', state_to_ros(step, state)),
+                      ('on_applied', applied_to_ros(step, applied))],
+            'lcs': [('lcs_c', bits_to_ros(step, record['lcs_c_action'])),
+                    (record['lcs'], bits_to_ros(step, record['action']))]}
+
+
+def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_context):
+    """
+    A world sent on early (a step_done forged for a step it applied) and LCS-C ahead of it.
+
+    Step 1's actions come while the trainer waits for step 0's applied: kept, and taken once
+    step 1 is pending, so step 1 is recorded with no resend of them.
+    """
+    records = core_records(1, 2, 0)
+    steps = [step_messages(r) for r in records]
+    trainer = make_node('trainer', context=ros_context)
+    try:
+        for name, msg in steps[0]['world'][:2]:
+            getattr(trainer, name)(msg)
+        for name, msg in steps[0]['lcs'] + steps[1]['lcs']:
+            trainer.on_action(name, msg)
+        trainer.on_applied(steps[0]['world'][2][1])
+        assert trainer.recorded == 0
+        for name, msg in steps[1]['world']:
+            getattr(trainer, name)(msg)
+        assert trainer.recorded == 1 and trainer.dropped == 0
+    finally:
+        trainer.destroy_node()
