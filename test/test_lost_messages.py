@@ -347,7 +347,7 @@ def test_a_journal_behind_the_run_stops_it_in_one_line(ros_context, tmp_path, na
 
 
 def step_messages(record: dict) -> dict:
-    """Return the messages of a recorded step: the world's, then LCS-C's and the mover's actions."""
+    """Return the messages of a recorded step: the world's, then LCS-C's and the mover's action."""
     step = record['step']
     state = {k: record[k] for k in ('goal', 'light', 'robots')}
     applied = {k: record[k] for k in ('applied', 'robot_after', 'light_after')}
