@@ -59,8 +59,10 @@ def lcs_responses(rows, name):
 def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
     """SIGKILL one node at a random step: it is restarted, every step is there, nothing lost."""
     # The kill at 500-800 (each LCS is right on its last 100 answers by 500: the checkpoint has
-    # something to keep), then 100 rows with the new process, then 50 answers of each LCS.
-    steps = 1200
+    # something to keep), then 100 rows with the new process, then 50 answers of each LCS. The
+    # run goes on while the node is restarted (LCS-2 is not needed far from the goal): hundreds
+    # of steps may pass before its restart is seen, and the run must not end before.
+    steps = 2000
     kill_at = int(np.random.default_rng(NODES.index(name)).integers(500, 800))
     proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '3', '--no-figures')
     folder = wait_rows(tmp_path, kill_at, proc)
