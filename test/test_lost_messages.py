@@ -2,10 +2,16 @@
 
 import csv
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
 import threading
 from types import SimpleNamespace
 
-from helpers import core_records, core_rows, spin_until, System, timeout
+from helpers import (core_records, core_rows, finish, report_rows, spin_until, supervisor,
+                     System, timeout)
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
@@ -164,7 +170,7 @@ def test_a_forged_record_for_the_next_step_is_refused(ros_context, tmp_path):
 
 
 class Flooder:
-    """From the step_done of step ``AT`` on, 50,000 messages on one topic, as the run goes."""
+    """From the step_done of step ``AT`` (or the first heard after it) on, 50,000 messages."""
 
     AT, COUNT = 100, 50_000
 
@@ -174,7 +180,9 @@ class Flooder:
         c.subscribe(node, c.STEP_DONE, self.on_done)
 
     def on_done(self, msg):
-        if step_done_from_ros(msg) == self.AT and self.thread is None:
+        step = step_done_from_ros(msg)
+        if step >= self.AT and self.thread is None:
+            self.AT = step  # the flood's past, next and far steps are around it
             self.thread = threading.Thread(target=self.flood, daemon=True)
             self.thread.start()
 
@@ -380,3 +388,52 @@ def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_con
         assert trainer.recorded == 1 and trainer.dropped == 0
     finally:
         trainer.destroy_node()
+
+
+ATTACKER = """
+import sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+sys.path.insert(0, sys.argv[1])
+import test_lost_messages as t
+from rmlgs_ros import contract as c
+rclpy.init(args=sys.argv)
+node = rclpy.create_node('attacker')
+attack = {'done_next': lambda: t.DoneForger(node),
+          'flood_done': lambda: t.Flooder(node, c.STEP_DONE),
+          'flood_record': lambda: t.Flooder(node, c.STEP_RECORD)}[sys.argv[2]]()
+try:
+    while True:
+        rclpy.spin_once(node, timeout_sec=0.1)
+except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C: say what it sent
+    print(getattr(attack, 'sent', None) or len(attack.forged), flush=True)
+"""
+
+
+@pytest.mark.parametrize('attack', ['done_next', 'flood_done', 'flood_record'])
+def test_an_attacker_process_leaves_a_supervised_run_as_clean(tmp_path, attack):
+    """
+    An attacker in its own process, in the run's domain: the report is the clean run's.
+
+    A next-step step_done after each genuine one; 50,000 step_done; 50,000 step_record. The
+    supervised run is the pure core's step for step (as a clean one is).
+    """
+    steps = 1500
+    proc, _ = supervisor(tmp_path, '--env-type', '4', '--seed', '1', '--steps', str(steps),
+                         '--no-figures')
+    first = proc.stdout.readline()  # supervisor: domain D, namespace NS, ...
+    domain, namespace = re.search(r'domain (\d+), namespace (\S+),', first).groups()
+    env = {**os.environ, 'ROS_DOMAIN_ID': domain, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    attacker = subprocess.Popen(
+        [sys.executable, '-c', ATTACKER, os.path.dirname(__file__), attack, '--ros-args', '-r',
+         f'__ns:={namespace}'], env=env, stdout=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        out = finish(proc, tmp_path, 300)
+    finally:
+        os.killpg(attacker.pid, signal.SIGINT)
+        sent = attacker.communicate(timeout=timeout(30))[0]
+    assert proc.returncode == 0, first + out
+    assert int(sent) >= (Flooder.COUNT if attack.startswith('flood') else steps // 2), sent
+    _, rows = report_rows(tmp_path)
+    assert rows == core_rows(4, steps, 1)
