@@ -153,8 +153,10 @@ class System:
         if record['step'] == len(self.records):
             self.records.append(record)
 
-    def run(self, steps, timeout=60.0):
+    def run(self, steps, timeout=None):
         """Spin until ``steps`` records and the last performance messages (data, line) arrived."""
+        timeout = timeout or max(60.0, steps / 20)  # 20 steps/s: a busy machine, its slowest
+
         def done():
             return len(self.records) >= steps and self.performance \
                 and self.performance[-1]['step'] >= steps - 1 \

@@ -370,22 +370,31 @@ def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_con
     """
     A world sent on early (a step_done forged for a step it applied) and LCS-C ahead of it.
 
-    Step 1's actions come while the trainer waits for step 0's applied: kept, and taken once
-    step 1 is pending, so step 1 is recorded with no resend of them.
+    Step 1's messages come while the trainer waits for step 0's applied: kept, and taken once
+    step 1 is pending, so step 1 is recorded as the world and the LCSs did it. An LCS's message
+    for step 1 before the world was heard sending it is dropped.
     """
     records = core_records(1, 2, 0)
     steps = [step_messages(r) for r in records]
     trainer = make_node('trainer', context=ros_context)
+    sent = []
+    trainer.record_pub.publish = lambda msg: sent.append(json.loads(msg.data))
     try:
         for name, msg in steps[0]['world'][:2]:
             getattr(trainer, name)(msg)
-        for name, msg in steps[0]['lcs'] + steps[1]['lcs']:
+        for name, msg in steps[0]['lcs']:
+            trainer.on_action(name, msg)
+        forged = '1' if records[1]['lcs_c_action'] == '0' else '0'
+        trainer.on_action('lcs_c', bits_to_ros(1, forged))  # the world has not sent step 1
+        assert trainer.dropped == 1
+        for name, msg in steps[1]['world'][:2]:  # the world went on early
+            getattr(trainer, name)(msg)
+        for name, msg in steps[1]['lcs']:
             trainer.on_action(name, msg)
         trainer.on_applied(steps[0]['world'][2][1])
         assert trainer.recorded == 0
-        for name, msg in steps[1]['world']:
-            getattr(trainer, name)(msg)
-        assert trainer.recorded == 1 and trainer.dropped == 0
+        trainer.on_applied(steps[1]['world'][2][1])
+        assert trainer.recorded == 1 and trainer.dropped == 1 and sent == records
     finally:
         trainer.destroy_node()
 

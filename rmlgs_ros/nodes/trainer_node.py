@@ -121,24 +121,28 @@ class TrainerNode(RmlgsNode):
         self.entry = {'states': [], 'observations': [], 'applied': [], 'actions': {},
                       'judged': {}, 'rewards': {}}
         self._next = collections.deque(maxlen=NEXT)  # what came for the step after it
+        self._world_ahead = False  # the world was heard sending that step
 
-    def _pending(self, step: int, what: str, again) -> bool:
-        """Whether ``step`` is pending; one for the next is kept (``again``), a later dropped."""
+    def _pending(self, step: int, what: str, again, world: bool = False) -> bool:
+        """Whether ``step`` is pending; the next one's is kept (``again``), a later dropped."""
         if step == self.recorded + 1:
             return True
-        if step == self.recorded + 2:  # the world went on early: a step_done forged for it
+        # The world goes on early on a step_done forged for a step it applied: what comes for its
+        # next step is kept, an LCS's only once the world was heard sending that step.
+        if step == self.recorded + 2 and (world or self._world_ahead):
+            self._world_ahead = True
             self._next.append(again)
         elif step > self.recorded:  # not a resend of a recorded step
             self._drop(f'{what} for step {step} dropped: the pending step is {self.recorded + 1}')
         return False
 
-    def _received(self, msg, parse, what: str, again):
+    def _received(self, msg, parse, what: str, again, world: bool = True):
         """Return the value ``parse(msg)`` gives for the pending step, else None."""
         try:
             step, value = parse(msg)
         except ValueError as e:
             return self._drop(f'{what} dropped: {e}')
-        return value if self._pending(step, what, lambda: again(msg)) else None
+        return value if self._pending(step, what, lambda: again(msg), world) else None
 
     def on_observation(self, msg) -> None:
         """Keep an observation of the pending step; answer a resend with its step_done again."""
@@ -150,7 +154,7 @@ class TrainerNode(RmlgsNode):
             return self._judge_all()
         if self.recorded - WINDOW < step <= self.recorded + 1:  # a step_done may be lost
             return self._done_again(min(step, self.recorded))
-        self._pending(step, 'observation', lambda: self.on_observation(msg))
+        self._pending(step, 'observation', lambda: self.on_observation(msg), world=True)
 
     def _done_again(self, step: int) -> None:
         """Send ``step``'s step_done again (at most every ``AGAIN`` seconds)."""
@@ -208,7 +212,7 @@ class TrainerNode(RmlgsNode):
     def on_payment(self, msg) -> None:
         """Keep what LCS-1 or LCS-2 paid LCS-C in the pending step (the bucket brigade)."""
         amount = self._received(msg, lambda m: payment_from_ros(m, MAX_PAYMENT), 'payment',
-                                self.on_payment)
+                                self.on_payment, world=False)
         if amount is not None:
             self.entry.setdefault('payment', amount)  # the first, as LCS-C takes it
             self._try_record()
