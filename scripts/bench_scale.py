@@ -2,33 +2,23 @@
 """
 Scale benchmark: steps per second and peak memory as the stores grow and as runs share a machine.
 
-Rules per LCS: every LCS starts full (``initial_size = max_size = n`` random rules, n from 100 to
-100,000; the other engine parameters the defaults). For each n, environment type 1 (one robot)
-and 3 (three robots) run ``--steps`` steps (above 10,000 rules fewer, at least 1,000) in the pure
-core (``Experiment``, in a process of its own) and with the five nodes in one process (the
-supervisor ``--in-process``; the rule stores checkpointed every 50 cycles, as the supervisor
-does), the two in turn ``--repeats`` times: the median steps/s of each, and the median of the
-turns' ratios in-process / pure; and one rule-store checkpoint of a full store (16-bit
-conditions, to the page cache), JSON and arrays in turn (the median of 7). Concurrent runs: 1,
-2 and 4 supervised runs at once (``--runs``; node processes, the default stores, env 1,
-``--steps`` steps), once. Every supervised run is ``--isolated``, with ``--supervisor-args`` added.
-
-Peak memory is the peak resident set: the pure core's process (``ru_maxrss``), or the sum over a
-supervised run's processes of each one's ``VmHWM`` (read from /proc every 0.1 s).
+Every LCS starts full (``initial_size = max_size = n``, n from 100 to 100,000); env types 1 and 3
+run in the pure core and in-process (the supervisor ``--in-process``), in turn ``--repeats``
+times; one checkpoint of a full store, JSON and arrays; then 1, 2 and 4 supervised runs at once
+(``--runs``). Peak memory: ``ru_maxrss`` of the pure core's process, or the sum of the VmHWM of a
+supervised run's processes (docs/results.md).
 
   scripts/bench_scale.py [--quick] [--sizes 100 1000 10000 100000] [--runs 1 2 4] [--steps 3000]
                          [--repeats 3] [--supervisor-args ARGS] [--json PATH]
-
-Run it with a venv's python, e.g. ``.venv/kilted/bin/python scripts/bench_scale.py``.
 """
 
+import concurrent.futures
 import multiprocessing
 import os
 import resource
 import statistics
 import sys
 import tempfile
-import threading
 import time
 
 import benchlib
@@ -47,95 +37,41 @@ def steps_for(n: int, steps: int) -> int:
 
 
 def pure_run(n: int, env_type: int, steps: int, seed: int):
-    """Run the pure core once with full stores of ``n`` rules; return (steps/s, P, sizes)."""
+    """Run the pure core with full stores of ``n`` rules; return (steps/s, P, sizes, peak MB)."""
     experiment = Experiment(WorldConfig(env_type=env_type), params={
         name: Params(initial_size=n, max_size=n) for name in SPECS}, seed=seed)
     start = time.perf_counter()
     summary = experiment.run(steps)
     return (steps / (time.perf_counter() - start), summary['performance']['system']['cumulative'],
-            {name: lcs.system.size for name, lcs in experiment.lcs.items()})
+            {name: lcs.system.size for name, lcs in experiment.lcs.items()},
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
-def peak_mb() -> float:
-    """Return this process's peak resident memory (MB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def pure_point(n: int, env_type: int, steps: int, seed: int, repeats: int):
-    """Return ``repeats`` runs of :func:`pure_run` and their peak MB, in a process of their own."""
+def pure_point(n: int, env_type: int, steps: int, seed: int):
+    """Return :func:`pure_run` run in a process of its own."""
     with multiprocessing.get_context('spawn').Pool(1) as pool:
-        return pool.starmap(pure_run, [(n, env_type, steps, seed)] * repeats), pool.apply(peak_mb)
-
-
-class Peaks:
-    """The peak resident memory of processes and of their descendants, read from /proc."""
-
-    def __init__(self):
-        self.kb = {}  # pid -> its VmHWM so far (kB)
-        self._tree, self._scanned = set(), 0.0
-
-    def __call__(self, processes) -> None:
-        """Note the peaks of ``processes`` and their descendants (found once a second)."""
-        roots = {p.popen.pid for p in processes if p.returncode is None}
-        if time.monotonic() - self._scanned > 1.0:
-            self._tree, self._scanned = descendants(roots), time.monotonic()
-        for pid in roots | self._tree:
-            try:
-                with open(f'/proc/{pid}/status') as f:
-                    kb = next(int(line.split()[1]) for line in f if line.startswith('VmHWM'))
-            except (OSError, StopIteration, ValueError):
-                continue
-            self.kb[pid] = max(self.kb.get(pid, 0), kb)
-
-    @property
-    def mb(self) -> float:
-        """Return the sum of the processes' peaks (MB)."""
-        return sum(self.kb.values()) / 1024
-
-
-def descendants(roots: set) -> set:
-    """Return the processes under ``roots`` (their children, theirs, ...)."""
-    children = {}
-    for entry in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            with open(f'/proc/{entry}/stat') as f:
-                parent = int(f.read().rsplit(')', 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        children.setdefault(parent, []).append(int(entry))
-    found, todo = set(), list(roots)
-    while todo:
-        for child in children.get(todo.pop(), ()):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
+        return pool.apply(pure_run, (n, env_type, steps, seed))
 
 
 def supervised(steps: int, env_type: int, seed: int, extra, lcs=None):
     """Run the supervisor once (``--isolated``, ``extra``); return (steps/s, peak MB)."""
-    peaks = Peaks()
+    peaks = benchlib.Peaks()
     rate = benchlib.supervisor_run(steps, env_type, seed, TIMEOUT, extra, lcs, poll=peaks)
     return rate, peaks.mb
 
 
-def concurrent(count: int, steps: int, seed: int, extra):
+def at_once(count: int, steps: int, seed: int, extra):
     """Run ``count`` supervised runs at once (seeds ``seed``...); return those that ended well."""
-    results = [None] * count
-
     def one(i):
         try:
-            results[i] = supervised(steps, 1, seed + i, extra)
+            return supervised(steps, 1, seed + i, extra)
         except RuntimeError as e:  # a failed run is said and left out
             lines = str(e).splitlines()
             print(f'  run {i + 1} of {count} failed: '
                   f'{next((x for x in lines if x.startswith("error:")), lines[0])}', flush=True)
-    threads = [threading.Thread(target=one, args=(i,)) for i in range(count)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    return [r for r in results if r]
+            return None
+    with concurrent.futures.ThreadPoolExecutor(count) as pool:
+        return [r for r in pool.map(one, range(count)) if r]
 
 
 def by_rules(args, extra) -> list:
@@ -151,14 +87,14 @@ def by_rules(args, extra) -> list:
             steps, lcs = steps_for(n, args.steps), {'initial_size': n, 'max_size': n}
             pure, nodes = [], []
             for _ in range(args.repeats):
-                pure.append(pure_point(n, env_type, steps, args.seed, 1))
+                pure.append(pure_point(n, env_type, steps, args.seed))
                 nodes.append(supervised(steps, env_type, args.seed, ['--in-process', *extra],
                                         lcs))
-            rates = [p[0][0][0] for p in pure]
+            rates = [p[0] for p in pure]
             row = {'rules': n, 'env_type': env_type, 'robots': 1 if env_type < 3 else 3,
                    'steps': steps, 'pure': statistics.median(rates), 'pure_runs': rates,
-                   'pure_mb': max(p[1] for p in pure), 'system_P': pure[0][0][0][1],
-                   'store_sizes_at_end': pure[0][0][0][2],
+                   'pure_mb': max(p[3] for p in pure), 'system_P': pure[0][1],
+                   'store_sizes_at_end': pure[0][2],
                    'in_process': statistics.median(r for r, _ in nodes),
                    'in_process_runs': [r for r, _ in nodes],
                    'in_process_mb': max(mb for _, mb in nodes),
@@ -195,24 +131,21 @@ def print_tables(rules: list, runs: list) -> None:
     """Print the tables (those with rows): against the rules per LCS, against concurrent runs."""
     if rules:
         print('\nrules per LCS | robots | steps | pure steps/s | pure peak MB | in-process '
-              'steps/s | in-process peak MB | in-process / pure')
-    for r in rules:
-        print(f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
-              f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | {r["in_process_mb"]:>18.0f} | '
-              f'{r["ratio"]:>17.2f}')
-    if rules:
-        print('(the medians of the repeats, pure and in-process in turn; the peaks of their '
-              'processes; the stores start full, removals shrink them: --json has their sizes)')
+              'steps/s | in-process peak MB | in-process / pure', *(
+                  f'{r["rules"]:>13} | {r["robots"]:>6} | {r["steps"]:>5} | {r["pure"]:>12.0f} | '
+                  f'{r["pure_mb"]:>12.0f} | {r["in_process"]:>18.0f} | '
+                  f'{r["in_process_mb"]:>18.0f} | {r["ratio"]:>17.2f}' for r in rules),
+              '(the medians of the repeats, pure and in-process in turn; the peaks of their '
+              'processes; the stores start full, removals shrink them: --json has their sizes)',
+              sep='\n')
     if runs:
         print('\nconcurrent runs | ended | steps | steps/s per run (median) | steps/s, all runs '
-              '| peak MB per run (median) | peak MB, all runs')
-    for r in runs:
-        print(f'{r["runs"]:>15} | {r["ended"]:>5} | {r["steps"]:>5} | {r["per_run"]:>24.0f} | '
-              f'{r["total"]:>17.0f}'
-              f' | {r["mb_per_run"]:>24.0f} | {r["mb_total"]:>17.0f}')
-    if runs:
-        print('(supervised runs, --isolated, node processes, env 1, the default stores; of the '
-              "runs that ended; peak MB: the sum of the processes' peaks)")
+              '| peak MB per run (median) | peak MB, all runs', *(
+                  f'{r["runs"]:>15} | {r["ended"]:>5} | {r["steps"]:>5} | {r["per_run"]:>24.0f} | '
+                  f'{r["total"]:>17.0f} | {r["mb_per_run"]:>24.0f} | {r["mb_total"]:>17.0f}'
+                  for r in runs),
+              '(supervised runs, --isolated, node processes, env 1, the default stores; of the '
+              "runs that ended; peak MB: the sum of the processes' peaks)", sep='\n')
 
 
 def main(argv=None):
@@ -237,7 +170,7 @@ def main(argv=None):
     rules, checkpoints = by_rules(args, extra), checkpoint_costs(args.sizes)
     runs = []
     for count in args.runs:
-        ended = concurrent(count, args.steps, args.seed, extra)
+        ended = at_once(count, args.steps, args.seed, extra)
         results = ended or [(0.0, 0.0)]
         runs.append({'runs': count, 'steps': args.steps, 'ended': len(ended),
                      'per_run': statistics.median(r[0] for r in results),

@@ -2,16 +2,22 @@
 
 import csv
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
 import threading
 from types import SimpleNamespace
 
-from helpers import core_records, core_rows, spin_until, System, timeout
+from helpers import (core_records, core_rows, finish, report_rows, spin_until, supervisor,
+                     System, timeout)
 import pytest
 import rclpy
 from rmlgs_ros import contract as c
-from rmlgs_ros.conversions import (applied_from_ros, bits_from_ros, bits_to_ros, MAX_STEP,
-                                   move_to_ros, reward_from_ros, step_done_from_ros,
-                                   step_done_to_ros)
+from rmlgs_ros.conversions import (applied_from_ros, applied_to_ros, bits_from_ros, bits_to_ros,
+                                   MAX_STEP, move_to_ros, reward_from_ros, state_to_ros,
+                                   step_done_from_ros, step_done_to_ros)
 from rmlgs_ros.nodes.factory import make_node
 from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import RunReport
@@ -69,10 +75,9 @@ def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early
     The run is the clean one: no node takes a step as recorded before the world sent it.
 
     Sent as soon as the world applied a step, the forgery makes the world send the next step
-    before the trainer recorded this one: that step waits for the world's resend (so fewer steps).
+    before the trainer recorded this one: what comes for it is kept until it is pending.
     """
-    steps = 60 if early else STEPS
-    s, forger = attacked(ros_context, lambda node: DoneForger(node, early), steps)
+    s, forger = attacked(ros_context, lambda node: DoneForger(node, early))
     early = []  # (node, step) taken as recorded while the world had not sent that step
     for name, lcs in s.lcs.items():
         note = lcs.recorded.note
@@ -84,9 +89,9 @@ def test_a_forged_step_done_for_the_next_step_changes_nothing(ros_context, early
             return moved
         lcs.recorded.note = noting
     try:
-        assert s.run(steps, timeout=120), f'{len(s.records)} of {steps} steps'
-        assert len(forger.forged) >= steps - 1
-        assert s.records == core_records(4, steps, 1)
+        assert s.run(STEPS, timeout=120), f'{len(s.records)} of {STEPS} steps'
+        assert len(forger.forged) >= STEPS - 1
+        assert s.records == core_records(4, STEPS, 1)
         assert early == []
     finally:
         s.close()
@@ -165,7 +170,7 @@ def test_a_forged_record_for_the_next_step_is_refused(ros_context, tmp_path):
 
 
 class Flooder:
-    """From the step_done of step ``AT`` on, 50,000 messages on one topic, as the run goes."""
+    """From the step_done of step ``AT`` (or the first heard after it) on, 50,000 messages."""
 
     AT, COUNT = 100, 50_000
 
@@ -175,7 +180,9 @@ class Flooder:
         c.subscribe(node, c.STEP_DONE, self.on_done)
 
     def on_done(self, msg):
-        if step_done_from_ros(msg) == self.AT and self.thread is None:
+        step = step_done_from_ros(msg)
+        if step >= self.AT and self.thread is None:
+            self.AT = step  # the flood's past, next and far steps are around it
             self.thread = threading.Thread(target=self.flood, daemon=True)
             self.thread.start()
 
@@ -345,3 +352,97 @@ def test_a_journal_behind_the_run_stops_it_in_one_line(ros_context, tmp_path, na
             assert not refused
             node.close()
             node.destroy_node()
+
+
+def step_messages(record: dict) -> dict:
+    """Return the messages of a recorded step: the world's, then LCS-C's and the mover's action."""
+    step = record['step']
+    state = {k: record[k] for k in ('goal', 'light', 'robots')}
+    applied = {k: record[k] for k in ('applied', 'robot_after', 'light_after')}
+    return {'world': [('on_observation', bits_to_ros(step, record['observation'])),
+                      ('on_state', state_to_ros(step, state)),
+                      ('on_applied', applied_to_ros(step, applied))],
+            'lcs': [('lcs_c', bits_to_ros(step, record['lcs_c_action'])),
+                    (record['lcs'], bits_to_ros(step, record['action']))]}
+
+
+def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_context):
+    """
+    A world sent on early (a step_done forged for a step it applied) and LCS-C ahead of it.
+
+    Step 1's messages come while the trainer waits for step 0's applied: kept, and taken once
+    step 1 is pending, so step 1 is recorded as the world and the LCSs did it. An LCS's message
+    for step 1 before the world was heard sending it is dropped.
+    """
+    records = core_records(1, 2, 0)
+    steps = [step_messages(r) for r in records]
+    trainer = make_node('trainer', context=ros_context)
+    sent = []
+    trainer.record_pub.publish = lambda msg: sent.append(json.loads(msg.data))
+    try:
+        for name, msg in steps[0]['world'][:2]:
+            getattr(trainer, name)(msg)
+        for name, msg in steps[0]['lcs']:
+            trainer.on_action(name, msg)
+        forged = '1' if records[1]['lcs_c_action'] == '0' else '0'
+        trainer.on_action('lcs_c', bits_to_ros(1, forged))  # the world has not sent step 1
+        assert trainer.dropped == 1
+        for name, msg in steps[1]['world'][:2]:  # the world went on early
+            getattr(trainer, name)(msg)
+        for name, msg in steps[1]['lcs']:
+            trainer.on_action(name, msg)
+        trainer.on_applied(steps[0]['world'][2][1])
+        assert trainer.recorded == 0
+        trainer.on_applied(steps[1]['world'][2][1])
+        assert trainer.recorded == 1 and trainer.dropped == 1 and sent == records
+    finally:
+        trainer.destroy_node()
+
+
+ATTACKER = """
+import sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+sys.path.insert(0, sys.argv[1])
+import test_lost_messages as t
+from rmlgs_ros import contract as c
+rclpy.init(args=sys.argv)
+node = rclpy.create_node('attacker')
+attack = {'done_next': lambda: t.DoneForger(node),
+          'flood_done': lambda: t.Flooder(node, c.STEP_DONE),
+          'flood_record': lambda: t.Flooder(node, c.STEP_RECORD)}[sys.argv[2]]()
+try:
+    while True:
+        rclpy.spin_once(node, timeout_sec=0.1)
+except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C: say what it sent
+    print(getattr(attack, 'sent', None) or len(attack.forged), flush=True)
+"""
+
+
+@pytest.mark.parametrize('attack', ['done_next', 'flood_done', 'flood_record'])
+def test_an_attacker_process_leaves_a_supervised_run_as_clean(tmp_path, attack):
+    """
+    An attacker in its own process, in the run's domain: the report is the clean run's.
+
+    A next-step step_done after each genuine one; 50,000 step_done; 50,000 step_record. The
+    supervised run is the pure core's step for step (as a clean one is).
+    """
+    steps = 1500
+    proc, _ = supervisor(tmp_path, '--env-type', '4', '--seed', '1', '--steps', str(steps),
+                         '--no-figures')
+    first = proc.stdout.readline()  # supervisor: domain D, namespace NS, ...
+    domain, namespace = re.search(r'domain (\d+), namespace (\S+),', first).groups()
+    env = {**os.environ, 'ROS_DOMAIN_ID': domain, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    attacker = subprocess.Popen(
+        [sys.executable, '-c', ATTACKER, os.path.dirname(__file__), attack, '--ros-args', '-r',
+         f'__ns:={namespace}'], env=env, stdout=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        out = finish(proc, tmp_path, 300)
+    finally:
+        os.killpg(attacker.pid, signal.SIGINT)
+        sent = attacker.communicate(timeout=timeout(30))[0]
+    assert proc.returncode == 0, first + out
+    assert int(sent) >= (Flooder.COUNT if attack.startswith('flood') else steps // 2), sent
+    _, rows = report_rows(tmp_path)
+    assert rows == core_rows(4, steps, 1)

@@ -1,12 +1,8 @@
 """
 A live terminal view of the RMLGS world, in the paper's notation (no ROS needed).
 
-``render`` draws one frame: the grid with north up, ``G`` the goal, ``L`` the light, the robots
-(``R`` for one robot; ``1``, ``2``, ``3`` for three, the active one followed by ``*``) and the
-trail of the current episode: ``+`` where the light moved from, ``_`` where the robot moved
-from by LCS-1 (chasing, one cell) and ``^`` by LCS-2 (approaching, two cells, the cell it
-passed through too). ``LiveView`` keeps the trail from the step records (positions before each
-step's move, as the trainer publishes them) and redraws at most every ``every`` steps.
+``render`` draws one frame (the README says what each mark is); ``LiveView`` keeps the current
+episode's trail from the step records and redraws at most every ``every`` steps.
 """
 
 import sys
@@ -33,9 +29,8 @@ def render(record: dict, width: int, height: int, goal, trail: Iterable = ()) ->
     """
     Return one frame: a status line, the grid (north up, x east) and the legend.
 
-    ``record`` is a step record (``step``, ``light``, ``robots``, ``active``; ``lcs`` and
-    ``action`` if known); ``trail`` is an iterable of ``((x, y), mark)``, later marks drawn over
-    earlier ones, and the goal, the light and the robots over the marks.
+    ``trail``: ``((x, y), mark)`` pairs, later ones drawn over earlier ones, and the goal, the
+    light and the robots over them.
     """
     cells = [['. '] * width for _ in range(height)]
 
@@ -53,15 +48,11 @@ def render(record: dict, width: int, height: int, goal, trail: Iterable = ()) ->
     for i, robot in enumerate(robots):
         put(robot, robot_glyph(i, len(robots), i == active))
     pad = len(str(height - 1))
-    lines = [status_line(record)]
-    lines.append(' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+')
-    for y in range(height - 1, -1, -1):
-        lines.append(f'{y:>{pad}} | ' + ''.join(cells[y]) + '|')
-    lines.append(' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+')
+    border = ' ' * (pad + 1) + '+' + '-' * (2 * width + 1) + '+'
     ticks = ''.join(f'{x:<2}' if x % 5 == 0 else '  ' for x in range(width))
-    lines.append(' ' * (pad + 3) + ticks.rstrip())
-    lines.append(LEGEND)
-    return '\n'.join(lines)
+    return '\n'.join([status_line(record), border,
+                      *(f'{y:>{pad}} | ' + ''.join(cells[y]) + '|' for y in range(height)[::-1]),
+                      border, ' ' * (pad + 3) + ticks.rstrip(), LEGEND])
 
 
 def status_line(record: dict) -> str:
@@ -86,8 +77,8 @@ def move_trail(before: dict, after: dict) -> list:
     """
     Return the trail marks of the step from record ``before`` to the next record ``after``.
 
-    The light's old cell gets ``+`` if it moved; the cells the active robot left (its old cell
-    and, for a two-cell move, the one it passed) get ``_`` (LCS-1) or ``^`` (LCS-2).
+    ``+`` on the light's old cell if it moved; ``_`` (LCS-1) or ``^`` (LCS-2) on the cells the
+    active robot left.
     """
     marks = []
     light, new_light = _cell(before['light']), _cell(after['light'])
@@ -105,31 +96,27 @@ def move_trail(before: dict, after: dict) -> list:
     return marks
 
 
+def _jump(a, b) -> int:
+    """Return how many cells apart two cells are (the larger of the two axes)."""
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
+
+
 def same_episode(before: dict, after: dict) -> bool:
     """Whether two consecutive records can belong to one episode (no reset between them)."""
-    if len(before['robots']) != len(after['robots']):
-        return False
-    light, new_light = _cell(before['light']), _cell(after['light'])
-    if max(abs(light[0] - new_light[0]), abs(light[1] - new_light[1])) > 1:
-        return False
     i = before.get('active', 0)
-    for j, (old, new) in enumerate(zip(before['robots'], after['robots'])):
-        jump = max(abs(old[0] - new[0]), abs(old[1] - new[1]))
-        if jump > (2 if j == i else 0):
-            return False
-    return True
+    return len(before['robots']) == len(after['robots']) \
+        and _jump(_cell(before['light']), _cell(after['light'])) <= 1 \
+        and all(_jump(old, new) <= (2 if j == i else 0)
+                for j, (old, new) in enumerate(zip(before['robots'], after['robots'])))
 
 
 class LiveView:
     """
     Redraws the world in a terminal as step records arrive.
 
-    ``update(record)`` takes every step record in order (the trail is kept from each of them)
-    and draws a frame when at least ``every`` steps have passed since the last one. On a
-    terminal each frame replaces the last (ANSI home and clear); otherwise frames follow each
-    other, separated by a blank line. ``episode_end(end_step)`` (from the ``episode`` topic, or
-    a record's ``outcome``) starts a new trail after that step; without it a reset is told by
-    the positions jumping.
+    ``update(record)`` takes every record in order and draws a frame once ``every`` steps have
+    passed; on a terminal a frame replaces the last. ``episode_end(end_step)`` starts a new trail
+    after that step; without it, a reset is told by the positions jumping.
     """
 
     def __init__(self, width: int, height: int, every: int = 1, out=None, goal=None):

@@ -1,10 +1,8 @@
 """
 One experiment: it starts the run's nodes, follows the run and ends it, whatever happens.
 
-Each node runs in its own process with the run's parameter file (or all in this one,
-``--in-process``). Each event of their processes goes to its handler (``ON_EVENT``). Every
-resource is entered on one ``contextlib.ExitStack``, so each is released once, in reverse order:
-the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its summary.
+Every resource is entered on one ``contextlib.ExitStack``, so each is released once, in reverse
+order: the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its summary.
 """
 
 import contextlib
@@ -25,10 +23,10 @@ from rmlgs_ros.report.writer import new_folder, ReportWriteError, run_name, RunR
 from rmlgs_ros.supervisor.grants import Grant
 from rmlgs_ros.supervisor.isolation import transports_after_crash
 from rmlgs_ros.supervisor.monitor import Monitor
-from rmlgs_ros.supervisor.processes import (Event, find_executable, Process, Respawn, stop_all,
-                                            StopTimeouts)
-from rmlgs_ros.supervisor.settings import (instruments, node_arguments, PACKAGE, ros_settings,
-                                           run_parameters, SetupError, share_file, watch_hint)
+from rmlgs_ros.supervisor.processes import Event, Process, Respawn, stop_all, StopTimeouts
+from rmlgs_ros.supervisor.settings import (find_executable, instruments, node_arguments,
+                                           ros_settings, run_parameters, SetupError, share_file,
+                                           watch_hint)
 from rmlgs_ros.supervisor.watch import progress_bar
 import yaml
 
@@ -78,8 +76,6 @@ class Run:
         finally:
             self.ended = time.monotonic()
         return self.status
-
-    # --- the start ---------------------------------------------------------------------------
 
     def _prepare(self, stack: contextlib.ExitStack) -> None:
         """Take the run's domain and namespace, open its report, start the supervisor's nodes."""
@@ -176,10 +172,8 @@ class Run:
 
     def command(self, name: str) -> list:
         """Return the command line of node ``name``."""
-        return [find_executable(PACKAGE, name),
+        return [find_executable(name),
                 *node_arguments(name, self.params_file, self.namespace)]
-
-    # --- the run -----------------------------------------------------------------------------
 
     def _check_stop(self) -> None:
         if self.stop.requested:
@@ -269,8 +263,6 @@ class Run:
         restarted = any(p.retries for p in self.processes.values())
         return self.monitor.drained(self.args.steps, populations=not restarted) and (
             self.recorder is None or self.recorder.holds(self.args.steps))
-
-    # --- the end, in reverse order of the start (callbacks of the ExitStack) -----------------
 
     def _add(self, stack: contextlib.ExitStack, node, close: bool = False) -> None:
         """Spin ``node`` on the run's executor until the stack closes."""
