@@ -30,7 +30,7 @@ from rmlgs_ros.supervisor.settings import (find_executable, instruments, node_ar
 from rmlgs_ros.supervisor.watch import progress_bar
 import yaml
 
-DRAIN_WAIT = 2.0  # seconds to wait, after the last step, for the trainer's last messages
+DRAIN_WAIT = 10.0  # seconds to wait at most, after the last step, for the last messages
 GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
 USER_STOP = StopTimeouts(sigint=1.5, sigterm=0.5, sigkill=0.5)  # Ctrl-C: all gone within 3 s
 JOURNALLED = ('world', 'trainer')  # the nodes that go on from a journal of every step
