@@ -132,10 +132,10 @@ def test_monitor_refuses_bad_records_and_never_crashes(monitor):
 
 def test_monitor_takes_only_the_next_step(monitor):
     """Complete forged records for steps ahead never reach the report; repeats change nothing."""
-    for step in range(5, 200):
+    for step in range(5, AHEAD + 100):
         feed(monitor, {**GOOD, 'step': step})
     # Those of the next AHEAD steps wait for their turn (records can overtake the world's).
-    assert monitor.steps == 0 and monitor.refused == len(range(AHEAD + 1, 200))
+    assert monitor.steps == 0 and monitor.refused == len(range(AHEAD + 1, AHEAD + 100))
     for step in range(3):
         feed(monitor, {**GOOD, 'step': step})
         feed(monitor, {**GOOD, 'step': step})

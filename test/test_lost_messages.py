@@ -8,12 +8,14 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from types import SimpleNamespace
 
 from helpers import (core_records, core_rows, finish, report_rows, spin_until, supervisor,
                      System, timeout)
 import pytest
 import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rmlgs_ros import contract as c
 from rmlgs_ros.conversions import (applied_from_ros, applied_to_ros, bits_from_ros, bits_to_ros,
                                    MAX_STEP, move_to_ros, reward_from_ros, state_to_ros,
@@ -189,10 +191,14 @@ class Flooder:
     def flood(self):
         """Publish every message, from its own thread, while the executor runs the step loop."""
         steps = (0, self.AT, self.AT + 1, self.AT + 1000, MAX_STEP)  # past, next, far, maximal
-        for i in range(self.COUNT):
-            step = steps[i % len(steps)]
-            self.pub.publish(step_done_to_ros(step) if self.topic == c.STEP_DONE
-                             else String(data=json.dumps({'step': step})))
+        while self.sent < self.COUNT:
+            step = steps[self.sent % len(steps)]
+            try:
+                self.pub.publish(step_done_to_ros(step) if self.topic == c.STEP_DONE
+                                 else String(data=json.dumps({'step': step})))
+            except _rclpy.RCLError:  # the middleware's queue is full (a busy machine): send it again
+                time.sleep(0.001)
+                continue
             self.sent += 1
 
 
@@ -278,6 +284,31 @@ def test_a_record_the_monitor_lost_is_sent_again(ros_context, tmp_path):
             assert list(csv.reader(f))[1:] == core_rows(4, STEPS, 1)
     finally:
         s.close()
+
+
+def test_asking_again_beside_a_flooders_kept_records_brings_the_oldest(ros_context, tmp_path):
+    """
+    A new subscription gets the trainer's and a flooder's last 1000 records at once, while the
+    monitor is busy: it keeps them all, the oldest (the one it lost) among them.
+    """
+    nodes = [rclpy.create_node(n, context=ros_context) for n in ('trainer', 'attacker')]
+    trainer, attacker = (c.advertise(n, c.STEP_RECORD) for n in nodes)
+    for step in range(1000):
+        trainer.publish(String(data=json.dumps({'step': step})))
+        attacker.publish(String(data=json.dumps({'step': 1100})))
+    monitor = Monitor(RunReport(str(tmp_path / 'run'), {}), context=ros_context)
+    heard = set()
+    monitor.on_record = lambda msg: heard.add(json.loads(msg.data)['step'])
+    monitor._subscribe_records()
+    time.sleep(2)  # busy: both histories arrive before the monitor takes any
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    for node in (*nodes, monitor):
+        executor.add_node(node)
+    try:
+        assert spin_until(executor, lambda: set(range(1000)) <= heard, 60), min(heard, default=None)
+    finally:
+        for node in (*nodes, monitor):
+            node.destroy_node()
 
 
 def test_the_layout_message_names_the_size():

@@ -31,10 +31,14 @@ from rmlgs_ros.core.reinforcement import FLAT_MEASURES, MEASURES, ReinforcementP
 from rmlgs_ros.core.roles import Options
 from rmlgs_ros.nodes.base import WARN_PERIOD
 from rmlgs_ros.report.writer import RunReport
+from rmlgs_ros.supervisor.grants import GRANT_EVERY, GRANT_WINDOW
 
 ASK_AGAIN = 1.0  # seconds between two subscriptions to the records, when one is missing
 WORLD_DEPTH = 1000  # the world's messages its readers keep: the steps the world may run ahead
-AHEAD = 100  # steps past the next whose records are kept until their turn (the others refused)
+# Steps past the next whose records are kept until their turn, the others refused: as far as
+# the monitor's grant lets the world run, so a record that overtook a lost one is never lost too.
+AHEAD = GRANT_WINDOW + GRANT_EVERY
+RECORD_DEPTH = 10_000  # records the monitor's subscription keeps while it is busy (a flood)
 
 
 def _keep(records: list, record) -> None:
@@ -80,12 +84,10 @@ class Monitor(Node):
         self.sampled = {}  # lcs -> the cycle of its last population sample taken
         self.cycles = dict.fromkeys(options.lcs_names, 0)  # each LCS's cycles, from the records
         self._news = Future()     # done once a message was taken (the supervisor looks again)
-        self._records = c.subscribe(self, c.STEP_RECORD, self.on_record)
+        self._records = self._subscribe_records()
         for topic, kind, parse in WORLD:
-            qos = copy.copy(c.TOPICS[topic][1])
-            qos.depth = WORLD_DEPTH
-            self.create_subscription(c.TOPICS[topic][0], topic, lambda msg, k=kind, p=parse:
-                                     self.on_world(k, p, msg), qos)
+            self._subscribe(topic, lambda msg, k=kind, p=parse: self.on_world(k, p, msg),
+                            WORLD_DEPTH)
         self._asked_at = time.monotonic()
         self.create_timer(ASK_AGAIN / 2, self._ask_again)
         c.subscribe(self, c.PERFORMANCE_DATA, self.on_performance)
@@ -178,7 +180,17 @@ class Monitor(Node):
                 and now - self._asked_at >= ASK_AGAIN:
             self._asked_at = now
             self.destroy_subscription(self._records)
-            self._records = c.subscribe(self, c.STEP_RECORD, self.on_record)
+            self._records = self._subscribe_records()
+
+    def _subscribe_records(self):
+        return self._subscribe(c.STEP_RECORD, self.on_record, RECORD_DEPTH)
+
+    def _subscribe(self, topic: str, callback, depth: int):
+        """Subscribe to contract topic ``topic`` keeping ``depth`` messages."""
+        msg_type, qos = c.TOPICS[topic]
+        qos = copy.copy(qos)
+        qos.depth = depth
+        return self.create_subscription(msg_type, topic, callback, qos)
 
     def _log(self, record: dict) -> None:
         found = disagreements(record, self.previous)
