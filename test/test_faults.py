@@ -29,8 +29,11 @@ NODES = Options().nodes
 def child_pid(tag, name):
     """Return the pid of the run's node ``name``."""
     for pid in leftovers(tag):
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            argv = f.read().split(b'\0')
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as f:
+                argv = f.read().split(b'\0')
+        except OSError:
+            continue  # it ended since
         if any(a.endswith(f'/{name}'.encode()) for a in argv[:2]):
             return pid
     return None
@@ -102,13 +105,23 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
         assert np.mean(after) >= min(np.mean(before), 0.98) - 0.1, (np.mean(before), after)
 
 
+def kill_now(tag, name):
+    """SIGKILL the run's node ``name``: whether it was running (it may be exiting, restarting)."""
+    pid = child_pid(tag, name)
+    if pid is None:
+        return False
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def kill_pair(tag, first, second, gap):
     """SIGKILL ``first``, then ``second`` ``gap`` seconds later."""
-    pids = child_pid(tag, first), child_pid(tag, second)
-    assert all(pids), (first, second, pids)
-    os.kill(pids[0], signal.SIGKILL)
+    wait_for(lambda: kill_now(tag, first), 30, f'{first} running, to be killed')
     time.sleep(gap)  # the gap between the two kills is the test's input, not a wait
-    os.kill(pids[1], signal.SIGKILL)
+    wait_for(lambda: kill_now(tag, second), 30, f'{second} running, to be killed')
 
 
 def restarted(folder, name, times):
