@@ -30,6 +30,7 @@ from rmlgs_ros.core.roles import (ALL_LCS, ARCHITECTURES, check_options, CREDITS
                                   SCHEDULES)
 from rmlgs_ros.core.world import ENV_TYPES, WorldConfig
 from rmlgs_ros.report.writer import RunReport
+import yaml
 
 CHECKPOINTS = (1000, 5000, 20000)
 MEASURES = (*ALL_LCS, 'system')
@@ -185,13 +186,10 @@ def read_params_sets(path: Optional[str], preset: str = 'default') -> Dict[str, 
     try:
         with open(path) as f:
             text = f.read()
-        if path.endswith('.json'):
-            data = json.loads(text)
-        else:
-            import yaml
-            data = yaml.safe_load(text)
-    except (OSError, ValueError) as e:
-        raise ValueError(f'{path}: cannot read the parameter sets: {e}') from None
+        data = json.loads(text) if path.endswith('.json') else yaml.safe_load(text)
+    except (OSError, ValueError, yaml.YAMLError) as e:
+        raise ValueError(f'{path}: cannot read the parameter sets: '
+                         + ' '.join(str(e).split())) from None  # on one line (YAML's are not)
     if not isinstance(data, dict) or not data:
         raise ValueError(f'{path}: expected a mapping of names to parameters')
     sets = {}

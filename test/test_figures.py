@@ -211,6 +211,21 @@ def test_a_report_that_starts_late_with_extra_columns(run, tmp_path):
     assert len(figures.make_figures(str(copy))) == len(NAMES)
 
 
+def test_a_killed_runs_cut_last_lines_are_dropped(run, tmp_path):
+    """A run killed while writing a line of steps.csv and of episodes.csv: drawn without them."""
+    folder, records = run
+    copy = tmp_path / 'copy'
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns('figures'))
+    for name in ('steps.csv', 'episodes.csv'):
+        text = (copy / name).read_text().rstrip('\n')
+        (copy / name).write_text(text[:text.rfind(',')])  # the last line lost its last field
+    report = figures.load_report(str(copy))
+    assert report.steps['step'].tolist() == list(range(len(records) - 1))
+    ended = [r['step'] for r in records if 'outcome' in r]
+    assert [e['end_step'] for e in report.episodes] == ended[:-1]
+    assert len(figures.make_figures(str(copy))) == len(NAMES)
+
+
 def test_a_killed_runs_binary_rule_stores_are_read_and_a_deep_one_is_one_line(run, tmp_path):
     """
     A run killed after a periodic checkpoint leaves rules/<lcs>.json as arrays: read as JSON.

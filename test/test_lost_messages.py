@@ -24,7 +24,7 @@ from rmlgs_ros.nodes.factory import make_node
 from rmlgs_ros.nodes.parameters import ConfigError
 from rmlgs_ros.report.writer import RunReport
 from rmlgs_ros.supervisor.grants import Grant
-from rmlgs_ros.supervisor.monitor import Monitor
+from rmlgs_ros.supervisor.monitor import Monitor, RECORD_DEPTH
 from rmlgs_ros.supervisor.run import Run
 from std_msgs.msg import MultiArrayDimension, MultiArrayLayout, String
 
@@ -196,7 +196,7 @@ class Flooder:
             try:
                 self.pub.publish(step_done_to_ros(step) if self.topic == c.STEP_DONE
                                  else String(data=json.dumps({'step': step})))
-            except _rclpy.RCLError:  # the middleware's queue is full (a busy machine): send it again
+            except _rclpy.RCLError:  # the middleware's queue is full (a busy machine): again
                 time.sleep(0.001)
                 continue
             self.sent += 1
@@ -288,8 +288,9 @@ def test_a_record_the_monitor_lost_is_sent_again(ros_context, tmp_path):
 
 def test_asking_again_beside_a_flooders_kept_records_brings_the_oldest(ros_context, tmp_path):
     """
-    A new subscription gets the trainer's and a flooder's last 1000 records at once, while the
-    monitor is busy: it keeps them all, the oldest (the one it lost) among them.
+    A busy monitor asking again keeps all it gets, the oldest (the one it lost) among them.
+
+    A new subscription gets the trainer's and a flooder's last 1000 records at once.
     """
     nodes = [rclpy.create_node(n, context=ros_context) for n in ('trainer', 'attacker')]
     trainer, attacker = (c.advertise(n, c.STEP_RECORD) for n in nodes)
@@ -299,13 +300,13 @@ def test_asking_again_beside_a_flooders_kept_records_brings_the_oldest(ros_conte
     monitor = Monitor(RunReport(str(tmp_path / 'run'), {}), context=ros_context)
     heard = set()
     monitor.on_record = lambda msg: heard.add(json.loads(msg.data)['step'])
-    monitor._subscribe_records()
+    monitor._subscribe(c.STEP_RECORD, monitor.on_record, RECORD_DEPTH)
     time.sleep(2)  # busy: both histories arrive before the monitor takes any
     executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
     for node in (*nodes, monitor):
         executor.add_node(node)
     try:
-        assert spin_until(executor, lambda: set(range(1000)) <= heard, 60), min(heard, default=None)
+        assert spin_until(executor, lambda: set(range(1000)) <= heard, 60), sorted(heard)[:3]
     finally:
         for node in (*nodes, monitor):
             node.destroy_node()

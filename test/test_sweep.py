@@ -130,6 +130,17 @@ def test_params_sets(tmp_path):
     assert summary['params'] == 'no_ga'
 
 
+@pytest.mark.parametrize('text', ['a: {b: [1, 2}\n', '{"a": 1', '- 1\n', ''])
+def test_a_malformed_params_sets_file_is_one_line(tmp_path, capsys, text):
+    """Malformed YAML or JSON, a list, an empty file: one line naming the file, exit 2."""
+    path = tmp_path / ('sets.json' if text.startswith('{') else 'sets.yaml')
+    path.write_text(text)
+    code = sweep.main(['--params-sets', str(path), '--out', str(tmp_path / 'out')])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and str(path) in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / 'out').exists()
+
+
 def test_presets_are_a_sweep_variable(tmp_path, capsys):
     """--preset default paper: each parameter set over each preset, named in every report."""
     path = tmp_path / 'sets.yaml'

@@ -93,8 +93,8 @@ def _csv(path: str, required: bool = False) -> Optional[list]:
 
 
 def _dicts(rows: list) -> List[dict]:
-    """Return the rows after the header as dicts of the header's names (as csv.DictReader)."""
-    return [dict(zip(rows[0], row)) for row in rows[1:] if row]
+    """Return the whole rows after the header as dicts of its names (a cut last line dropped)."""
+    return [dict(zip(rows[0], row)) for row in rows[1:] if len(row) == len(rows[0])]
 
 
 def read_steps(path: str) -> Dict[str, np.ndarray]:

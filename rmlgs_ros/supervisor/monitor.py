@@ -1,20 +1,15 @@
 """
 The supervisor's own node: it checks and records every step and episode, and measures performance.
 
-Every step record is checked (``check_record``: its fields, types, ranges and consistency, and
-that it follows the previous record) and only the record of the next step is taken, once the
+Every step record is checked (``check_record``) and only the next step's is taken, once the
 world's own messages of that step are heard and it is made of them (``WorldSteps``); those of the
-next ``AHEAD`` steps wait for their turn, any other is refused and counted, never written, and
-never stops the monitor. A record lost (later ones came, or none for two seconds) is asked for
-again: the monitor subscribes anew and gets the trainer's last records, which the topic keeps
-for a late subscriber. A record whose parts do not
-agree (``disagreements``: the world's move is not what the LCS's action means, the positions are
-not where the previous step left them) is counted and written as it is: it carries the world's
-truth beside the LCS's action. The episodes are the ones the records end (``record.Episodes``),
-so their count is exact even if one of the world's ``episode`` messages is lost. The trainer's
-figures come from ``performance_data``; each LCS's population samples (``<lcs>/population``) go
-to ``population.csv`` in order of their cycles. The run's ``Options`` say what its records are
-and which LCS there are.
+next ``AHEAD`` steps (as far as the grant lets the world run) wait for their turn; any other is
+refused and counted, never written, and never stops the monitor. A record lost (later ones came,
+or none for two seconds) is asked for again: a new subscription gets the trainer's last records,
+which the topic keeps for a late subscriber. A record whose parts disagree (``disagreements``)
+is counted and written as it is. The episodes are the ones the records end, so their count is
+exact even if an ``episode`` message is lost. The trainer's figures come from
+``performance_data``; each LCS's population samples go to ``population.csv`` in cycle order.
 """
 
 import copy
@@ -35,9 +30,7 @@ from rmlgs_ros.supervisor.grants import GRANT_EVERY, GRANT_WINDOW
 
 ASK_AGAIN = 1.0  # seconds between two subscriptions to the records, when one is missing
 WORLD_DEPTH = 1000  # the world's messages its readers keep: the steps the world may run ahead
-# Steps past the next whose records are kept until their turn, the others refused: as far as
-# the monitor's grant lets the world run, so a record that overtook a lost one is never lost too.
-AHEAD = GRANT_WINDOW + GRANT_EVERY
+AHEAD = GRANT_WINDOW + GRANT_EVERY  # steps past the next whose records wait for their turn
 RECORD_DEPTH = 10_000  # records the monitor's subscription keeps while it is busy (a flood)
 
 
@@ -84,10 +77,9 @@ class Monitor(Node):
         self.sampled = {}  # lcs -> the cycle of its last population sample taken
         self.cycles = dict.fromkeys(options.lcs_names, 0)  # each LCS's cycles, from the records
         self._news = Future()     # done once a message was taken (the supervisor looks again)
-        self._records = self._subscribe_records()
+        self._records = self._subscribe(c.STEP_RECORD, self.on_record, RECORD_DEPTH)
         for topic, kind, parse in WORLD:
-            self._subscribe(topic, lambda msg, k=kind, p=parse: self.on_world(k, p, msg),
-                            WORLD_DEPTH)
+            self._subscribe(topic, lambda m, k=kind, p=parse: self.on_world(k, p, m), WORLD_DEPTH)
         self._asked_at = time.monotonic()
         self.create_timer(ASK_AGAIN / 2, self._ask_again)
         c.subscribe(self, c.PERFORMANCE_DATA, self.on_performance)
@@ -180,17 +172,13 @@ class Monitor(Node):
                 and now - self._asked_at >= ASK_AGAIN:
             self._asked_at = now
             self.destroy_subscription(self._records)
-            self._records = self._subscribe_records()
-
-    def _subscribe_records(self):
-        return self._subscribe(c.STEP_RECORD, self.on_record, RECORD_DEPTH)
+            self._records = self._subscribe(c.STEP_RECORD, self.on_record, RECORD_DEPTH)
 
     def _subscribe(self, topic: str, callback, depth: int):
         """Subscribe to contract topic ``topic`` keeping ``depth`` messages."""
-        msg_type, qos = c.TOPICS[topic]
-        qos = copy.copy(qos)
+        qos = copy.copy(c.TOPICS[topic][1])
         qos.depth = depth
-        return self.create_subscription(msg_type, topic, callback, qos)
+        return self.create_subscription(c.TOPICS[topic][0], topic, callback, qos)
 
     def _log(self, record: dict) -> None:
         found = disagreements(record, self.previous)
