@@ -21,6 +21,7 @@ from rmlgs_ros.conversions import bits_from_ros
 from rmlgs_ros.core.classifier import Params
 from rmlgs_ros.core.roles import LCS_NAMES, move_and_cells, MOVERS, Options
 from rmlgs_ros.nodes.factory import make_node
+from rmlgs_ros.supervisor.monitor import AHEAD
 from std_msgs.msg import Float64MultiArray, String, UInt32MultiArray
 
 NODES = Options().nodes
@@ -105,6 +106,11 @@ def test_a_killed_node_is_restarted_and_the_run_goes_on(tmp_path, name):
         assert np.mean(after) >= min(np.mean(before), 0.98) - 0.1, (np.mean(before), after)
 
 
+# Steps after the report's row of the last kill: the world may run AHEAD steps past the report
+# (a busy supervisor), and a node killed after the world's last step need not be restarted.
+AFTER_LAST_KILL = AHEAD + 250
+
+
 def kill_now(tag, name):
     """SIGKILL the run's node ``name``: whether it was running (it may be exiting, restarting)."""
     pid = child_pid(tag, name)
@@ -140,7 +146,7 @@ def test_the_world_and_the_trainer_killed_together(tmp_path):
     applied, until it is recorded), so the run is the one that nothing killed.
     """
     kills = [('trainer', 'world', 0.3), ('world', 'trainer', 0.6), ('world', 'trainer', 0.0)]
-    steps, seed = 1200, 3
+    steps, seed = 300 * len(kills) + AFTER_LAST_KILL, 3
     proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', str(seed), '--no-figures')
     try:
         for i, (first, second, gap) in enumerate(kills):
@@ -172,7 +178,7 @@ def test_every_other_pair_killed_together_in_one_run(tmp_path):
     rng = np.random.default_rng(10)
     pairs = [(a, b) for i, a in enumerate(NODES) for b in NODES[i + 1:]
              if {a, b} != {'world', 'trainer'}]
-    steps, every = 250 + 200 * len(pairs), 200
+    steps, every = 200 * len(pairs) + AFTER_LAST_KILL, 200
     proc, tag = supervisor(tmp_path, '--steps', str(steps), '--seed', '5', '--env-type', '3',
                            '--max-restarts', '10', '--stall-timeout', '60', '--no-figures')
     kills = dict.fromkeys(NODES, 0)
