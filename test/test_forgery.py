@@ -136,6 +136,8 @@ def test_monitor_takes_only_the_next_step(monitor):
         feed(monitor, {**GOOD, 'step': step})
     # Those of the next AHEAD steps wait for their turn (records can overtake the world's).
     assert monitor.steps == 0 and monitor.refused == len(range(AHEAD + 1, AHEAD + 100))
+    feed(monitor, {'step': 7, 'pad': 'x' * 1_000_000})  # only whole ones wait: a bounded size
+    assert monitor.refused == len(range(AHEAD + 1, AHEAD + 100)) + 1
     for step in range(3):
         feed(monitor, {**GOOD, 'step': step})
         feed(monitor, {**GOOD, 'step': step})

@@ -2,14 +2,12 @@
 The supervisor's own node: it checks and records every step and episode, and measures performance.
 
 Every step record is checked (``check_record``) and only the next step's is taken, once the
-world's own messages of that step are heard and it is made of them (``WorldSteps``); those of the
-next ``AHEAD`` steps (as far as the grant lets the world run) wait for their turn; any other is
-refused and counted, never written, and never stops the monitor. A record lost (later ones came,
-or none for two seconds) is asked for again: a new subscription gets the trainer's last records,
-which the topic keeps for a late subscriber. A record whose parts disagree (``disagreements``)
-is counted and written as it is. The episodes are the ones the records end, so their count is
-exact even if an ``episode`` message is lost. The trainer's figures come from
-``performance_data``; each LCS's population samples go to ``population.csv`` in cycle order.
+world's own messages of that step are heard and it is made of them (``WorldSteps``); whole ones
+of the next ``AHEAD`` steps (as far as the grant lets the world run) wait for their turn; any
+other is refused and counted, never written, and never stops the monitor. A record lost is asked
+for again: a new subscription gets the trainer's last records, which the topic keeps for a late
+subscriber. A record whose parts disagree (``disagreements``) is counted and written as it is.
+The episodes are the ones the records end, exact even if an ``episode`` message is lost.
 """
 
 import copy
@@ -116,8 +114,9 @@ class Monitor(Node):
             step = record['step'] if isinstance(record, dict) else None
             if type(step) is int and 0 <= step < self.steps:
                 return  # a repeat (a restarted trainer sends its last records again)
-            if type(step) is int and self.steps < step <= self.steps + AHEAD:
-                return _keep(self._ahead.setdefault(step, []), record)  # its turn comes
+            if type(step) is int and self.steps < step <= self.steps + AHEAD:  # whole: bounded
+                return _keep(self._ahead.setdefault(step, []), check_record(record, None,
+                                                                            self.options))
             if type(step) is int and step > self.steps:
                 return self._refuse(f'step record for step {step} refused: the next is '
                                     f'{self.steps}')
