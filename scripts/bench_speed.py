@@ -6,15 +6,18 @@ Speed benchmark: steps per second of RMLGS with and without ROS 2, against a pla
 (iii) the five nodes as processes. The ceilings: a plain rclpy ring of ``--hops`` hops, and a
 skeleton that sends every message of a step between six plain nodes with no work done (each in
 one process, and each node its own process). Peak memory: each process's VmHWM. Each figure is
-the median of ``--repeats`` runs (docs/results.md says what each one measures).
+the median of ``--repeats`` runs (docs/results.md says what each one measures). Last, a Ctrl-C
+stop: from SIGINT to the supervisor's process group until it and every node are gone.
 
   scripts/bench_speed.py [--quick] [--steps 5000] [--repeats 3] [--hops 4] [--json PATH]
                          [--supervisor-args '--checkpoint-period 0']
 """
 
 import argparse
+import glob
 import json
 import os
+import signal
 import statistics
 import sys
 import tempfile
@@ -26,6 +29,7 @@ from rmlgs_ros.supervisor.isolation import DomainLock, isolated_env
 HOPS = 4  # the ring's default; a step's own path is 5: world -> lcs_c -> lcs_x -> world -> trainer
 # The targets: the ratio named, at least this much.
 TARGETS = {'in_process_vs_skeleton': 0.50, 'in_process': 0.25, 'processes_vs_skeleton': 0.75}
+STOP_TARGET = 3.0  # seconds from Ctrl-C until every process of the run is gone
 PAYLOAD = 'step=123456 bits=10100'
 STALL = 20.0  # seconds without a step: a ring or skeleton run lost a message (run it again)
 
@@ -47,6 +51,33 @@ def bench_supervisor(args, in_process: bool):
     rate = benchlib.supervisor_run(args.steps, args.env_type, args.seed, args.timeout, extra,
                                    poll=peaks)
     return rate, peaks.by_name()
+
+
+def bench_stop(args) -> float:
+    """Stop a supervised run with Ctrl-C after 200 steps; return the seconds until all are gone."""
+    with tempfile.TemporaryDirectory(prefix='bench_') as tmp:
+        exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
+        run = benchlib.start('supervisor', [
+            exe, '--isolated', '--steps', '1000000', '--env-type', str(args.env_type),
+            '--seed', str(args.seed), '--report-dir', tmp, '--progress', '0',
+            *args.supervisor_args], log_path=os.path.join(tmp, 'supervisor.out'))
+        try:
+            deadline = time.monotonic() + args.timeout
+            steps = os.path.join(tmp, '*', 'steps.csv')
+            while sum(len(open(p).readlines()) for p in glob.glob(steps)) <= 200:
+                if run.returncode is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f'no 200 steps (exit {run.returncode})')
+                time.sleep(0.05)
+            tree = {run.popen.pid, *benchlib.descendants({run.popen.pid})}
+            start = time.perf_counter()
+            os.killpg(run.popen.pid, signal.SIGINT)
+            while any(benchlib.alive(pid) for pid in tree):
+                if time.perf_counter() - start > args.timeout:
+                    raise RuntimeError('the run did not stop')
+                time.sleep(0.005)
+            return time.perf_counter() - start
+        finally:
+            run.stop()
 
 
 # A pattern: node -> {topic it takes: topics it then publishes on it}. The first node drives:
@@ -372,6 +403,7 @@ def main(argv=None):
                       f'{args.env_type}, {args.steps} steps per ROS run'
                       + (f', supervisor {" ".join(extra)}' if extra else ''))
     runs = measure(args)
+    stops = [bench_stop(args) for _ in range(args.repeats)]
     r = {k: v['median'] for k, v in runs.items()}
     ratios = {'in_process': r['in_process'] / r['ring_in_process'],
               'processes': r['processes'] / r['ring_processes'],
@@ -381,11 +413,15 @@ def main(argv=None):
     print_rates(runs, ratios, args.hops)
     print_notes(ratios, holds, args.hops)
     print_memory(runs)
+    stop = statistics.median(stops)
+    print(f'\nCtrl-C stop (signal -> every process gone), median {stop:.2f} s (runs '
+          + ' '.join(f'{t:.2f}' for t in stops) + f'); target <= {STOP_TARGET:g} s: '
+          + ('met' if stop <= STOP_TARGET else 'MISSED'))
     benchlib.write_json(args.json, {
         'machine': info, 'supervisor_args': extra, 'steps': args.steps,
         'pure_steps': args.pure_steps, 'repeats': args.repeats, 'hops': args.hops,
         'env_type': args.env_type, 'runs': runs, 'ratios': ratios, 'targets': TARGETS,
-        'targets_hold': holds})
+        'targets_hold': holds, 'ctrl_c_stop_s': stops, 'ctrl_c_stop_target_s': STOP_TARGET})
     return 0
 
 

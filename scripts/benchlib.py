@@ -89,6 +89,15 @@ def _status(pid: int, field: str):
         return None
 
 
+def alive(pid: int) -> bool:
+    """Whether a process runs (a zombie, gone but not yet reaped, does not)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
 def _name(pid: int) -> str:
     """Return a node's name from its command line (``__node:=name``), else the program's."""
     try:
