@@ -14,9 +14,9 @@ stop: from SIGINT to the supervisor's process group until it and every node are 
 """
 
 import argparse
-import glob
 import json
 import os
+import pathlib
 import signal
 import statistics
 import sys
@@ -63,8 +63,8 @@ def bench_stop(args) -> float:
             *args.supervisor_args], log_path=os.path.join(tmp, 'supervisor.out'))
         try:
             deadline = time.monotonic() + args.timeout
-            steps = os.path.join(tmp, '*', 'steps.csv')
-            while sum(len(open(p).readlines()) for p in glob.glob(steps)) <= 200:
+            folder = pathlib.Path(tmp)
+            while sum(p.read_text().count('\n') for p in folder.glob('*/steps.csv')) <= 200:
                 if run.returncode is not None or time.monotonic() > deadline:
                     raise RuntimeError(f'no 200 steps (exit {run.returncode})')
                 time.sleep(0.05)
