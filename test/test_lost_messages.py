@@ -434,20 +434,21 @@ def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_con
 ATTACKER = """
 import sys
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 sys.path.insert(0, sys.argv[1])
 import test_lost_messages as t
 from rmlgs_ros import contract as c
-rclpy.init(args=sys.argv)
-node = rclpy.create_node('attacker')
-attack = {'done_next': lambda: t.DoneForger(node),
-          'flood_done': lambda: t.Flooder(node, c.STEP_DONE),
-          'flood_record': lambda: t.Flooder(node, c.STEP_RECORD)}[sys.argv[2]]()
-try:
+attack = None
+try:  # Python's own SIGINT handler: Ctrl-C is a KeyboardInterrupt wherever it comes
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('attacker')
+    attack = {'done_next': lambda: t.DoneForger(node),
+              'flood_done': lambda: t.Flooder(node, c.STEP_DONE),
+              'flood_record': lambda: t.Flooder(node, c.STEP_RECORD)}[sys.argv[2]]()
     while True:
         rclpy.spin_once(node, timeout_sec=0.1)
-except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C: say what it sent
-    print(getattr(attack, 'sent', None) or len(attack.forged), flush=True)
+except KeyboardInterrupt:  # say what it sent
+    print(getattr(attack, 'sent', None) or len(getattr(attack, 'forged', ())), flush=True)
 """
 
 
