@@ -432,6 +432,7 @@ def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_con
 
 
 ATTACKER = """
+import signal
 import sys
 import rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -439,7 +440,11 @@ sys.path.insert(0, sys.argv[1])
 import test_lost_messages as t
 from rmlgs_ros import contract as c
 attack = None
-try:  # Python's own SIGINT handler: Ctrl-C is a KeyboardInterrupt wherever it comes
+# Ctrl-C is a KeyboardInterrupt wherever it comes, even where SIGINT was ignored when the
+# process started (a background job of a non-interactive shell): Python's own handler, not
+# rclpy's, which shuts the context down and makes the next spin fail with another error.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+try:
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('attacker')
     attack = {'done_next': lambda: t.DoneForger(node),
