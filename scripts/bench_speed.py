@@ -56,11 +56,8 @@ def bench_supervisor(args, in_process: bool):
 def bench_stop(args) -> float:
     """Stop a supervised run with Ctrl-C after 200 steps; return the seconds until all are gone."""
     with tempfile.TemporaryDirectory(prefix='bench_') as tmp:
-        exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
-        run = benchlib.start('supervisor', [
-            exe, '--isolated', '--steps', '1000000', '--env-type', str(args.env_type),
-            '--seed', str(args.seed), '--report-dir', tmp, '--progress', '0',
-            *args.supervisor_args], log_path=os.path.join(tmp, 'supervisor.out'))
+        run = benchlib.start_supervisor(tmp, 1_000_000, args.env_type, args.seed,
+                                        args.supervisor_args)
         try:
             deadline = time.monotonic() + args.timeout
             folder = pathlib.Path(tmp)

@@ -177,6 +177,15 @@ def wait(main: Process, timeout: float, poll=None, others=()) -> int:
     return main.returncode
 
 
+def start_supervisor(folder: str, steps: int, env_type: int, seed: int, extra=()) -> Process:
+    """Start the supervisor, isolated, its report and output (supervisor.out) in ``folder``."""
+    return start('supervisor', [
+        os.path.join(os.path.dirname(sys.executable), 'supervisor'), '--isolated', '--steps',
+        str(steps), '--env-type', str(env_type), '--seed', str(seed), '--report-dir', folder,
+        '--progress', '0', *extra],
+        log_path=os.path.join(folder, 'supervisor.out'))
+
+
 def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(), lcs=None,
                    poll=None) -> float:
     """
@@ -187,12 +196,9 @@ def supervisor_run(steps: int, env_type: int, seed: int, timeout: float, extra=(
     """
     from rmlgs_ros.core.world import ENV_TYPES
     with tempfile.TemporaryDirectory(prefix='bench_') as tmp:
-        argv = ['--isolated', '--steps', str(steps), '--env-type', str(env_type), '--seed',
-                str(seed), '--report-dir', tmp, '--progress', '0', *extra,
-                *(f'--set=lcs.{k}={v}' for k, v in (lcs or {}).items())]
         log = os.path.join(tmp, 'supervisor.out')
-        exe = os.path.join(os.path.dirname(sys.executable), 'supervisor')
-        code = wait(start('supervisor', [exe, *argv], log_path=log), timeout, poll)
+        code = wait(start_supervisor(tmp, steps, env_type, seed, [
+            *extra, *(f'--set=lcs.{k}={v}' for k, v in (lcs or {}).items())]), timeout, poll)
         summaries = glob.glob(os.path.join(tmp, '*', 'summary.json'))
         if code != 0 or len(summaries) != 1:
             with open(log) as f:
