@@ -5,6 +5,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 
 from helpers import (BIN, command_of, diagnosis, finish, leftovers, read_until, spin_until,
@@ -163,6 +164,36 @@ def test_a_name_taken_is_refused_and_world_says_what_it_waits_for(domain):
     waiting = [line for line in out.splitlines() if 'waiting for' in line]
     assert len(waiting) >= 2, out  # every few seconds
     assert 'trainer' in waiting[0] and 'lcs_c' in waiting[0] and 'observation' in waiting[0]
+
+
+HELD_BY_THE_MIDDLEWARE = """
+import sys, time
+from rmlgs_ros.nodes import base, factory
+base.ORPHAN_GRACE = 1.0
+def make():
+    node = factory.make_node('world')
+    node.destroy_node = lambda: time.sleep(600)  # a shutdown that DDS never lets end
+    return node
+sys.exit(base.run(make, ['world', *sys.argv[1:]]))
+"""
+
+
+def test_a_stopped_node_that_the_middleware_holds_is_ended(domain):
+    """Ctrl-C to a node by hand whose DDS shutdown hangs: the kernel ends it ORPHAN_GRACE later."""
+    _, env = domain
+    proc = subprocess.Popen([sys.executable, '-c', HELD_BY_THE_MIDDLEWARE, '--ros-args',
+                             '--params-file', CONFIG], env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        seen = read_until(proc, 'waiting for', 60)
+        assert seen and 'waiting for' in seen[-1], seen
+        code, out = stop_group(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert code == -signal.SIGALRM, ''.join(seen) + out
 
 
 def test_no_node_outlives_a_killed_supervisor_and_the_report_is_flushed(tmp_path):

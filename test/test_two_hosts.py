@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import uuid
 
@@ -51,33 +52,48 @@ def domain():
         yield domain_id
 
 
+def stopped(proc):
+    """Wait for a terminated node to end (killed if it outlives its bound); its exit code."""
+    try:
+        return proc.wait(timeout=timeout(20))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return f'alive {timeout(20):.0f} s after SIGTERM'
+
+
 def test_run_across_two_hosts_gives_the_one_host_result(hosts, domain, tmp_path):
     """The run completes over the veth link, with the same steps as on one host."""
     tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
     env = isolated_env(domain, localhost=False)
     env.update({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', tag.split('=')[0]: tag.split('=')[1]})
     namespace = f'/two_hosts_{domain}'
-    lcs = [subprocess.Popen(['ip', 'netns', 'exec', hosts[0], os.path.join(BIN, name),
-                             '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={namespace}',
-                             '--params-file', CONFIG, '-p', 'seed:=4'],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-           for name in LCS_NAMES]
+    reports = tmp_path / 'reports'
+    logs = {name: tmp_path / f'{name}.log' for name in LCS_NAMES}
+    lcs = []
+    for name, log in logs.items():
+        with log.open('w') as out:
+            lcs.append(subprocess.Popen(
+                ['ip', 'netns', 'exec', hosts[0], os.path.join(BIN, name), '--ros-args', '-r',
+                 f'__node:={name}', '-r', f'__ns:={namespace}', '--params-file', CONFIG, '-p',
+                 'seed:=4'], env=env, stdout=out, stderr=subprocess.STDOUT))
     try:
         proc = subprocess.run(
             ['ip', 'netns', 'exec', hosts[1], os.path.join(BIN, 'supervisor'),
              '--nodes', 'world,trainer', '--namespace', namespace, '--domain-id',
              str(domain), '--discovery', 'subnet', '--env-type', '3', '--steps', '300',
-             '--seed', '4', '--report-dir', str(tmp_path), '--progress', '0', '--no-figures'],
+             '--seed', '4', '--report-dir', str(reports), '--progress', '0', '--no-figures'],
             env=env, capture_output=True, text=True, timeout=timeout(180))
     finally:
         for p in lcs:
             p.terminate()
-        for p in lcs:
-            p.wait(timeout=timeout(20))
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+        codes = {name: stopped(p) for name, p in zip(LCS_NAMES, lcs)}
+    said = '\n'.join(f'{name}: {log.read_text()[-2000:]}' for name, log in logs.items())
+    assert proc.returncode == 0, proc.stdout + proc.stderr + said
+    # Each ended by itself: normally, or by the kernel once its files were written (base.run).
+    assert all(code in (0, -signal.SIGALRM) for code in codes.values()), (codes, said)
     # The step loop really crossed the link: 300 steps are well over 100 kB each way.
     stats = ip('-n', hosts[0], '-s', '-j', 'link', 'show').stdout
     link = [i for i in json.loads(stats) if i['ifname'] != 'lo'][0]['stats64']
     assert link['rx']['bytes'] > 100_000 and link['tx']['bytes'] > 100_000, link
-    assert report_rows(tmp_path)[1] == core_rows(3, 300, 4)
+    assert report_rows(reports)[1] == core_rows(3, 300, 4)
     assert leftovers(tag) == []

@@ -157,7 +157,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
 
     SIGINT and SIGTERM only set a flag (``StopRequest``): the callback that runs finishes, and
     the node is closed and destroyed between two spins, so a stop never lands in the middle of a
-    checkpoint or a publish (exit 0). A node started by hand refuses to start where one of its
+    checkpoint or a publish (exit 0); its files written, it has ORPHAN_GRACE seconds to leave the
+    middleware before the kernel ends it. A node started by hand refuses to start where one of its
     name runs already (seen within GRAPH_WAIT before it spins, or while it is younger than
     NEWCOMER_AGE); a supervised one leaves that to its supervisor and dies with it. A bad
     parameter, a taken name, an unknown argument (``answer_arguments``): one line, exit 2; a
@@ -207,6 +208,8 @@ def run(make_node: Callable[[], Node], args=None) -> int:
                     if not code:  # the error that stopped it is said already
                         print(f'error: {node.get_name()}: {e}', file=sys.stderr)
                     code = code or EXIT_IO
+                if not supervised:  # its files are written: nor may DDS hold a stopped node
+                    end_within(ORPHAN_GRACE)
                 node.destroy_node()
             rclpy.try_shutdown()
     return code
