@@ -202,14 +202,19 @@ def run(make_node: Callable[[], Node], args=None) -> int:
             if supervised:  # a shutdown stuck in DDS must not outlive the supervisor
                 end_within(ORPHAN_GRACE)
             if node is not None:
-                try:
-                    node.close()
-                except OSError as e:
-                    if not code:  # the error that stopped it is said already
-                        print(f'error: {node.get_name()}: {e}', file=sys.stderr)
-                    code = code or EXIT_IO
-                if not supervised:  # its files are written: nor may DDS hold a stopped node
-                    end_within(ORPHAN_GRACE)
-                node.destroy_node()
+                code = close(node, code)
             rclpy.try_shutdown()
+    return code
+
+
+def close(node: Node, code: int) -> int:
+    """Write the node's files, then destroy it within ORPHAN_GRACE; return the exit status."""
+    try:
+        node.close()
+    except OSError as e:
+        if not code:  # the error that stopped it is said already
+            print(f'error: {node.get_name()}: {e}', file=sys.stderr)
+        code = code or EXIT_IO
+    end_within(ORPHAN_GRACE)  # its files written, a stopped node is not DDS's to hold
+    node.destroy_node()
     return code
