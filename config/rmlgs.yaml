@@ -26,12 +26,12 @@
     lcs.p_hash: 0.8
     lcs.covering: true
     lcs.cover_p_hash: 0.0
-    lcs.ga_period: 100
-    lcs.ga_niche: false
+    lcs.ga_period: 1
+    lcs.ga_niche: true
     lcs.ga_fraction: 0.2
     lcs.p_crossover: 1.0
     lcs.p_mutation: 0.02
-    lcs.offspring_strength: 0.5
+    lcs.offspring_strength: 1.0
     lcs.replacement: crowding
     lcs.crowding_factor: 3
     lcs.crowding_subpop: 3
@@ -45,9 +45,9 @@
     lcs.remove_punished_general: true
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
-    lcs.subsume_after: 0
-    lcs.prove_generality: false
-    lcs.ga_drop_known_wrong: false
+    lcs.subsume_after: 20
+    lcs.prove_generality: true
+    lcs.ga_drop_known_wrong: true
     lcs.remove_known_wrong: true
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)

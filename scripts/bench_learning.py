@@ -105,6 +105,10 @@ ABLATIONS = {
     'no protection of experienced rules': {'protect_experienced': False},
     'GA keeps copies': {'ga_drop_copies': False},
     'no removal of known-wrong general rules': {'remove_known_wrong': False},
+    'no subsumption': {'subsume_after': 0},
+    'no proof of generality': {'prove_generality': False},
+    'GA keeps children the record shows wrong': {'ga_drop_known_wrong': False},
+    'the panmictic GA (every 100 cycles, over the whole store)': PRESETS['panmictic'],
     'the paper preset': PRESETS['paper'],
     'no initial random rules': {'initial_size': 0},
     'no initial random rules, no GA': {'initial_size': 0, 'ga_period': 0},
@@ -121,6 +125,10 @@ ADDITIONS = {
     'removal of punished general rules': ('remove_punished_general',),
     'GA drops copies': ('ga_drop_copies',),
     'removal of known-wrong general rules': ('remove_known_wrong',),
+    'the niche GA': ('ga_niche', 'ga_period', 'offspring_strength'),
+    'subsumption': ('subsume_after',),
+    'proof of generality': ('prove_generality',),
+    'GA drops children the record shows wrong': ('ga_drop_known_wrong',),
 }
 
 
@@ -327,15 +335,15 @@ def one_run(env_type, seed, steps, learner, overrides=None):
             'steps_per_second': steps / elapsed}
 
 
-def speed_lines(envs, steps, pairs, seed=1):
+def speed_lines(envs, steps, pairs, overrides, seed=1):
     """Return the lines of ``--speed``: steps/s of rmlgs and the table, alternating, CPU time."""
-    lines = [f'speed: {steps} steps, seed {seed}, {pairs} pairs per env type, CPU time; '
-             'steps/s median [min-max] of the pairs']
+    lines = [f'speed: {steps} steps, seed {seed}, {pairs} pairs per env type, CPU time, rmlgs '
+             f'with {overrides or "the defaults"}; steps/s median [min-max] of the pairs']
     for env in envs:
         rates = {'rmlgs': [], 'table': []}
         for _ in range(pairs):
             for learner, got in rates.items():
-                experiment = make_experiment(env, seed, learner, {})
+                experiment = make_experiment(env, seed, learner, overrides)
                 began = time.process_time()
                 for _ in range(steps):
                     experiment.step()
@@ -529,11 +537,11 @@ def main(argv=None):
     """Run the benchmark."""
     import benchlib  # next to this script (the tests import this module by its path)
     args = add_arguments(benchlib.Arguments(__doc__)).parse_args(argv)
+    base = {**PRESETS[args.preset], **dict(args.set)}
     if args.speed:
-        print('\n'.join(speed_lines(args.envs, args.steps, args.pairs)))
+        print('\n'.join(speed_lines(args.envs, args.steps, args.pairs, base)))
         return 0
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    base = {**PRESETS[args.preset], **dict(args.set)}
     variants = ABLATIONS if args.preset == 'default' else additions(args.preset)
     if set(args.rows or ()) - set(variants):
         print(f'--rows: unknown {sorted(set(args.rows) - set(variants))}; '

@@ -7,7 +7,7 @@ bit the address points at. A lookup table sees under 10% of the 20-bit multiplex
 inputs in 100,000 steps, so only a learner that generalises gets near 1.0 there. Learners, in the
 same run and on the same inputs:
 
-- ``GA``: ``ClassifierSystem`` with the ``niche`` preset and the problem's store size
+- ``GA``: ``ClassifierSystem`` with the default engine (the niche GA), the problem's store size
   (``STORE``), no initial random rules and general covering (``cover_p_hash`` 0.5);
 - ``no GA``: the same with ``ga_period`` 0;
 - ``table``: a greedy lookup table (sample-average reward per input and action; untried
@@ -65,10 +65,7 @@ def multiplexer(bits: str, address_bits: int) -> str:
 
 def engine_params(size: int, learner: str) -> Params:
     """Return the engine's parameters for ``learner`` ('GA' or 'no GA') on the ``size``-bit one."""
-    values = {**ENGINE, 'max_size': STORE[size]}
-    if learner == 'no GA':
-        values['ga_period'] = 0
-    return Params.preset('niche', **values)
+    return Params(**ENGINE, max_size=STORE[size], ga_period=0 if learner == 'no GA' else 1)
 
 
 class Table:
@@ -164,7 +161,7 @@ def main(argv=None):
     if len(learners) < len(args.learners):
         print('xcsf: skipped, the xcsf package is not importable')
     print(f'bench_multiplexer: {args.seeds} seeds, +3 / -20, online accuracy over the last '
-          f'{WINDOW} responses; engine: preset niche with {ENGINE} and max_size '
+          f'{WINDOW} responses; engine: default with {ENGINE} and max_size '
           f'{", ".join(f"{STORE[s]} ({s}-bit)" for s in args.sizes)}', flush=True)
     results = []
     start = time.perf_counter()

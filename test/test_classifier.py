@@ -926,7 +926,7 @@ def test_same_seed_same_run_different_seed_differs():
     """The same seed gives identical rules and actions over 500 cycles; another seed differs."""
     a, b, c = run_seeded(17), run_seeded(17), run_seeded(18)
     assert a == b
-    assert a[2]['ga_runs'] == 4
+    assert a[2]['ga_runs'] == 500 // 100  # the niche GA, every ga_period cycles
     assert a[1] != c[1] and a[0] != c[0]
 
 

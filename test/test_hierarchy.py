@@ -14,7 +14,7 @@ import zlib
 
 from helpers import best_rule
 import pytest
-from rmlgs_ros.core.classifier import ClassifierSystem, Params
+from rmlgs_ros.core.classifier import ClassifierSystem, Params, PRESETS
 from rmlgs_ros.core.experiment import Experiment, Responder
 from rmlgs_ros.core.record import applied_fields, check_record, disagreements, make_record
 from rmlgs_ros.core.reinforcement import move_correct, TrainerConfig
@@ -193,10 +193,10 @@ MIN_LEARNED = {1: {'lcs_c': 5, 'lcs_1': 2, 'lcs_2': 3}, 2: {'lcs_c': 10, 'lcs_1'
 
 
 @functools.lru_cache(maxsize=None)
-def learned(env_type, preset='default', **params):
+def learned(env_type, **params):
     """Run seeds 0-9 for 2,000 steps; per seed: first perfect block per LCS, messages, rules."""
     runs = []
-    engine = dict.fromkeys(SPECS, Params.preset(preset, **params))
+    engine = dict.fromkeys(SPECS, Params(**params))
     for seed in SEEDS:
         experiment = Experiment(world_config(env_type), TRAINER, engine, seed=seed)
         seen = {name: collections.Counter() for name in SPECS}
@@ -266,16 +266,16 @@ def right_seeds(runs, env_type, name):
     return good, report
 
 
-def test_the_niche_gas_strongest_rules_give_the_right_answers():
+def test_dropping_children_the_record_shows_wrong_keeps_the_strongest_rules_right():
     """
-    The niche preset's strongest rules answer right too (env 1, as judged above).
+    Without ``ga_drop_known_wrong`` the strongest rules of env 1 are wrong in 2 seeds of 10.
 
-    Its GA breeds general children from the frequent directions; a child that the record of
+    The niche GA breeds general children from the frequent directions; a child that the record of
     another direction shows wrong is not added (``ga_drop_known_wrong``), else it can be the
     strongest rule there (measured: LCS-1 right in 10 of 10 seeds with it, 8 without).
     """
     for drop in (True, False):
-        runs = learned(1, 'niche', ga_drop_known_wrong=drop)
+        runs = learned(1, ga_drop_known_wrong=drop)
         good = {name: right_seeds(runs, 1, name)[0] for name in SPECS}
         assert (min(good.values()) >= 9) == drop, (drop, good)
 
@@ -327,12 +327,14 @@ def test_removing_known_wrong_rules_stops_the_forgetting():
     """
     Forgetting is a proven rule outbid by an overgeneral GA child; remove_known_wrong removes it.
 
-    With the GA ten times as often (``ga_period`` 10), so that it breeds such children within
-    3,000 steps: with ``remove_known_wrong``, at most 2 in the 10 runs (measured: 0); without it,
-    at least 10 (measured: 23).
+    The panmictic GA breeds such children (the niche GA does not add them); ten times as often
+    as its preset's (``ga_period`` 10), so that it does within 3,000 steps: with
+    ``remove_known_wrong``, at most 2 in the 10 runs (measured: 0); without it, at least 10
+    (measured: 23).
     """
-    kept = [forgetting for _, forgetting, _ in general_runs(ga_period=10)]
-    lost = [forgetting for _, forgetting, _ in general_runs(ga_period=10,
+    panmictic = {**PRESETS['panmictic'], 'ga_period': 10}
+    kept = [forgetting for _, forgetting, _ in general_runs(**panmictic)]
+    lost = [forgetting for _, forgetting, _ in general_runs(**panmictic,
                                                             remove_known_wrong=False)]
     assert sum(kept) <= 2 and sum(lost) >= 10, (kept, lost)
 
@@ -373,10 +375,10 @@ def test_the_paper_preset_discovers_by_its_ga_alone_in_the_hierarchy():
 
 
 def general_mistakes(**params):
-    """Return the LCS-1 and LCS-2 mistakes a general rule won: preset niche, env 3, 5 seeds."""
+    """Return the LCS-1 and LCS-2 mistakes a general rule won: env 3, 5 seeds."""
     count = 0
     for seed in range(5):
-        engine = Params.preset('niche', **params)
+        engine = Params(**params)
         experiment = Experiment(world_config(3), TRAINER, dict.fromkeys(SPECS, engine), seed)
         general = {}  # LCS -> whether its last winner was a general rule
         for name in MOVERS:
@@ -444,7 +446,11 @@ def test_the_chance_of_the_median_comparisons_of_interchangeable_learners():
 
 def test_the_speed_mode_prints_the_ratio_to_the_table():
     """``--speed``: each env type's steps/s of rmlgs and the table and their ratio, measured."""
-    lines = bench_learning().speed_lines([1], steps=30, pairs=2)
+    bench, engines = bench_learning(), []
+    make = bench.make_experiment
+    bench.make_experiment = lambda *args: engines.append(args[3]) or make(*args)
+    lines = bench.speed_lines([1], steps=30, pairs=2, overrides={'ga_period': 0})
+    assert engines == [{'ga_period': 0}] * 4  # the engine of --preset and --set
     assert lines[0].startswith('speed: 30 steps, seed 1, 2 pairs') and len(lines) == 2
     found = re.fullmatch(r'env 1: rmlgs (\d+) \[(\d+)-(\d+)\]; table (\d+) \[(\d+)-(\d+)\]; '
                          r'rmlgs / table ([\d.]+) \[([\d.]+)-([\d.]+)\]', lines[1])

@@ -29,8 +29,8 @@ experienced right rule of a rewarded action set removes the general rules it cov
 a general rule rewarded on one message wins on no other (``prove_generality``). Without
 ``ga_niche`` the paper's GA breeds ``ga_fraction`` of the whole store. Copies are dropped and
 replacement spares experienced rules (``protect_experienced``). Each rule counts the times it
-was rewarded and punished. ``PRESETS`` names parameter sets: ``default``, ``paper`` (the
-paper's mechanisms only) and ``niche`` (the niche GA).
+was rewarded and punished. ``PRESETS`` names parameter sets: ``default`` (the niche GA),
+``paper`` (the paper's mechanisms only) and ``panmictic`` (the default with the paper's GA).
 
 The store is held as numpy arrays (a condition is a pair of 64-bit masks: which positions care, and
 their values), so matching and taxation are vectorised over the whole store.
@@ -38,8 +38,10 @@ their values), so matching and taxation are vectorised over the whole store.
 
 from __future__ import annotations
 
+import bisect
 import collections
 import dataclasses
+import itertools
 import math
 import re
 from typing import Iterable, NamedTuple, Optional
@@ -206,10 +208,10 @@ class Params:
         default=True, metadata={'doc': 'create a rule when no rule matches'})
     cover_p_hash: float = dataclasses.field(default=0.0, metadata={
         'doc': 'probability of # in a covering condition', 'range': Range(0, 1)})
-    ga_period: int = dataclasses.field(default=100, metadata={
+    ga_period: int = dataclasses.field(default=1, metadata={
         'doc': ('the GA runs every ga_period cycles (0: no GA): with ga_niche in the reinforced '
                 'action set, else over the whole store'), 'range': Range(0)})
-    ga_niche: bool = dataclasses.field(default=False, metadata={'doc': (
+    ga_niche: bool = dataclasses.field(default=True, metadata={'doc': (
         'the GA breeds two offspring from the reinforced action set (roulette on strength, '
         'mutation to # or the message bit, so they match it): general rules that are right in '
         'more messages are in more action sets and breed more (false: ga_fraction of the whole '
@@ -220,7 +222,7 @@ class Params:
         'doc': 'probability of single-point crossover per pair', 'range': Range(0, 1)})
     p_mutation: float = dataclasses.field(default=0.02, metadata={
         'doc': 'probability of mutation per position', 'range': Range(0, 1)})
-    offspring_strength: float = dataclasses.field(default=0.5, metadata={
+    offspring_strength: float = dataclasses.field(default=1.0, metadata={
         'doc': ("offspring strength: this fraction of the parents' mean strength, at most of "
                 'initial_strength (an untried rule)'), 'range': Range(0, 1, open_lo=True)})
     replacement: str = dataclasses.field(default='crowding', metadata={
@@ -260,15 +262,15 @@ class Params:
         "equation 1's c_bid * bid1 * S, and specificity only ranks the auction)")})
     ga_drop_copies: bool = dataclasses.field(default=True, metadata={'doc': (
         'an offspring identical to a rule in the store (or to an earlier offspring) is dropped')})
-    subsume_after: int = dataclasses.field(default=0, metadata={'doc': (
+    subsume_after: int = dataclasses.field(default=20, metadata={'doc': (
         'GA subsumption: an offspring is dropped when a parent with its action, rewarded at '
         'least this many times and never punished, covers its condition (0: off)'),
         'range': Range(0)})
-    prove_generality: bool = dataclasses.field(default=False, metadata={'doc': (
+    prove_generality: bool = dataclasses.field(default=True, metadata={'doc': (
         'a rewarded general rule wins an auction on a message other than that of its first '
         'reward only once it has been rewarded on two different messages: until then its '
         'generality is untested (if nothing else matches, it bids as usual)')})
-    ga_drop_known_wrong: bool = dataclasses.field(default=False, metadata={'doc': (
+    ga_drop_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
         'the niche GA drops an offspring that the specific rules of a message it matches show '
         "wrong there (as remove_known_wrong would remove it before that message's auction)")})
     remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
@@ -325,7 +327,11 @@ class Params:
 
 
 PRESETS = {
-    # The engine's defaults: the paper's mechanisms and the additions that do the learning.
+    # The engine's defaults: the paper's mechanisms and the additions that do the learning, with
+    # the niche GA (in the reinforced action set, every cycle) and subsumption: the GA that
+    # discovers general rules where generalisation pays (the multiplexer). A child's generality
+    # is proven on two messages before it answers others, and a child the record shows wrong
+    # is not added: where generalisation does not pay (LCS-1, LCS-2), it costs no mistake.
     'default': {},
     # The paper's mechanisms and nothing else: ternary rules with strength, the auction with
     # noise on equation 1's bid (B = c_bid * S), the winner alone pays and is reinforced (reward
@@ -338,14 +344,12 @@ PRESETS = {
         'others_punishment': 0.0, 'punish_removes': False, 'protect_experienced': False,
         'remove_punished_general': False, 'pay_specificity': False, 'ga_drop_copies': False,
         'remove_known_wrong': False, 'ga_niche': False, 'ga_period': 25, 'subsume_after': 0,
-        'offspring_strength': 0.5, 'initial_size': 400, 'max_size': 800, 'p_hash': 0.33,
-        'p_mutation': 0.1},
-    # The niche GA (in the reinforced action set, every cycle) with subsumption: the GA that
-    # discovers general rules where generalisation pays (the multiplexer). A child's generality
-    # is proven on two messages before it answers others, and a child the record shows wrong
-    # is not added: where generalisation does not pay (LCS-1, LCS-2), it costs no mistake.
-    'niche': {'ga_niche': True, 'ga_period': 1, 'offspring_strength': 1.0, 'subsume_after': 20,
-              'prove_generality': True, 'ga_drop_known_wrong': True},
+        'prove_generality': False, 'ga_drop_known_wrong': False, 'offspring_strength': 0.5,
+        'initial_size': 400, 'max_size': 800, 'p_hash': 0.33, 'p_mutation': 0.1},
+    # The default's additions with the paper's panmictic GA (every 100 cycles over the whole
+    # store) in place of the niche GA: a GA that discovers nothing here (docs/results.md).
+    'panmictic': {'ga_niche': False, 'ga_period': 100, 'offspring_strength': 0.5,
+                  'subsume_after': 0, 'prove_generality': False, 'ga_drop_known_wrong': False},
 }
 
 
@@ -563,7 +567,7 @@ class ClassifierSystem:
         if p.remove_punished_general:
             doomed.append(general if reward < 0 else general_others
                           if p.others_punishment > 0 and reward > 0 else winners[:0])
-        if p.subsume_after and reward > 0:
+        if p.subsume_after and reward > 0 and general.size:  # only general rules are subsumed
             doomed.append(self._subsumed(winners))
         doomed = [d for d in doomed if d.size]
         doomed = winners[:0] if not doomed else doomed[0] if len(doomed) == 1 \
@@ -998,12 +1002,12 @@ class ClassifierSystem:
 
     def _witness(self, winners: np.ndarray, bits: int) -> None:
         """Note a reward on ``bits``: a rule's first is its home, the others where it varies."""
-        bits = np.uint64(bits)
-        first = self._rewarded[winners] == 0
-        home = np.where(first, bits, self._home[winners])
-        self._home[winners] = home
-        self._varied[winners] = np.where(first, np.uint64(0),
-                                         self._varied[winners] | (home ^ bits))
+        home, varied = self._home, self._varied
+        for i, rewarded in zip(winners.tolist(), self._rewarded[winners].tolist()):
+            if rewarded:
+                varied[i] = int(varied[i]) | (int(home[i]) ^ bits)
+            else:
+                home[i], varied[i] = bits, 0
 
     def _shown_wrong(self, care: int, value: int, action: int) -> bool:
         """Whether the specific rules a condition matches show ``action`` wrong on a message."""
@@ -1111,12 +1115,15 @@ class ClassifierSystem:
         """Return two offspring of the action set ``members`` (message ``bits``), or None."""
         p, c, rng = self.params, self.condition_bits, self._rng
         self.counters['ga_runs'] += 1
-        wheel = np.cumsum(np.maximum(self._strength[members], 0.0))
+        # A few rules: plain Python is quicker than numpy here (the same sums, in the same order).
+        strengths = self._strength[members].tolist()
+        wheel = list(itertools.accumulate(max(x, 0.0) for x in strengths))
         if wheel[-1] > 0:
-            picks = np.searchsorted(wheel, rng.random(2) * wheel[-1], side='right')
-            parents = members[np.minimum(picks, members.size - 1)].tolist()
+            picks = [min(bisect.bisect_right(wheel, r * wheel[-1]), len(wheel) - 1)
+                     for r in rng.random(2).tolist()]
         else:
-            parents = members[rng.integers(0, members.size, 2)].tolist()
+            picks = rng.integers(0, members.size, 2).tolist()
+        parents = [int(members[k]) for k in picks]
         care = [int(self._care[i]) for i in parents]
         value = [int(self._value[i]) for i in parents]
         if c > 1 and rng.random() < p.p_crossover:
@@ -1125,23 +1132,22 @@ class ClassifierSystem:
             value = [(value[0] & ~tail) | (value[1] & tail),
                      (value[1] & ~tail) | (value[0] & tail)]
         # Mutation: a position becomes # or, if it was #, the message's bit (so both match it).
-        flips = np.bitwise_or.reduce(
-            (rng.random((2, c)) < p.p_mutation).astype(np.uint64) << self._cshift, axis=1)
-        strength = min((self._strength[parents[0]] + self._strength[parents[1]]) / 2,
+        flips = [sum(1 << (c - 1 - j) for j, hit in enumerate(row) if hit)
+                 for row in (rng.random((2, c)) < p.p_mutation).tolist()]
+        strength = min((strengths[picks[0]] + strengths[picks[1]]) / 2,
                        p.initial_strength) * p.offspring_strength
-        proven = [i for i in parents if p.subsume_after and self._punished[i] == 0
-                  and self._rewarded[i] >= p.subsume_after]
+        proven = [(int(self._care[i]), int(self._value[i])) for i in parents if p.subsume_after
+                  and self._punished[i] == 0 and self._rewarded[i] >= p.subsume_after]
         kept = []
         action = self._action[parents[0]]
-        for k in range(2):
-            m = int(flips[k])
+        for k, m in enumerate(flips):
             ck = care[k] ^ m
             vk = (value[k] & ~m) | (bits & m & ck)
+            if any((pc & ~ck) == 0 and ((vk ^ pv) & pc) == 0 for pc, pv in proven):
+                continue  # subsumed by a proven parent
             if p.ga_drop_known_wrong and ck != (1 << c) - 1 and self._shown_wrong(ck, vk, action):
                 continue
-            if not any((int(self._care[i]) & ~ck) == 0 and (vk ^ int(self._value[i]))
-                       & int(self._care[i]) == 0 for i in proven):
-                kept.append((ck, vk))
+            kept.append((ck, vk))
         if not kept:
             return None
         care, value = (np.array(column, np.uint64) for column in zip(*kept))
@@ -1149,16 +1155,18 @@ class ClassifierSystem:
 
     def _subsumed(self, members: np.ndarray) -> np.ndarray:
         """Return the general rules of ``members`` its most general proven rule covers."""
-        ok = (self._rewarded[members] >= self.params.subsume_after) \
-            & (self._punished[members] == 0)
-        if not ok.any():
+        after, c = self.params.subsume_after, self.condition_bits
+        spec, rewarded = self._spec[members].tolist(), self._rewarded[members].tolist()
+        punished = self._punished[members].tolist()
+        proven = [(spec[j], j) for j in range(len(spec)) if rewarded[j] >= after
+                  and not punished[j]]
+        if not proven:
             return members[:0]
-        best = members[ok][int(self._spec[members[ok]].argmin())]
-        pc, pv = self._care[best], self._value[best]
-        care, value = self._care[members], self._value[members]
-        covered = ((pc & care) == pc) & (((value ^ pv) & pc) == 0) & (members != best) \
-            & (self._spec[members] < self.condition_bits)
-        return members[covered]
+        best = min(proven)[1]  # the most general, the first of them
+        pc, pv = int(self._care[members[best]]), int(self._value[members[best]])
+        care, value = self._care[members].tolist(), self._value[members].tolist()
+        return members[[j for j in range(len(spec)) if j != best and spec[j] < c
+                        and (pc & care[j]) == pc and ((value[j] ^ pv) & pc) == 0]]
 
     def _add_offspring(self, care, value, action, strength) -> None:
         """Add offspring while the store has room, then replace (``replacement``)."""
