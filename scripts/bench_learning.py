@@ -32,7 +32,9 @@ which actions are right, and generalises nothing from one message to another, is
 wrong: it tries a message's untried actions in an order that does not depend on which one is
 right, so its mistakes on a message with ``c`` right actions of ``K``, had ``m`` times, are
 ``sum(P(the first i tries all wrong), i = 1..m)``. Given the messages each LCS had in that run, a
-learner's mistakes minus this is the gain (below 0) that generalisation earned it.
+learner's mistakes minus this is the gain (below 0) that generalisation earned it. LCS-C's
+one-bit bound (``OneBit``) is what a Bayes-optimal learner that knows the answer is one of the
+input bits makes on LCS-C's messages of the run, in their order (a tie counts half a mistake).
 
   scripts/bench_learning.py [--seeds 10] [--first-seed 0] [--steps 20000] [--envs 1 2 3 4]
                             [--preset default] [--ablation] [--json PATH] [--workers N]
@@ -78,9 +80,9 @@ WIDTH = {'lcs_c': 16, 'lcs_1': 17, 'lcs_2': 17}
 LEARNERS = ('rmlgs', 'table', 'xcs', 'random', 'optimal')
 # The reference catch rate each env type must reach: the mean over 10 seeds of 20,000 steps.
 CATCH_BEFORE = {1: 0.919, 2: 0.945, 3: 0.914, 4: 0.970}
-FORGETTING_TARGET = 20
-SWAPS = 20000  # random label swaps of exchangeable_chance
-LCS_C_TARGET = 4
+FORGETTING_TARGET = 0
+LCS_C_TARGET = 3  # LCS-C's median mistakes in every env type
+MOVERS_TARGET = 1.0  # LCS-1's and LCS-2's mean mistakes minus the prior-free expectation
 XCS_PARAMS = {
     'pop_size': 400, 'beta': 0.2, 'alpha': 0.1, 'nu': 5, 'e0': 10.0, 'delta': 0.1,
     'theta_del': 20, 'init_fitness': 0.01, 'init_error': 0.0, 'theta_sub': 20,
@@ -276,6 +278,20 @@ def prior_free(name: str, had: collections.Counter) -> float:
     return total
 
 
+class OneBit:
+    """The one-bit bound: the majority of the input bits still consistent answers, online."""
+
+    def __init__(self):
+        self.bits, self.mistakes = list(range(SPECS['lcs_c'].condition_bits)), 0.0
+
+    def see(self, observation: str) -> None:
+        """Answer ``observation`` by the majority, count the mistake, keep the bits right."""
+        right = [i for i in self.bits if judge('lcs_c', observation, observation[i])]
+        wrong = len(self.bits) - len(right)
+        self.mistakes += 1.0 if wrong > len(right) else 0.5 if wrong == len(right) else 0.0
+        self.bits = right
+
+
 def one_run(env_type, seed, steps, learner, overrides=None):
     """Run one learner on one (environment type, seed); return its figures."""
     experiment = make_experiment(env_type, seed, learner, overrides or {})
@@ -289,11 +305,12 @@ def one_run(env_type, seed, steps, learner, overrides=None):
     block = dict.fromkeys(LCS, 0)
     first_perfect = dict.fromkeys(LCS)
     known = {name: set() for name in LCS}
-    p_at, episodes, caught = {}, 0, 0
+    p_at, episodes, caught, bound = {}, 0, 0, OneBit()
     start = time.perf_counter()
     for _ in range(steps):
         r = experiment.step()
         observation = r['observation']
+        bound.see(observation)
         for name, ok, message in (('lcs_c', r['lcs_c_correct'], observation),
                                   (r['lcs'], r['lcs_correct'], observation[1:])):
             responses[name] += 1
@@ -332,7 +349,7 @@ def one_run(env_type, seed, steps, learner, overrides=None):
             'episodes': episodes, 'catch_rate': caught / episodes if episodes else None,
             'mistakes_by_winner': why,
             'prior_free': {n: prior_free(n, had[n]) for n in LCS},
-            'steps_per_second': steps / elapsed}
+            'one_bit_bound': bound.mistakes, 'steps_per_second': steps / elapsed}
 
 
 def speed_lines(envs, steps, pairs, overrides, seed=1):
@@ -420,32 +437,33 @@ def why_lines(runs, rows, env_types):
 
 
 def targets(runs, env_types, row='rmlgs'):
-    """Return the lines of the issue's targets for ``row`` against the table (same seeds)."""
+    """Return the lines of the targets for ``row``, beside the table (same world seeds)."""
     ours = [r for r in runs if r['row'] == row]
     table = [r for r in runs if r['row'] == 'table']
     if not ours or not table:
         return ['targets: need both the rmlgs and the table rows']
-    lines = []
     forget = sum(sum(r['forgetting'].values()) for r in ours)
-    lines.append(f'forgetting <= {FORGETTING_TARGET} over all {len(ours)} runs: {forget} -> '
-                 + ('holds' if forget <= FORGETTING_TARGET else 'MISSED'))
+    lines = [f'forgetting <= {FORGETTING_TARGET} over all {len(ours)} runs: {forget} -> '
+             + ('holds' if forget <= FORGETTING_TARGET else 'MISSED')]
+    gain = {n: statistics.mean(r['mistakes'][n] - r['prior_free'][n] for r in ours)
+            for n in MOVERS}
+    lines.append(f'LCS-1 / LCS-2 mistakes minus the prior-free expectation, mean <= '
+                 f'{MOVERS_TARGET:+g}: ' + '; '.join(
+                     f'{LABEL[n]} {g:+.1f} ' + ('ok' if g <= MOVERS_TARGET else 'MISSED')
+                     for n, g in gain.items()))
     for e in env_types:
         o = [r for r in ours if r['env_type'] == e]
         t = [r for r in table if r['env_type'] == e]
-        parts = []
-        for n in LCS:
-            mo, mt = median([r['mistakes'][n] for r in o]), median([r['mistakes'][n] for r in t])
-            parts.append(f'{LABEL[n]} {mo:g} vs {mt:g} ' + ('ok' if mo <= mt else 'MISSED'))
+        mc, mt = median([r['mistakes']['lcs_c'] for r in o]), \
+            median([r['mistakes']['lcs_c'] for r in t])
         ao = median([r['all_three_perfect'] for r in o])
         at = median([r['all_three_perfect'] for r in t])
-        parts.append(f'all 3 perfect {ao:g} vs {at:g} ' + ('ok' if ao <= at else 'MISSED'))
-        mc = median([r['mistakes']['lcs_c'] for r in o])
-        parts.append(f'LCS-C <= {LCS_C_TARGET}: {mc:g} ' + ('ok' if mc <= LCS_C_TARGET
-                                                            else 'MISSED'))
         catch = statistics.mean(r['catch_rate'] for r in o)
-        parts.append(f'catch (mean) {catch:.3f} vs before {CATCH_BEFORE[e]:.3f} '
-                     + ('ok' if round(catch, 3) >= CATCH_BEFORE[e] else 'MISSED'))
-        lines.append(f'env {e} (median vs table): ' + '; '.join(parts))
+        lines.append(
+            f'env {e}: LCS-C median {mc:g} (table {mt:g}) <= {LCS_C_TARGET}: '
+            + ('ok' if mc <= LCS_C_TARGET else 'MISSED') + f'; all 3 perfect {ao:g} vs table '
+            f'{at:g}; catch (mean) {catch:.3f} vs before {CATCH_BEFORE[e]:.3f} '
+            + ('ok' if round(catch, 3) >= CATCH_BEFORE[e] else 'MISSED'))
     lines.append('Paired, same world seeds: mistakes rmlgs - table per seed, median [IQR]; '
                  'seeds with fewer / as many / more mistakes than the table')
     for e in env_types:
@@ -458,33 +476,7 @@ def targets(runs, env_types, row='rmlgs'):
             more = len(d) - fewer - same
             parts.append(f'{LABEL[n]} {median_iqr(d, ", ")} {fewer}/{same}/{more}')
         lines.append(f'env {e}: ' + '; '.join(parts))
-    chance = exchangeable_chance(ours, table, env_types, MOVERS)
-    if chance is not None:
-        lines.append('If rmlgs and the table were interchangeable on every seed (the labels '
-                     f'of each pair swapped at random, {SWAPS} times), the median comparisons '
-                     f'of LCS-1 and LCS-2 would all hold in {chance:.1%} of the draws')
     return lines
-
-
-def exchangeable_chance(ours, table, env_types, names, swaps=None, seed=0):
-    """
-    Return how often all median comparisons of ``names`` hold, each seed's pair swapped at random.
-
-    That is the chance of meeting the target for two learners that are the same in law.
-    """
-    pairs = [[(a['mistakes'][n], b['mistakes'][n]) for a in ours for b in table
-              if a['env_type'] == b['env_type'] == e and a['seed'] == b['seed']]
-             for e in env_types for n in names]
-    if not all(pairs):
-        return None
-    rng = np.random.default_rng(seed)
-    swaps = swaps or SWAPS
-    held = np.ones(swaps, bool)
-    for pair in pairs:
-        a, b = np.array(pair, dtype=float).T
-        swap = rng.random((swaps, len(pair))) < 0.5
-        held &= np.median(np.where(swap, b, a), axis=1) <= np.median(np.where(swap, a, b), axis=1)
-    return float(held.mean())
 
 
 def prior_free_lines(runs, rows, env_types):
@@ -497,7 +489,9 @@ def prior_free_lines(runs, rows, env_types):
             d = [r['mistakes'][n] - r['prior_free'][n] for r in rs]
             parts.append(f'{LABEL[n]} {statistics.mean(d):+6.1f} '
                          f'({statistics.mean(r["prior_free"][n] for r in rs):5.1f} expected)')
-        lines.append(f'{label[:33]:<34}' + '; '.join(parts))
+        bound = [r['one_bit_bound'] for r in rs]
+        lines.append(f'{label[:33]:<34}' + '; '.join(parts) + f'; LCS-C one-bit bound mean '
+                     f'{statistics.mean(bound):.2f}, median {statistics.median(bound):g}')
     return lines
 
 

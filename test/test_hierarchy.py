@@ -431,19 +431,6 @@ def test_the_prior_free_expectation_by_hand():
     assert bench.prior_free('lcs_c', collections.Counter({'10000': 5, '01100': 1})) == 1.0
 
 
-def test_the_chance_of_the_median_comparisons_of_interchangeable_learners():
-    """Pairs the same: every swap keeps them (1.0); one pair, ours worse: half the swaps."""
-    bench = bench_learning()
-
-    def runs(mistakes):
-        return [{'env_type': 1, 'seed': s, 'mistakes': {'lcs_1': m}}
-                for s, m in enumerate(mistakes)]
-    same = runs([40, 50, 60])
-    assert bench.exchangeable_chance(same, same, [1], ['lcs_1'], 1000) == 1.0
-    chance = bench.exchangeable_chance(runs([50]), runs([40]), [1], ['lcs_1'], 4000)
-    assert 0.45 < chance < 0.55
-
-
 def test_the_speed_mode_prints_the_ratio_to_the_table():
     """``--speed``: each env type's steps/s of rmlgs and the table and their ratio, measured."""
     bench, engines = bench_learning(), []
