@@ -41,14 +41,14 @@
     lcs.others_punishment: 20.0
     lcs.cover_all_actions: true
     lcs.punish_removes: false
-    lcs.protect_experienced: true
+    lcs.protect_experienced: false
     lcs.remove_punished_general: true
     lcs.pay_specificity: false
     lcs.ga_drop_copies: true
     lcs.subsume_after: 20
     lcs.prove_generality: true
     lcs.ga_drop_known_wrong: true
-    lcs.remove_known_wrong: true
+    lcs.remove_known_wrong: false
     rules_file: ''                # start from a saved rule store
     checkpoint.path: ''           # save the rule store here (the supervisor: the report)
     checkpoint.period: 0          # cycles between checkpoints (0: at shutdown only)

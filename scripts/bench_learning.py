@@ -93,7 +93,7 @@ XCS_PARAMS = {
     'ea': {'select_type': 'roulette', 'theta_ea': 25, 'lambda': 2, 'p_crossover': 0.8,
            'err_reduc': 1.0, 'fit_reduc': 0.1, 'pred_reset': False, 'subsumption': True},
 }
-# --ablation: each mechanism switched off (the other parameters at their defaults).
+# --ablation: each mechanism switched off, or on (+) if it is off by default.
 ABLATIONS = {
     'default': {},
     'no GA': {'ga_period': 0},
@@ -104,9 +104,9 @@ ABLATIONS = {
     'winner alone reinforced (no action set)': {'action_set': False},
     'no punishment for the others': {'others_punishment': 0.0},
     'punished general rules kept': {'remove_punished_general': False},
-    'no protection of experienced rules': {'protect_experienced': False},
+    '+ protection of experienced rules': {'protect_experienced': True},
     'GA keeps copies': {'ga_drop_copies': False},
-    'no removal of known-wrong general rules': {'remove_known_wrong': False},
+    '+ removal of known-wrong general rules': {'remove_known_wrong': True},
     'no subsumption': {'subsume_after': 0},
     'no proof of generality': {'prove_generality': False},
     'GA keeps children the record shows wrong': {'ga_drop_known_wrong': False},

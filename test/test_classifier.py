@@ -16,7 +16,7 @@ from helpers import best_rule, matches
 import numpy as np
 import pytest
 from rmlgs_ros.core.classifier import (ClassifierSystem, Cycle, MessageList, NoPendingActionError,
-                                       Params)
+                                       Params, PRESETS)
 from rmlgs_ros.core.reinforcement import move_correct
 
 REL = 1e-12
@@ -986,8 +986,8 @@ def test_counters_after_learning_are_consistent(learned):
 # --- the learning mechanisms added to the paper's (exact numbers on hand-built stores) ----------
 
 def learning(**values):
-    """Return a hand-built system with the added learning mechanisms on (their defaults)."""
-    on = {name: getattr(Params(), name) for name in BASE}
+    """Return a hand-built system with the added learning mechanisms on (as in ``panmictic``)."""
+    on = {name: PRESETS['panmictic'].get(name, getattr(Params(), name)) for name in BASE}
     return system(**{**on, **values})
 
 

@@ -334,8 +334,8 @@ def test_removing_known_wrong_rules_stops_the_forgetting():
     """
     panmictic = {**PRESETS['panmictic'], 'ga_period': 10}
     kept = [forgetting for _, forgetting, _ in general_runs(**panmictic)]
-    lost = [forgetting for _, forgetting, _ in general_runs(**panmictic,
-                                                            remove_known_wrong=False)]
+    lost = [forgetting for _, forgetting, _ in general_runs(**{**panmictic,
+                                                               'remove_known_wrong': False})]
     assert sum(kept) <= 2 and sum(lost) >= 10, (kept, lost)
 
 

@@ -250,7 +250,7 @@ class Params:
     punish_removes: bool = dataclasses.field(default=False, metadata={'doc': (
         'a rule that a punishment takes below strength_floor is removed at once, and the GA '
         'removes every rule below it (false: removal is left to replacement)')})
-    protect_experienced: bool = dataclasses.field(default=True, metadata={'doc': (
+    protect_experienced: bool = dataclasses.field(default=False, metadata={'doc': (
         'replacement (GA offspring, covering into a full store) spares tried rules that were '
         'never punished and tried specific rules (the record of what was tried)')})
     remove_punished_general: bool = dataclasses.field(default=True, metadata={'doc': (
@@ -273,7 +273,7 @@ class Params:
     ga_drop_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
         'the niche GA drops an offspring that the specific rules of a message it matches show '
         "wrong there (as remove_known_wrong would remove it before that message's auction)")})
-    remove_known_wrong: bool = dataclasses.field(default=True, metadata={'doc': (
+    remove_known_wrong: bool = dataclasses.field(default=False, metadata={'doc': (
         'before the auction, a general matching rule is removed when the specific rules of the '
         'message show its action wrong there (a punished, never rewarded one with that action, '
         'or a rewarded, never punished one with another): overgeneral, found without a mistake')})
@@ -347,9 +347,12 @@ PRESETS = {
         'prove_generality': False, 'ga_drop_known_wrong': False, 'offspring_strength': 0.5,
         'initial_size': 400, 'max_size': 800, 'p_hash': 0.33, 'p_mutation': 0.1},
     # The default's additions with the paper's panmictic GA (every 100 cycles over the whole
-    # store) in place of the niche GA: a GA that discovers nothing here (docs/results.md).
+    # store) in place of the niche GA: a GA that discovers nothing here (docs/results.md). Its
+    # overgeneral children need the removal of known-wrong rules and the protection of
+    # experienced ones, or proven rules are forgotten.
     'panmictic': {'ga_niche': False, 'ga_period': 100, 'offspring_strength': 0.5,
-                  'subsume_after': 0, 'prove_generality': False, 'ga_drop_known_wrong': False},
+                  'subsume_after': 0, 'prove_generality': False, 'ga_drop_known_wrong': False,
+                  'remove_known_wrong': True, 'protect_experienced': True},
 }
 
 
