@@ -431,6 +431,20 @@ def test_the_prior_free_expectation_by_hand():
     assert bench.prior_free('lcs_c', collections.Counter({'10000': 5, '01100': 1})) == 1.0
 
 
+def test_the_one_bit_bound_by_hand():
+    """
+    LCS-C's one-bit bound: the majority of the input bits still consistent answers each message.
+
+    ``11000`` (emergency: the answer is 1): bits 0 and 1 say 1, the three others 0, a mistake;
+    ``01000`` (answer 0): bit 0 says 0, bit 1 says 1, a tie, half a mistake; then only bit 0 is
+    left, and no more mistakes.
+    """
+    bound = bench_learning().OneBit()
+    for observation in ('11000', '01000', '10111', '00110'):
+        bound.see(observation)
+    assert bound.mistakes == 1.5 and bound.bits == [0]
+
+
 def test_the_speed_mode_prints_the_ratio_to_the_table():
     """``--speed``: each env type's steps/s of rmlgs and the table and their ratio, measured."""
     bench, engines = bench_learning(), []
