@@ -41,7 +41,9 @@ def _qos(depth: int, durability=DurabilityPolicy.VOLATILE) -> QoSProfile:
                       history=HistoryPolicy.KEEP_LAST)
 
 
-STEP_QOS, STATUS_QOS = _qos(50), _qos(10)
+STEP_QOS = _qos(50)
+# The trainer's figures are kept for a late subscriber: its last line comes after the last step.
+STATUS_QOS = _qos(10, DurabilityPolicy.TRANSIENT_LOCAL)
 # Records are kept for a late subscriber: one that matched after step 0 still gets every step.
 RECORD_QOS = _qos(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 # Episode events too: a restarted trainer still counts an episode that ended while it was down.
