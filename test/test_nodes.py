@@ -102,6 +102,21 @@ def test_figures_every_period_and_after_the_last_step(system_factory):
     assert spin_until(s.executor, lambda: s.lines[-1].startswith('step=22 |'), 10)
 
 
+def test_a_late_subscriber_still_gets_the_last_figures(system_factory, ros_context):
+    """A subscription to performance_data made after the last step still gets the last line."""
+    s = system_factory(1, 23, seed=1)
+    assert s.run(23)
+    late = rclpy.create_node('late', context=ros_context)
+    got = []
+    c.subscribe(late, c.PERFORMANCE_DATA, got.append)
+    s.executor.add_node(late)
+    try:
+        assert spin_until(s.executor, lambda: got and got[-1].data[0] == 22, 10), got
+    finally:
+        s.executor.remove_node(late)
+        late.destroy_node()
+
+
 def applied(step):
     """Return the world's applied message of ``step`` (a move north, the robot and the light)."""
     from rmlgs_ros.conversions import applied_to_ros
