@@ -58,6 +58,7 @@ def stopped(proc):
         return proc.wait(timeout=timeout(20))
     except subprocess.TimeoutExpired:
         proc.kill()
+        proc.wait()
         return f'alive {timeout(20):.0f} s after SIGTERM'
 
 

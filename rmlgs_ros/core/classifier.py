@@ -142,6 +142,11 @@ def _selector(indices: np.ndarray):
     return int(indices[0]) if indices.size == 1 else indices
 
 
+def _covers(care: int, value: int, other_care: int, other_value: int) -> bool:
+    """Whether condition (care, value) matches every message the other condition matches."""
+    return (care & ~other_care) == 0 and ((value ^ other_value) & care) == 0
+
+
 def _need(ok, what: str) -> None:
     """Raise ``ValueError`` naming what is invalid in a rule store unless ``ok``."""
     if not ok:
@@ -1146,7 +1151,7 @@ class ClassifierSystem:
         for k, m in enumerate(flips):
             ck = care[k] ^ m
             vk = (value[k] & ~m) | (bits & m & ck)
-            if any((pc & ~ck) == 0 and ((vk ^ pv) & pc) == 0 for pc, pv in proven):
+            if any(_covers(pc, pv, ck, vk) for pc, pv in proven):
                 continue  # subsumed by a proven parent
             if p.ga_drop_known_wrong and ck != (1 << c) - 1 and self._shown_wrong(ck, vk, action):
                 continue
@@ -1166,10 +1171,9 @@ class ClassifierSystem:
         if not proven:
             return members[:0]
         best = min(proven)[1]  # the most general, the first of them
-        pc, pv = int(self._care[members[best]]), int(self._value[members[best]])
         care, value = self._care[members].tolist(), self._value[members].tolist()
         return members[[j for j in range(len(spec)) if j != best and spec[j] < c
-                        and (pc & care[j]) == pc and ((value[j] ^ pv) & pc) == 0]]
+                        and _covers(care[best], value[best], care[j], value[j])]]
 
     def _add_offspring(self, care, value, action, strength) -> None:
         """Add offspring while the store has room, then replace (``replacement``)."""
