@@ -212,11 +212,11 @@ def command_of(pid: int) -> str:
         return f'{pid} (ended)'
 
 
-def supervisor(tmp_path, *args, **popen):
-    """Start the installed supervisor with a tag in its environment; return (process, tag)."""
+def supervisor(tmp_path, *args, bin_dir=BIN, **popen):
+    """Start the supervisor of ``bin_dir`` with a tag in its environment; return (process, tag)."""
     tag = f'RMLGS_TEST_TAG={uuid.uuid4().hex}'
     env = {**os.environ, tag.split('=')[0]: tag.split('=')[1]}
-    cmd = [os.path.join(BIN, 'supervisor'), '--isolated', '--report-dir', str(tmp_path),
+    cmd = [os.path.join(bin_dir, 'supervisor'), '--isolated', '--report-dir', str(tmp_path),
            '--progress', '0', *args]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, **popen)

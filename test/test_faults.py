@@ -378,5 +378,30 @@ def test_a_node_that_cannot_start_is_named(tmp_path):
                            '--discovery-timeout', '20')
     out = finish(proc, tmp_path / 'runs', 60)
     assert proc.returncode == 1
-    assert 'lcs_2 (exit 2)' in out
+    assert 'lcs_2 exited 2: ' in out and 'lcs.max_size' in out, out
+    assert 'restart' not in out  # a bad parameter would fail again: not restarted
+    assert leftovers(tag) == []
+
+
+def test_a_node_that_crashes_before_the_run_begins_is_restarted(tmp_path):
+    """LCS-2 dies of SIGSEGV at its first start: it is restarted and the run is complete."""
+    bin_dir = tmp_path / 'bin'  # the supervisor runs the nodes beside it: LCS-2 crashes once
+    bin_dir.mkdir()
+    for name in ('supervisor', *NODES):
+        if name != 'lcs_2':
+            (bin_dir / name).symlink_to(os.path.join(BIN, name))
+    crashing = bin_dir / 'lcs_2'
+    crashing.write_text(f'#!/bin/sh\nif [ ! -e "$0.crashed" ]; then touch "$0.crashed"; '
+                        f'kill -SEGV $$; fi\nexec {os.path.join(BIN, "lcs_2")} "$@"\n')
+    crashing.chmod(0o755)
+    steps = 150
+    proc, tag = supervisor(tmp_path / 'runs', '--steps', str(steps), '--no-figures',
+                           bin_dir=str(bin_dir))
+    out = finish(proc, tmp_path / 'runs', 120)
+    assert proc.returncode == 0, f'{out}\n{diagnosis(tmp_path / "runs", proc)}'
+    assert 'lcs_2 died (exit -11) at step 0' in out
+    folder = next((tmp_path / 'runs').iterdir())
+    assert [int(r['step']) for r in rows_of(folder, 'steps.csv')] == list(range(steps))
+    events = rows_of(folder, 'events.csv')
+    assert [(e['node'], e['event']) for e in events] == [('lcs_2', 'died'), ('lcs_2', 'restarted')]
     assert leftovers(tag) == []

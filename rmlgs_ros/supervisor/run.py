@@ -191,25 +191,33 @@ class Run:
         return [n for n in self.run_nodes if n not in present]
 
     def _wait_for_nodes(self) -> Optional[str]:
-        """Spin until every node is in the graph; return None, or why not."""
-        began = time.monotonic()
+        """Spin until every node is in the graph (one that crashed restarted); None, or why not."""
+        began, procs = time.monotonic(), self.processes.values()
         while time.monotonic() < began + self.args.discovery_timeout:
             self._spin()
-            if time.monotonic() - began < NEWCOMER_AGE:
-                # A name twice now is another run's (discovery under load is slow); only while
-                # young, as a node started by hand: of two runs, the newcomer refuses.
+            if time.monotonic() - began < NEWCOMER_AGE and not any(p.retries for p in procs):
+                # A name twice now is another run's (discovery under load is slow), unless a
+                # crashed node's lingers: of two runs, the newcomer refuses (as a node by hand).
                 self._refuse(wait=0, started=True)
             missing = self._gone()
             if not missing or self.monitor.steps:
                 # A record came: the step loop runs, whatever the graph shows so far (a node's
                 # name can take seconds longer to be seen than its topics, on Kilted).
                 return None
-            dead = [f'{n} (exit {p.returncode})' for n, p in self.processes.items()
-                    if p.returncode is not None]
-            if dead:
-                return 'node(s) exited before the run began: ' + ', '.join(dead)
+            failure = self._watch(time.monotonic())
+            if failure:
+                return failure
         return (f'node(s) never appeared within {self.args.discovery_timeout:.0f} s: '
                 f'{", ".join(missing)}')
+
+    def _watch(self, now: float) -> Optional[str]:
+        """Handle each node's exit or restart (``ON_EVENT``); return why the run fails, if so."""
+        for name, process in self.processes.items():
+            event = process.update(now)
+            failure = event and ON_EVENT[event.what](self, name, process, event)
+            if failure:
+                return failure
+        return None
 
     def _follow(self) -> Optional[str]:
         """Follow the steps with a progress bar, handling each event; return None or why not."""
@@ -226,12 +234,7 @@ class Run:
         while monitor.steps < args.steps:
             self._spin()
             now = time.monotonic()
-            for name, process in self.processes.items():
-                event = process.update(now)
-                failure = event and ON_EVENT[event.what](self, name, process, event)
-                if failure:
-                    return failure
-            failure = self._on_stall(now)
+            failure = self._watch(now) or self._on_stall(now)
             if failure:
                 return failure
             bar.update(monitor.steps - bar.n)
