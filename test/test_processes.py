@@ -115,3 +115,25 @@ def test_a_crash_restart_talks_udp_unless_the_user_chose_the_transports(tmp_path
         assert transports_after_crash({**local, choice: 'x'}, 'p.xml', str(maps)) == {}
     maps.write_text('7f00-7f01 r-xp 0 08:01 1 /opt/ros/lib/librmw_cyclonedds_cpp.so\n')
     assert transports_after_crash(local, 'p.xml', str(maps)) == {}  # not Fast DDS: nothing
+
+
+def test_restarts_in_a_row_are_limited_and_a_long_life_starts_the_row_anew():
+    """
+    The delay doubles and ``max_retries`` ends restarts in a row.
+
+    A death after ``stable`` seconds up is the first again (a long run survives rare crashes);
+    every restart counts in ``retries``.
+    """
+    child = Process('child', [sys.executable, '-c', 'raise SystemExit(1)'],
+                    respawn=Respawn(respawn=True, delay=1.0, max_retries=2, stable=60.0))
+    seen = []
+    for uptime in (1, 61, 1, 1):  # how long each life lasted (as the supervisor saw its death)
+        if child.popen is None:
+            child.start()
+        else:
+            assert child.update(child.respawn_at).what == 'respawned'
+        child.popen.wait()
+        event = child.update(child.started_at + uptime)
+        seen.append((event.what, event.delay))
+    assert seen == [('died', 1.0), ('died', 1.0), ('died', 2.0), ('gave up', 0.0)]
+    assert child.retries == 3

@@ -9,6 +9,7 @@ from rmlgs_ros.core.classifier import PRESETS
 from rmlgs_ros.core.errors import ParameterError
 from rmlgs_ros.core.roles import CHOICES, Options
 from rmlgs_ros.core.world import ENV_TYPES
+from rmlgs_ros.supervisor.processes import Respawn
 from rmlgs_ros.supervisor.run import run_experiment
 from rmlgs_ros.supervisor.settings import (check_names, INSTRUMENTS, load_params, merge,
                                            section, SetupError, SHARED, value_of)
@@ -75,7 +76,8 @@ def make_parser() -> argparse.ArgumentParser:
     add('--stall-timeout', type=float, default=30.0,
         help='seconds without a new step before the run fails (default 30)')
     add('--max-restarts', type=int, default=5,
-        help='restarts of one node before the run fails (default 5)')
+        help=f'restarts of one node in a row (each up less than {Respawn.stable:.0f} s) before '
+        'the run fails (default 5)')
     add('--checkpoint-period', type=int, default=50,
         help='LCS cycles between rule-store checkpoints (default 50)')
     add('--no-figures', action='store_true',

@@ -32,8 +32,9 @@ class Respawn:
 
     respawn: bool = False
     delay: float = 0.5        # seconds before the first respawn
-    max_delay: float = 8.0    # the delay doubles with each respawn up to this
-    max_retries: int = 5      # respawns before giving up
+    max_delay: float = 8.0    # the delay doubles with each respawn in a row up to this
+    max_retries: int = 5      # respawns in a row before giving up
+    stable: float = 60.0      # seconds up after which a death starts the row anew
     fatal: tuple = ()         # exit statuses that are not respawned (a respawn would fail too)
     env: Dict[str, str] = dataclasses.field(default_factory=dict)  # added for a respawn
 
@@ -59,13 +60,14 @@ class Process:
         if supervised:
             self.env[SUPERVISOR_ENV] = str(os.getpid())
         self.popen: Optional[subprocess.Popen] = None
-        self.retries = 0                         # respawns so far
-        self.respawn_at: Optional[float] = None  # when the next respawn is due
+        self.retries = self.streak = 0  # respawns so far; in a row (``stable``)
+        self.started_at, self.respawn_at = 0.0, None  # when it last started; the next is due
         self.gave_up = False
 
     def start(self) -> None:
         """Start (or start again) the process; its output goes to its log (appended)."""
         out = open(self.log_path, 'ab') if self.log_path else subprocess.DEVNULL
+        self.started_at = time.monotonic()
         try:
             self.popen = subprocess.Popen(self.argv, env=self.env, stdin=subprocess.DEVNULL,
                                           stdout=out, stderr=subprocess.STDOUT,
@@ -86,18 +88,20 @@ class Process:
             if now < self.respawn_at:
                 return None
             self.respawn_at = None
-            self.retries += 1
+            self.retries, self.streak = self.retries + 1, self.streak + 1
             self.env.update(self.respawn.env)
             self.start()
             return Event('respawned')
         code = self.returncode
         if self.popen is None or code is None or self.gave_up:
             return None
-        if not self.respawn.respawn or self.retries >= self.respawn.max_retries \
+        if now - self.started_at >= self.respawn.stable:
+            self.streak = 0
+        if not self.respawn.respawn or self.streak >= self.respawn.max_retries \
                 or code in self.respawn.fatal:
             self.gave_up = True
             return Event('gave up', code)
-        delay = min(self.respawn.delay * 2 ** self.retries, self.respawn.max_delay)
+        delay = min(self.respawn.delay * 2 ** self.streak, self.respawn.max_delay)
         self.respawn_at = now + delay
         return Event('died', code, delay)
 

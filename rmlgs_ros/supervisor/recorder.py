@@ -3,9 +3,9 @@ The supervisor's recorder: the run's topics as a rosbag2 bag in MCAP storage (``
 
 It subscribes to every topic of the contract with ``raw=True`` and writes the CDR bytes as they
 came, with the type the publisher announces and the message definitions of the ``rosbags``
-type store. The topics are volatile, so it subscribes to ``step_record`` (which the world
-counts before step 0) only once it is matched on every other topic, and it grants the world how
-far it may run ahead of it.
+type store. The step's topics are volatile, so it subscribes to ``step_record`` (which the
+world counts before step 0) only once it is matched on every other topic, and it grants the
+world how far it may run ahead of it.
 """
 
 import importlib

@@ -323,14 +323,14 @@ def on_exited(run: Run, name: str, process: Process, event: Event) -> Optional[s
     if event.what == 'died':
         run.report.event(run.monitor.steps, name, 'died', f'exit {event.code}')
         run.log(f'{name} died (exit {event.code}) at step {run.monitor.steps}: restart '
-                f'{process.retries + 1} of {run.args.max_restarts} in {event.delay:.1f} s')
+                f'{process.streak + 1} of {run.args.max_restarts} in {event.delay:.1f} s')
         if name in JOURNALLED:  # it resumes from its journal: refused if behind the records
             process.argv = [*run.command(name), '-p',
                             f'checkpoint.run_step:={run.monitor.steps}']
         return None
     if event.code in (EXIT_CONFIG, EXIT_IO):
         return f'{name} exited {event.code}: {process.last_line()}'
-    return (f'{name} died {process.retries + 1} times (last exit {event.code}): '
+    return (f'{name} died {process.streak + 1} times in a row (last exit {event.code}): '
             'not restarted again')
 
 
