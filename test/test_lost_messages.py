@@ -432,6 +432,7 @@ def test_the_trainer_keeps_what_comes_for_the_step_after_its_pending_one(ros_con
 
 
 ATTACKER = """
+import os
 import signal
 import sys
 import rclpy
@@ -452,8 +453,9 @@ try:
               'flood_record': lambda: t.Flooder(node, c.STEP_RECORD)}[sys.argv[2]]()
     while True:
         rclpy.spin_once(node, timeout_sec=0.1)
-except KeyboardInterrupt:  # say what it sent
+except KeyboardInterrupt:  # say what it sent, and go: the middleware's teardown can wait long
     print(getattr(attack, 'sent', None) or len(getattr(attack, 'forged', ())), flush=True)
+    os._exit(0)  # for a flood's unacknowledged messages on a busy machine (it has no files)
 """
 
 
