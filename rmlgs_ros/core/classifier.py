@@ -585,8 +585,7 @@ class ClassifierSystem:
             parents = winners[~np.isin(winners, doomed)] if doomed.size else winners
             if parents.size:
                 children = self._breed(parents, self._pending_bits)
-        for i in doomed[::-1].tolist():
-            self._remove(i)
+        self._remove(doomed)
         if children is not None:
             self._add_offspring(*children)
 
@@ -907,14 +906,28 @@ class ClassifierSystem:
         self.counters['removed'] += 1
         return i
 
-    def _remove(self, i: int) -> None:
-        """Remove rule ``i``: the last rule takes its place."""
-        last = self._n - 1
-        self._forget(self._care[[i, last]], self._value[[i, last]])
+    def _remove(self, doomed) -> None:
+        """
+        Remove the rules ``doomed`` (distinct indices): the last rules take their places.
+
+        The store ends as when each is removed in turn, the highest first, and the rule then last
+        takes its place; but each array moves once.
+        """
+        doomed = np.asarray(doomed, np.intp)
+        if not doomed.size:
+            return
+        held, last = {}, self._n  # a place -> the rule there now, where one moved in
+        for i in sorted(doomed.tolist(), reverse=True):
+            last -= 1
+            held[i] = held.get(last, last)
+        holes = [i for i in held if i < last]
+        movers = [held[i] for i in holes]
+        changed = np.concatenate([doomed, np.array(movers, np.intp)])
+        self._forget(self._care[changed], self._value[changed])
         for array in self._arrays():
-            array[i] = array[last]
+            array[holes] = array[movers]
+        self.counters['removed'] += self._n - last
         self._n = last
-        self.counters['removed'] += 1
 
     def _arrays(self):
         return (self._care, self._value, self._action, self._strength, self._spec,
@@ -1046,8 +1059,7 @@ class ClassifierSystem:
                   if a in wrong or (right and a not in right)] if wrong or right else []
         if not doomed:
             found.checked = True  # nothing to remove until a specific rule here is first tried
-        for i in sorted(doomed, reverse=True):
-            self._remove(i)
+        self._remove(doomed)
         return len(doomed)
 
     def _cover_missing(self, message: str, found: _Match) -> int:
@@ -1180,12 +1192,11 @@ class ClassifierSystem:
         p, n, count = self.params, self._n, len(care)
         if p.ga_drop_copies:
             # A child is fresh when neither the store nor an earlier child holds its rule.
-            seen = set(zip(self._care[:n].tolist(), self._value[:n].tolist(),
-                           self._action[:n].tolist()))
-            fresh = np.zeros(count, bool)
-            for j, rule in enumerate(zip(care.tolist(), value.tolist(), action.tolist())):
-                fresh[j] = rule not in seen
-                seen.add(rule)
+            held = ((self._care[:n, None] == care) & (self._value[:n, None] == value)
+                    & (self._action[:n, None] == action)).any(axis=0).tolist()
+            rules = list(zip(care.tolist(), value.tolist(), action.tolist()))
+            fresh = np.array([not held[j] and rule not in rules[:j]
+                              for j, rule in enumerate(rules)], bool)
             care, value, action = care[fresh], value[fresh], action[fresh]
             strength = strength[fresh]
             count = int(fresh.sum())
