@@ -5,6 +5,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import geometry_msgs.msg as geometry
@@ -405,3 +406,30 @@ def test_a_node_that_crashes_before_the_run_begins_is_restarted(tmp_path):
     events = rows_of(folder, 'events.csv')
     assert [(e['node'], e['event']) for e in events] == [('lcs_2', 'died'), ('lcs_2', 'restarted')]
     assert leftovers(tag) == []
+
+
+HUNG_TEARDOWN = """
+import sys, time
+import rclpy.context
+from rmlgs_ros.supervisor import cli, run
+rclpy.context.Context.try_shutdown = lambda self: time.sleep(600)  # the middleware deadlocks
+run.TEARDOWN_GRACE = 1.0
+sys.exit(cli.main(['supervisor', *sys.argv[1:]]))
+"""
+
+
+def test_a_supervisor_whose_middleware_hangs_at_the_end_reports_and_ends(tmp_path):
+    """Its shutdown never returns (a Fast DDS deadlock): the report is whole, and it ends."""
+    proc = subprocess.Popen(
+        [sys.executable, '-c', HUNG_TEARDOWN, '--isolated', '--in-process', '--steps', '50',
+         '--no-figures', '--progress', '0', '--report-dir', str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=timeout(120))
+    finally:
+        proc.kill()
+    assert proc.returncode == 1 and 'Timeout' in err, (proc.returncode, out, err)
+    assert 'RMLGS run: env type 1, 50/50 steps' in out, out  # printed before the teardown
+    with open(next(tmp_path.glob('*/summary.json'))) as f:
+        summary = json.load(f)
+    assert summary['steps_done'] == 50 and summary['failure'] is None

@@ -6,6 +6,7 @@ order: the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets
 """
 
 import contextlib
+import faulthandler
 import os
 import shutil
 import sys
@@ -34,6 +35,9 @@ DRAIN_WAIT = 10.0  # seconds to wait at most, after the last step, for the last 
 GRAPH_WAIT = 3.0  # seconds the graph is watched for another run before this one starts
 USER_STOP = StopTimeouts(sigint=1.5, sigterm=0.5, sigkill=0.5)  # Ctrl-C: all gone within 3 s
 JOURNALLED = ('world', 'trainer')  # the nodes that go on from a journal of every step
+# Seconds the supervisor's own middleware has to shut down once the report is written: Fast DDS
+# can deadlock there (a timer against a peer's leaving, eProsima/Fast-DDS#6502). Then exit 1.
+TEARDOWN_GRACE = 30.0
 
 
 class Interrupted(Exception):
@@ -43,8 +47,8 @@ class Interrupted(Exception):
 class Run:
     """One experiment: its settings, its resources (on an ExitStack) and how it ended."""
 
-    def __init__(self, args, log=print, stop: StopRequest = None):
-        self.args, self.log, self.stop = args, log, stop or StopRequest()
+    def __init__(self, args, log=print, stop: StopRequest = None, conclude=lambda run: None):
+        self.args, self.log, self.stop, self.conclude = args, log, stop or StopRequest(), conclude
         self.mode = 'in-process' if args.in_process else 'processes'
         self.run_nodes = args.options.nodes
         self.own_graph = args.isolated and args.namespace is None  # no other run can be there
@@ -54,7 +58,7 @@ class Run:
         self.executor = self.monitor = self.grant = self.recorder = None
         self.processes, self.stopped, self.failure, self.status = {}, {}, None, 1
         self.interrupted = False
-        self.started = self.ended = self.summary = self.summary_error = None
+        self.started = self.ended = self.summary = self.summary_error = self.concluded = None
 
     def execute(self, stack: contextlib.ExitStack) -> int:
         """Run the experiment with every resource entered on ``stack``; return the exit status."""
@@ -99,7 +103,7 @@ class Run:
         except OSError as e:
             raise SetupError(f'cannot write the report folder {self.folder}: '
                              f'{e.strerror or e}') from None
-        stack.callback(self._finish_report)  # after the nodes stopped (the stack is LIFO)
+        stack.callback(self._end)  # after the nodes stopped (the stack is LIFO)
         try:
             self.params_file, world_params = run_parameters(args, params_file, self.report)
         except (OSError, ValueError, yaml.YAMLError) as e:
@@ -152,6 +156,7 @@ class Run:
 
     def _start_nodes(self, stack: contextlib.ExitStack) -> None:
         args = self.args
+        stack.callback(self._end)  # once the nodes stopped, before the middleware's teardown
         stack.callback(self._stop_processes)
         if args.in_process:
             from rmlgs_ros.nodes.factory import make_node
@@ -282,6 +287,14 @@ class Run:
         self.stopped = stop_all(self.processes.values(),
                                 USER_STOP if self.interrupted else StopTimeouts())
 
+    def _end(self) -> None:
+        """Write the summary and conclude (once); from then on the process ends in time."""
+        if not self.concluded:
+            self.concluded = True
+            self._finish_report()
+            self.conclude(self)
+            faulthandler.dump_traceback_later(TEARDOWN_GRACE, exit=True)
+
     def _finish_report(self) -> None:
         """Write the summary (the nodes are stopped); say so if the disk refuses it."""
         if self.status == 2:  # refused before it began: nothing is left behind
@@ -347,8 +360,12 @@ ON_EVENT = {'died': on_exited, 'gave up': on_exited, 'respawned': on_restarted}
 def run_experiment(args, log=print, conclude=lambda run: None) -> int:
     """Run one experiment, then ``conclude(run)``; return the exit status (0 after Ctrl-C)."""
     with StopRequest() as stop:
-        run = Run(args, log, stop)
-        with contextlib.ExitStack() as stack:
-            run.execute(stack)
-        conclude(run)
+        run = Run(args, log, stop, conclude)
+        try:
+            with contextlib.ExitStack() as stack:
+                run.execute(stack)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+        if not run.concluded:  # it never had a report (refused as it began)
+            conclude(run)
     return run.status
