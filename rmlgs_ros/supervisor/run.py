@@ -2,7 +2,7 @@
 One experiment: it starts the run's nodes, follows the run and ends it, whatever happens.
 
 Every resource is entered on one ``contextlib.ExitStack``, so each is released once, in reverse
-order: the nodes stop (SIGINT, then SIGTERM, then SIGKILL), then the report gets its summary.
+order: the nodes stop (SIGINT, SIGTERM, SIGKILL), the summary is written and printed, the DDS ends.
 """
 
 import contextlib
