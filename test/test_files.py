@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from rmlgs_ros.core.files import (check_writable, Journal, previous, read_data, read_journal,
                                   write_arrays, write_json)
-from rmlgs_ros.report.writer import new_folder
+from rmlgs_ros.core.roles import POPULATION_FIELDS
+from rmlgs_ros.report.writer import new_folder, ReportWriteError, RunReport
 
 
 def test_journal_returns_the_last_whole_states(tmp_path):
@@ -160,3 +161,11 @@ def test_a_report_folder_is_never_shared(tmp_path):
     assert first == base and second == base + '_2'
     assert sorted(os.listdir(tmp_path / 'reports')) == [os.path.basename(first),
                                                         os.path.basename(second)]
+
+
+def test_a_table_made_at_its_first_row_that_cannot_be_written_is_a_report_error(tmp_path):
+    """population.csv cannot be made (a full disk): a ReportWriteError naming it, as any row."""
+    report = RunReport(str(tmp_path / 'run'), {})
+    report.folder = str(tmp_path / 'gone')  # its folder went away
+    with pytest.raises(ReportWriteError, match='population.csv'):
+        report.population(dict.fromkeys(POPULATION_FIELDS, 0))

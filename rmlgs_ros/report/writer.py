@@ -115,8 +115,10 @@ class RunReport:
         """Return a path inside the report folder."""
         return os.path.join(self.folder, *parts)
 
-    def _write(self, name: str, row) -> None:
+    def _write(self, name: str, row, columns=()) -> None:
         try:
+            if name not in self._tables:  # made at its first row
+                self._tables[name] = _Table(self.path(name), columns)
             self._tables[name].write(row)
         except OSError as e:
             raise _write_error(name, e) from None
@@ -136,10 +138,7 @@ class RunReport:
 
     def population(self, row: dict) -> None:
         """Append one population sample of an LCS (the columns of ``POPULATION_FIELDS``)."""
-        if 'population.csv' not in self._tables:  # made at its first row
-            self._tables['population.csv'] = _Table(self.path('population.csv'),
-                                                    POPULATION_FIELDS)
-        self._write('population.csv', [row[k] for k in POPULATION_FIELDS])
+        self._write('population.csv', [row[k] for k in POPULATION_FIELDS], POPULATION_FIELDS)
 
     def finish(self, summary: dict) -> None:
         """Close the tables and write the summary (``ReportWriteError`` if it cannot be)."""
