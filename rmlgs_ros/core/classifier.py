@@ -1067,7 +1067,7 @@ class ClassifierSystem:
         if not (self.params.cover_all_actions and self.action_bits <= 8):
             if found.rules.size:
                 return 0
-            self._cover(message)
+            self._cover(int(message, 2))
             return 1
         if found.full == self._changes:
             return 0
@@ -1081,17 +1081,29 @@ class ClassifierSystem:
             found.full = self._changes
             return 0
         missing = np.array([a for a in range(actions) if a not in have], dtype=np.intp)
-        for a in self._rng.permutation(missing):
-            self._cover(message, self._action_string(a))
+        self._cover(int(message, 2), self._rng.permutation(missing))
         return missing.size
 
-    def _cover(self, message: str, action: Optional[str] = None) -> int:
-        cond = ''.join('#' if self._rng.random() < self.params.cover_p_hash else c
-                       for c in message)
-        if action is None:
-            action = ''.join('01'[b] for b in self._rng.integers(0, 2, self.action_bits))
-        self.counters['covered'] += 1
-        return self.add_rule(cond, action)
+    def _cover(self, bits: int, actions: Optional[np.ndarray] = None) -> None:
+        """Cover ``bits`` with a rule for each of ``actions`` in turn (None: a random one)."""
+        p, k = self.params, 1 if actions is None else len(actions)
+        strength = p.initial_strength
+        hashes = (self._rng.random((k, self.condition_bits)) < p.cover_p_hash).astype(np.uint64)
+        care = np.bitwise_or.reduce((1 - hashes) << self._cshift, axis=1)
+        if actions is None:  # its bits drawn after the condition's
+            drawn = self._rng.integers(0, 2, self.action_bits).astype(np.uint64)
+            actions = np.bitwise_or.reduce(drawn << self._ashift, keepdims=True)
+        value, action = np.uint64(bits) & care, actions.astype(np.uint64)
+        self.counters['covered'] += k
+        room = min(len(self._care) - self._n, k)
+        if room:
+            self._append(care[:room], value[:room], action[:room], np.full(room, strength))
+        key = self._replace_key(self._n) if room < k else None
+        for j in range(room, k):  # a full store: each replaces the weakest of that moment
+            i = int(np.argmin(key if np.isfinite(key).any() else self._strength[:self._n]))
+            self._put([i], care[j:j + 1], value[j:j + 1], action[j:j + 1], [strength])
+            key[i] = strength  # a new rule is spared by nothing
+            self.counters['removed'] += 1
 
     def _ga(self) -> None:
         """One generation: select, cross, mutate; add offspring, replace, remove the weak."""
