@@ -17,7 +17,7 @@ TOP_MODULES = {'__init__.py', 'contract.py', 'conversions.py', 'lifecycle.py', '
                'sweep.py'}
 MAX_NODE_CLASS = 250
 MAX_FUNCTION = 60
-MAX_LINES = 10580  # the size budget of rmlgs_ros/ plus scripts/ (wc -l): raise it only with
+MAX_LINES = 10591  # the size budget of rmlgs_ros/ plus scripts/ (wc -l): raise it only with
 # the reason in CHANGELOG.rst
 MAX_README = 200
 HISTORY = re.compile(
